@@ -1,0 +1,52 @@
+"""Numerical helpers: NaN-free gradients and a fast, accurate atan2.
+
+XLA's CPU ``atan2`` is several times slower than a polynomial; this one keeps
+float32 accuracy (max error ~3e-7 rad, about 5e-4 px on a 12K panorama) and
+its gradient is finite everywhere, including ``(0, 0)``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+
+_TAN_PI_8 = math.tan(math.pi / 8)
+
+
+def atan2(y, x):
+    """Elementwise ``atan2(y, x)`` in ``[-pi, pi]``; 0 (with finite gradient) at the origin.
+
+    float64 inputs use XLA's exact ``atan2`` (guarded at the origin); others
+    the fast polynomial.
+    """
+    y, x = jnp.asarray(y), jnp.asarray(x)
+    if jnp.result_type(y, x) == jnp.float64:
+        origin = (x == 0) & (y == 0)
+        return jnp.where(origin, 0.0, jnp.arctan2(y, jnp.where(origin, 1.0, x)))
+    ax = jnp.abs(x)
+    ay = jnp.abs(y)
+    hi = jnp.maximum(ax, ay)
+    lo = jnp.minimum(ax, ay)
+    t = lo / jnp.where(hi == 0, jnp.ones_like(hi), hi)  # t in [0, 1]
+    big = t > _TAN_PI_8
+    # atan(t) = pi/4 + atan((t - 1) / (t + 1)) brings t into [0, tan(pi/8)].
+    r = jnp.where(big, (t - 1) / (t + 1), t)
+    s = r * r
+    # Cephes atanf minimax polynomial on [-tan(pi/8), tan(pi/8)].
+    p = (((8.05374449538e-2 * s - 1.38776856032e-1) * s + 1.99777106478e-1) * s - 3.33329491539e-1) * s * r + r
+    a = jnp.where(big, math.pi / 4 + p, p)
+    a = jnp.where(ay > ax, math.pi / 2 - a, a)
+    a = jnp.where(x < 0, math.pi - a, a)
+    return jnp.where(y < 0, -a, a)
+
+
+def safe_sqrt(x, eps: float = 1e-30):
+    """``sqrt(x)`` for ``x >= 0`` whose gradient at 0 is 0 instead of inf."""
+    pos = x > eps
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, x, 1.0)), 0.0)
+
+
+def safe_norm(v, axis: int = -1, keepdims: bool = False):
+    """Euclidean norm with a finite gradient at the zero vector."""
+    return safe_sqrt(jnp.sum(v * v, axis=axis, keepdims=keepdims))

@@ -1,0 +1,187 @@
+"""Cubemaps <-> ERP, in py360convert's face order, orientation and layouts.
+
+Faces are ordered ``F R B L U D`` (front, right, back, left, up, down). A
+face is the view of a 90-degree camera (convention ``"centers"`` by default,
+as py360convert: the outer pixel centres sit on the cube edges):
+
+=====  =====  =======
+face   yaw    pitch
+=====  =====  =======
+F      0      0
+R      90     0
+B      180    0
+L      -90    0
+U      0      90
+D      0      -90
+=====  =====  =======
+
+Layouts (``cube_format``): ``"horizon"`` (``(w, 6w, C)``, faces side by
+side), ``"list"`` (6 arrays), ``"dict"`` (keys ``"FRBLUD"``), ``"dice"``
+(``(3w, 4w, C)``: U above F, then L F R B, D below F).
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from . import _validation as V
+from .camera import Camera
+from .conventions import FovConvention, fov_span
+from .rotation import rotation_from_ypr
+from .sampling import cast_back, compute_dtype
+from .spherical import erp_grid_lonlat, lonlat_to_vec
+from .views import gaze
+
+FACE_KEYS = "FRBLUD"
+FACE_YAW_PITCH_DEG = ((0, 0), (90, 0), (180, 0), (-90, 0), (0, 90), (0, -90))
+DICE_SLOTS = ((1, 1), (2, 1), (3, 1), (0, 1), (1, 0), (1, 2))  # (column, row) of each face in the dice
+CUBE_FORMATS = ("horizon", "list", "dict", "dice")
+
+
+def face_cameras(face_w: int, convention: FovConvention = "centers") -> Camera:
+    """The six face cameras, batch shape ``(6,)``, in ``F R B L U D`` order."""
+    yaw, pitch = np.array(FACE_YAW_PITCH_DEG, dtype=np.float64).T
+    return Camera.from_degrees(yaw, pitch, 0.0, 90.0, 90.0, width=face_w, height=face_w, convention=convention)
+
+
+def faces_to_format(faces, cube_format: str = "dice"):
+    """Arrange ``(6, w, w[, C])`` faces in a layout (see module docstring)."""
+    faces = jnp.asarray(faces)
+    if faces.ndim not in (3, 4) or faces.shape[0] != 6 or faces.shape[1] != faces.shape[2]:
+        raise ValueError(f"faces must have shape (6, w, w) or (6, w, w, C), got {faces.shape}")
+    if cube_format == "list":
+        return [faces[i] for i in range(6)]
+    if cube_format == "dict":
+        return {k: faces[i] for i, k in enumerate(FACE_KEYS)}
+    if cube_format == "horizon":
+        return jnp.concatenate(list(faces), axis=1)
+    if cube_format == "dice":
+        w = faces.shape[1]
+        dice = jnp.zeros((3 * w, 4 * w) + faces.shape[3:], faces.dtype)
+        for i, (sx, sy) in enumerate(DICE_SLOTS):
+            dice = dice.at[sy * w : (sy + 1) * w, sx * w : (sx + 1) * w].set(faces[i])
+        return dice
+    raise ValueError(f"cube_format must be one of {CUBE_FORMATS}, got {cube_format!r}")
+
+
+def faces_from_format(cubemap, cube_format: str = "dice") -> Array:
+    """Inverse of :func:`faces_to_format`: returns ``(6, w, w[, C])``."""
+    if cube_format == "list":
+        if not isinstance(cubemap, (list, tuple)) or len(cubemap) != 6:
+            raise ValueError("cubemap must be a list of 6 faces for cube_format='list'")
+        faces = [jnp.asarray(f) for f in cubemap]
+    elif cube_format == "dict":
+        if not isinstance(cubemap, dict) or set(cubemap) != set(FACE_KEYS):
+            raise ValueError(f"cubemap must be a dict with keys {list(FACE_KEYS)} for cube_format='dict'")
+        faces = [jnp.asarray(cubemap[k]) for k in FACE_KEYS]
+    elif cube_format == "horizon":
+        c = jnp.asarray(cubemap)
+        if c.ndim not in (2, 3) or c.shape[1] != 6 * c.shape[0]:
+            raise ValueError(f"a horizon cubemap must have shape (w, 6w[, C]), got {c.shape}")
+        w = c.shape[0]
+        faces = [c[:, i * w : (i + 1) * w] for i in range(6)]
+    elif cube_format == "dice":
+        c = jnp.asarray(cubemap)
+        if c.ndim not in (2, 3) or c.shape[0] % 3 or c.shape[1] != 4 * (c.shape[0] // 3):
+            raise ValueError(f"a dice cubemap must have shape (3w, 4w[, C]), got {c.shape}")
+        w = c.shape[0] // 3
+        faces = [c[sy * w : (sy + 1) * w, sx * w : (sx + 1) * w] for sx, sy in DICE_SLOTS]
+    else:
+        raise ValueError(f"cube_format must be one of {CUBE_FORMATS}, got {cube_format!r}")
+    shapes = {f.shape for f in faces}
+    if len(shapes) != 1:
+        raise ValueError(f"all faces must have the same shape, got {sorted(shapes)}")
+    faces = jnp.stack(faces)
+    if faces.shape[1] != faces.shape[2]:
+        raise ValueError(f"cube faces must be square, got {faces.shape[1:3]}")
+    return faces
+
+
+def e2c(erp, face_w: int = 256, mode: str = "bilinear", cube_format: str = "dice", convention: FovConvention = "centers"):
+    """ERP panorama to cubemap (py360convert's ``e2c``).
+
+    Args:
+      erp: ``(H, W)`` or ``(H, W, C)``, ``W == 2 H``.
+      face_w: face size in pixels.
+      mode: ``"bilinear"`` or ``"nearest"``.
+      cube_format: ``"dice"``, ``"horizon"``, ``"list"`` or ``"dict"``.
+      convention: FoV convention of the 90-degree faces.
+    """
+    V.check_positive_int("face_w", face_w)
+    return faces_to_format(gaze(erp, face_cameras(face_w, convention), mode), cube_format)
+
+
+def _face_lookup(d: Array, face_w: int, convention: str):
+    """Face index and continuous pixel coordinates ``(x, y)`` of directions ``d`` ``(..., 3)``."""
+    rots = rotation_from_ypr(*np.deg2rad(np.array(FACE_YAW_PITCH_DEG, np.float64)).T, 0.0).astype(d.dtype)
+    # Camera-frame coordinates in every face; the face is where the optical axis is closest.
+    cam = jnp.einsum("fji,...j->...fi", rots, d)
+    face = jnp.argmax(cam[..., 2], axis=-1)
+    c = jnp.take_along_axis(cam, face[..., None, None], axis=-2)[..., 0, :]
+    f = fov_span(face_w, convention) / 2.0  # focal for a 90-degree FoV
+    center = (face_w - 1) / 2.0
+    return face, center + f * c[..., 0] / c[..., 2], center - f * c[..., 1] / c[..., 2], rots
+
+
+@partial(jax.jit, static_argnames=("erp_hw", "mode", "convention"))
+def _c2e(faces: Array, erp_hw, mode: str, convention: str) -> Array:
+    fw = faces.shape[1]
+    flat = faces.reshape((6 * fw * fw,) + faces.shape[3:])
+    lon, lat = erp_grid_lonlat(erp_hw)
+    d = lonlat_to_vec(lon, lat)
+    face, x, y, rots = _face_lookup(d, fw, convention)
+    f = fov_span(fw, convention) / 2.0
+    center = (fw - 1) / 2.0
+
+    def texel(face_i, col, row):
+        # A tap off the face's edge is re-aimed through the cube at its neighbour face.
+        off = (col < 0) | (col > fw - 1) | (row < 0) | (row > fw - 1)
+        r = rots[face_i]
+        ray = r[..., :, 0] * ((col - center) / f)[..., None] - r[..., :, 1] * ((row - center) / f)[..., None] + r[..., :, 2]
+        f2, x2, y2, _ = _face_lookup(ray, fw, convention)
+        face_i = jnp.where(off, f2, face_i)
+        col = jnp.where(off, jnp.clip(jnp.round(x2), 0, fw - 1), col)
+        row = jnp.where(off, jnp.clip(jnp.round(y2), 0, fw - 1), row)
+        return jnp.take(flat, (face_i * fw + row.astype(jnp.int32)) * fw + col.astype(jnp.int32), axis=0)
+
+    if mode == "nearest":
+        return texel(face, jnp.round(x), jnp.round(y))
+    cdt = compute_dtype(faces.dtype)
+    x0, y0 = jnp.floor(x), jnp.floor(y)
+    fx, fy = (x - x0).astype(cdt), (y - y0).astype(cdt)
+    if faces.ndim == 4:
+        fx, fy = fx[..., None], fy[..., None]
+    t = lambda dc, dr: texel(face, x0 + dc, y0 + dr).astype(cdt)  # noqa: E731
+    top = t(0, 0) * (1 - fx) + t(1, 0) * fx
+    bottom = t(0, 1) * (1 - fx) + t(1, 1) * fx
+    return cast_back(top * (1 - fy) + bottom * fy, faces.dtype)
+
+
+def c2e(cubemap, erp_hw: tuple[int, int], mode: str = "bilinear", cube_format: str = "dice", convention: FovConvention = "centers") -> Array:
+    """Cubemap to ERP panorama (py360convert's ``c2e``).
+
+    Bilinear taps that fall off a face read the neighbouring face through
+    the cube geometry, so face edges are seamless in either convention.
+
+    Args:
+      cubemap: in ``cube_format`` (see module docstring).
+      erp_hw: output ``(H, W)``, ``W == 2 H``.
+      mode: ``"bilinear"`` or ``"nearest"``.
+      cube_format: layout of ``cubemap``.
+      convention: FoV convention of the 90-degree faces.
+
+    Returns:
+      ``(H, W[, C])`` array of the cubemap's dtype.
+    """
+    hw = V.check_erp_hw("erp_hw", erp_hw)
+    V.check_mode(mode)
+    faces = faces_from_format(cubemap, cube_format)
+    V.check_dtype_for_mode("cubemap", faces.dtype, mode)
+    return _c2e(faces, hw, mode, convention)
+
+

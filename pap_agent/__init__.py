@@ -1,0 +1,1 @@
+"""PAP pipeline (in progress)."""

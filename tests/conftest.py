@@ -1,0 +1,24 @@
+"""Shared test helpers: the read-only fixtures folder beside the project root."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+FIXTURES = Path(__file__).resolve().parents[1].parent / "shared" / "fixtures"
+
+
+@pytest.fixture(scope="session")
+def fixtures_dir() -> Path:
+    """``../shared/fixtures``; tests that need it skip when it is absent."""
+    if not FIXTURES.is_dir():
+        pytest.skip(f"fixtures folder {FIXTURES} is absent (plain clone): skipping fixture-based test")
+    return FIXTURES
+
+
+def fixture_file(fixtures_dir: Path, name: str) -> Path:
+    p = fixtures_dir / name
+    if not p.is_file():
+        pytest.skip(f"fixture {name} is absent")
+    return p

@@ -1,0 +1,100 @@
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import panogeo as pg
+
+ERP_HW = (256, 512)
+
+
+def _erp_image():
+    lon, lat = pg.erp_grid_lonlat(ERP_HW)
+    return np.asarray(jnp.stack([jnp.sin(lon) * 0.4 + 0.5, jnp.cos(lat), jnp.sin(3 * lat) * 0.5 + 0.5], -1), np.float32)
+
+
+@pytest.mark.parametrize("yaw, pitch, roll", [(0, 0, 0), (178, 10, 0), (-60, 85, 20), (120, -88, -10), (-179, -30, 45)])
+def test_gaze_then_backproject_is_identity_inside(yaw, pitch, roll):
+    erp = _erp_image()
+    cam = pg.Camera.from_degrees(yaw, pitch, roll, 70, width=300, height=240)
+    view = pg.gaze(erp, cam, "nearest")
+    back, valid = pg.backproject(view, cam, ERP_HW, mode="bilinear")
+    valid = np.asarray(valid)
+    assert valid.sum() > 500
+    # The view oversamples the ERP here, so re-sampling it returns the ERP values.
+    err = np.abs(np.asarray(back) - erp)[valid]
+    assert np.median(err) < 0.01
+
+
+@pytest.mark.parametrize("yaw, pitch", [(0, 0), (179, 0), (-179, 20), (30, 89), (-100, -89), (90, 60)])
+def test_window_equals_full(yaw, pitch):
+    cam = pg.Camera.from_degrees(yaw, pitch, 12, 80, width=64, height=48)
+    view = np.random.default_rng(0).random((48, 64)) > 0.5
+    full_vals, full_valid = pg.backproject(view, cam, ERP_HW, window="full")
+    vals, valid = pg.backproject(view, cam, ERP_HW)
+    np.testing.assert_array_equal(np.asarray(vals), np.asarray(full_vals))
+    np.testing.assert_array_equal(np.asarray(valid), np.asarray(full_valid))
+    compact = pg.backproject_window(view, cam, ERP_HW)
+    np.testing.assert_array_equal(compact.to_full()[1], np.asarray(full_valid))
+    # The window is small unless the view holds a pole.
+    win = compact.window
+    if abs(pitch) < 45:
+        assert win.height * win.width < 0.35 * ERP_HW[0] * ERP_HW[1]
+
+
+def test_window_wraps_seam_and_pole():
+    seam = pg.footprint_window(pg.Camera.from_degrees(180, 0, 0, 60, width=32), ERP_HW)
+    assert seam.wraps and seam.width < ERP_HW[1] // 2
+    pole = pg.footprint_window(pg.Camera.from_degrees(0, 80, 0, 60, width=32), ERP_HW)
+    assert pole.row0 == 0 and pole.width == ERP_HW[1]
+
+
+def test_validity_footprint_matches_projection():
+    cam = pg.Camera.from_degrees(-30, 20, 0, 90, width=40, height=30)
+    _, valid = pg.backproject(np.ones((30, 40), np.uint8), cam, ERP_HW)
+    lon, lat = pg.erp_grid_lonlat(ERP_HW)
+    _, _, inside = cam.project(pg.lonlat_to_vec(lon, lat))
+    np.testing.assert_array_equal(np.asarray(valid), np.asarray(inside))
+
+
+def test_backproject_dtypes_and_channels():
+    cam = pg.Camera.from_degrees(10, 0, 0, 60, width=20, height=10)
+    for view in (np.ones((10, 20), bool), np.full((10, 20, 3), 7, np.uint8), np.ones((10, 20), np.float32)):
+        vals, valid = pg.backproject(view, cam, ERP_HW)
+        assert vals.dtype == view.dtype and vals.shape == ERP_HW + view.shape[2:]
+        assert valid.dtype == jnp.bool_
+
+
+def test_backproject_gradients_under_jit():
+    view = jnp.asarray(np.random.default_rng(1).random((16, 16)), jnp.float32)
+
+    def loss(yaw, fov):
+        cam = pg.Camera(yaw, jnp.float32(0.1), jnp.float32(0.0), fov, fov, width=16, height=16)
+        vals, _ = pg.backproject(view, cam, (64, 128), mode="bilinear")
+        return vals.sum()
+
+    g = jax.jit(jax.grad(loss, argnums=(0, 1)))(jnp.float32(0.3), jnp.float32(1.0))
+    assert all(np.isfinite(np.asarray(x)) for x in g)
+    assert float(g[1]) > 0  # a wider FoV covers more ERP pixels
+
+
+def test_backproject_bad_arguments():
+    cam = pg.Camera.from_degrees(0, 0, width=8)
+    with pytest.raises(ValueError, match="camera is 8x8"):
+        pg.backproject(np.zeros((4, 4)), cam, ERP_HW)
+    with pytest.raises(ValueError, match="single camera"):
+        pg.backproject(np.zeros((8, 8)), pg.Camera.from_degrees(np.zeros(2), 0, width=8), ERP_HW)
+    with pytest.raises(ValueError, match="2:1"):
+        pg.backproject(np.zeros((8, 8)), cam, (10, 10))
+    with pytest.raises(ValueError, match="window"):
+        pg.backproject(np.zeros((8, 8)), cam, ERP_HW, window="some")
+
+
+def test_erp_window_paste_and_crop_round_trip():
+    win = pg.ErpWindow(row0=3, col0=500, height=4, width=30, erp_hw=ERP_HW)
+    vals = np.arange(4 * 30).reshape(4, 30)
+    full = win.paste(vals)
+    np.testing.assert_array_equal(win.crop(full), vals)
+    assert full[3, 500] == 0 and full[3, 12 + 0] == vals[0, 24]

@@ -1,0 +1,79 @@
+import math
+
+import numpy as np
+import pytest
+
+import panogeo as pg
+from tests.conftest import fixture_file
+
+Image = pytest.importorskip("PIL.Image")
+
+
+def _load(path, mode="RGB"):
+    return np.asarray(Image.open(path).convert(mode))
+
+
+def test_e2c_matches_py360convert_goldens(fixtures_dir):
+    erp = _load(fixture_file(fixtures_dir, "py360convert_demo_equirec.png"))
+    dice = _load(fixture_file(fixtures_dir, "py360convert_demo_cube.png"))
+    horizon = _load(fixture_file(fixtures_dir, "py360convert_demo_horizon.png"))
+    ours_dice = np.asarray(pg.e2c(erp, 256, cube_format="dice"))
+    ours_h = np.asarray(pg.e2c(erp, 256, cube_format="horizon"))
+    assert ours_dice.dtype == np.uint8
+    assert np.abs(ours_dice.astype(float) - dice).mean() < 1.2
+    assert np.abs(ours_h.astype(float) - horizon).mean() < 1.2
+
+
+def test_c2e_matches_py360convert_golden(fixtures_dir):
+    erp = _load(fixture_file(fixtures_dir, "py360convert_demo_equirec.png"))
+    dice = _load(fixture_file(fixtures_dir, "py360convert_demo_cube.png"))
+    ours = np.asarray(pg.c2e(dice, erp.shape[:2], cube_format="dice"))
+    assert np.abs(ours.astype(float) - erp).mean() < 1.2
+
+
+def test_c2e_rgba_dice_and_pytorch360convert_fixture(fixtures_dir):
+    rgba = _load(fixture_file(fixtures_dir, "py360convert_cube_dice.png"), "RGBA")
+    out = np.asarray(pg.c2e(rgba, (256, 512)))
+    assert out.shape == (256, 512, 4) and out.dtype == np.uint8
+    erp = _load(fixture_file(fixtures_dir, "pytorch360convert_basic_equirectangular.png"))
+    faces = pg.e2c(erp, 512, cube_format="list")
+    back = np.asarray(pg.c2e(faces, erp.shape[:2], cube_format="list"))
+    assert np.abs(back.astype(float) - erp).mean() < 3.0
+
+
+@pytest.mark.parametrize("fmt", ["dice", "horizon", "list", "dict"])
+def test_cube_formats_round_trip(fmt):
+    faces = np.random.default_rng(0).integers(0, 255, (6, 8, 8, 3)).astype(np.uint8)
+    cube = pg.faces_to_format(faces, fmt)
+    np.testing.assert_array_equal(pg.faces_from_format(cube, fmt), faces)
+
+
+@pytest.mark.parametrize("convention", ["centers", "edges"])
+def test_e2c_c2e_round_trip_smooth(convention):
+    lon, lat = pg.erp_grid_lonlat((128, 256))
+    d = np.asarray(pg.lonlat_to_vec(lon, lat))
+    erp = (0.5 + 0.3 * d[..., 0] - 0.2 * d[..., 1] + 0.1 * d[..., 2]).astype(np.float32)
+    back = np.asarray(pg.c2e(pg.e2c(erp, 64, cube_format="horizon", convention=convention), (128, 256), cube_format="horizon", convention=convention))
+    assert np.abs(back - erp).max() < 0.01
+
+
+def test_cube_bad_arguments():
+    with pytest.raises(ValueError, match="dice"):
+        pg.faces_from_format(np.zeros((10, 10, 3)), "dice")
+    with pytest.raises(ValueError, match="cube_format"):
+        pg.faces_to_format(np.zeros((6, 4, 4)), "sphere")
+
+
+def test_rotate_erp_round_trip_and_yaw_is_a_roll():
+    rng = np.random.default_rng(2)
+    erp = rng.random((64, 128, 3)).astype(np.float32)
+    # A yaw of exactly 90 degrees shifts columns by a quarter turn.
+    out = np.asarray(pg.rotate_erp(erp, yaw=math.pi / 2, mode="nearest"))
+    np.testing.assert_allclose(out, np.roll(erp, -32, axis=1), atol=1e-6)
+    lon, lat = pg.erp_grid_lonlat((64, 128))
+    smooth = np.asarray(np.cos(lat) * np.sin(lon) + np.sin(lat), np.float32)
+    r = pg.rotation_from_ypr(0.4, 0.7, -0.2)
+    back = pg.rotate_erp(pg.rotate_erp(smooth, rotation=r), rotation=r.T)
+    assert np.abs(np.asarray(back) - smooth).max() < 0.03
+    with pytest.raises(ValueError, match="rotation"):
+        pg.rotate_erp(smooth, rotation=np.eye(2))
