@@ -25,62 +25,7 @@ from . import _validation as V
 from .camera import Camera
 from .conventions import lat_to_v, lon_to_u, u_to_lon, v_to_lat
 from .sampling import sample_planar
-
-
-@dataclasses.dataclass(frozen=True)
-class ErpWindow:
-    """A rectangle of ERP pixels whose columns may wrap around the seam.
-
-    Rows ``row0 .. row0 + height - 1``; columns ``(col0 + j) % W`` for
-    ``j < width``. ``width == W`` covers every longitude.
-    """
-
-    row0: int
-    col0: int
-    height: int
-    width: int
-    erp_hw: tuple[int, int]
-
-    @property
-    def wraps(self) -> bool:
-        """True when the window's columns run past the right border to column 0."""
-        return self.col0 + self.width > self.erp_hw[1]
-
-    def rows(self) -> np.ndarray:
-        """Row indices, ``(height,)``."""
-        return np.arange(self.row0, self.row0 + self.height)
-
-    def cols(self) -> np.ndarray:
-        """Column indices with the seam wrap applied, ``(width,)``."""
-        return (self.col0 + np.arange(self.width)) % self.erp_hw[1]
-
-    def crop(self, erp) -> np.ndarray:
-        """The window's pixels of a full ERP array ``(H, W, ...)`` (host copy)."""
-        a = np.asarray(erp)
-        return np.take(a[self.row0 : self.row0 + self.height], self.cols(), axis=1)
-
-    def paste(self, values, fill=0, out: np.ndarray | None = None) -> np.ndarray:
-        """Place window ``values`` ``(height, width, ...)`` into a full ERP array (host).
-
-        Args:
-          values: the window's values.
-          fill: value of pixels outside the window (ignored with ``out``).
-          out: an existing ``(H, W, ...)`` array to write into (in place).
-        """
-        v = np.asarray(values)
-        h, w = self.erp_hw
-        if out is None:
-            out = np.full((h, w) + v.shape[2:], fill, dtype=v.dtype)
-        r = slice(self.row0, self.row0 + self.height)
-        first = min(self.width, w - self.col0)
-        out[r, self.col0 : self.col0 + first] = v[:, :first]
-        if first < self.width:
-            out[r, : self.width - first] = v[:, first:]
-        return out
-
-    def to_dict(self) -> dict:
-        """JSON-friendly description."""
-        return dict(row0=self.row0, col0=self.col0, height=self.height, width=self.width, erp_hw=list(self.erp_hw))
+from .windows import ErpWindow
 
 
 @dataclasses.dataclass(frozen=True)

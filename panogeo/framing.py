@@ -6,7 +6,7 @@ that holds a pole (a full turn of longitude up to +-90 deg) looks at the pole.
 The FoV is the smallest symmetric one whose view encloses the region's
 outline, plus ``margin`` (the paper adds about 10 degrees so that objects
 the VLM placed in one of two cells are not cut). A region too wide for one
-pinhole view is split into equal pieces, one camera each.
+pinhole view is split into overlapping pieces, one camera each.
 """
 
 from __future__ import annotations
@@ -49,12 +49,19 @@ def _enclosing_half_fovs(region: SphericalRegion, yaw: float, pitch: float) -> t
 
 
 def _split(region: SphericalRegion) -> list[SphericalRegion]:
-    lat_span = region.lat_max - region.lat_min
-    if region.lon_width * math.cos(max(0.0, min(abs(region.lat_min), abs(region.lat_max)))) >= lat_span or lat_span < 1e-6:
-        w = region.lon_width / 2
-        return [SphericalRegion(region.lon_min, w, region.lat_min, region.lat_max), SphericalRegion(region.lon_min + w, w, region.lat_min, region.lat_max)]
-    mid = region.lat_center
-    return [SphericalRegion(region.lon_min, region.lon_width, mid, region.lat_max), SphericalRegion(region.lon_min, region.lon_width, region.lat_min, mid)]
+    """Two halves along the longer side, plus a third piece straddling the cut.
+
+    The straddling piece makes sure an object lying across the cut (say one
+    split by the seam in a region around it) is seen whole in one view.
+    """
+    lo, lw, a, b = region.lon_min, region.lon_width, region.lat_min, region.lat_max
+    lat_span = b - a
+    if lw * math.cos(max(0.0, min(abs(a), abs(b)))) >= lat_span or lat_span < 1e-6:
+        w = lw / 2
+        pieces = [SphericalRegion(lo, w, a, b), SphericalRegion(lo + w / 2, w, a, b), SphericalRegion(lo + w, w, a, b)]
+        return pieces if not region.full_turn else [SphericalRegion(lo + k * lw / 4, w, a, b) for k in range(4)]
+    mid, q = region.lat_center, lat_span / 4
+    return [SphericalRegion(lo, lw, mid, b), SphericalRegion(lo, lw, mid - q, mid + q), SphericalRegion(lo, lw, a, mid)]
 
 
 def _plan(region: SphericalRegion, margin: float, max_fov: float, depth: int = 0) -> list[tuple[float, float, float, float]]:

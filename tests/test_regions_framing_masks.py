@@ -125,3 +125,12 @@ def test_io_round_trip(tmp_path):
     np.testing.assert_array_equal(read_image(p), img)
     with pytest.raises(ValueError, match="cannot read"):
         read_image(tmp_path / "missing.png")
+
+
+def test_region_window_matches_pixel_crop():
+    g = pg.Grid()
+    win = pg.region_window(g.cell(6), (12, 24))
+    assert (win.row0, win.height, win.col0, win.width) == (4, 4, 6, 6)
+    seam = pg.region_window(pg.SphericalRegion.from_degrees(150, -150, -15, 15), (12, 24))
+    assert seam.wraps and seam.cols().tolist() == [22, 23, 0, 1]
+    assert pg.region_window(pg.SphericalRegion.full_sphere(), (12, 24)).width == 24

@@ -1,0 +1,55 @@
+"""An oracle VLM that answers from the ground-truth ERP mask (geometry ceilings, demos)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import panogeo as pg
+
+
+class OracleVLM:
+    """Routes like a perfect VLM: the grid cells the GT mask touches, ``small`` from its size.
+
+    Args:
+      gt_mask: ``(H, W)`` bool GT mask on the ERP.
+      object_name: the name it answers with.
+      cols, rows: the grid (must match the pipeline's config).
+      small_fraction: a one-cell target covering less than this fraction of
+        its cell is "small".
+      drop_fraction, drop_rate: the paper's error model: a cell holding less
+        than ``drop_fraction`` of the object's pixels is left out with
+        probability ``drop_rate`` (seeded).
+    """
+
+    def __init__(self, gt_mask: np.ndarray, object_name: str, cols: int = 4, rows: int = 3, small_fraction: float = 0.1, drop_fraction: float = 0.0, drop_rate: float = 0.0, seed: int = 0):
+        self.gt = np.asarray(gt_mask, bool)
+        self.name = object_name
+        self.cols, self.rows = cols, rows
+        self.small_fraction = small_fraction
+        self.drop_fraction, self.drop_rate = drop_fraction, drop_rate
+        self.rng = np.random.default_rng(seed)
+        self.region = pg.SphericalRegion.full_sphere()
+
+    def chat(self, image: np.ndarray, prompt: str, *, system: str | None = None) -> str:
+        grid = pg.Grid(self.region, self.cols, self.rows)
+        counts = []
+        for i in range(1, grid.num_cells + 1):
+            win = pg.region_window(grid.cell(i), self.gt.shape)
+            counts.append(int(win.crop(self.gt).sum()))
+        counts = np.array(counts)
+        total = counts.sum()
+        if total == 0:
+            return "### Thinking\nI cannot see the object here.\n### Output\n{\"grid_boxes\": []}"
+        cells = [int(i) + 1 for i in np.flatnonzero(counts)]
+        if len(cells) > 1 and self.drop_rate > 0:
+            keep = [c for c in cells if not (counts[c - 1] < self.drop_fraction * total and self.rng.random() < self.drop_rate)]
+            cells = keep or cells
+        small = False
+        if len(cells) == 1:
+            win = pg.region_window(grid.cell(cells[0]), self.gt.shape)
+            small = total < self.small_fraction * win.height * win.width
+            if small:
+                self.region = grid.cell(cells[0])
+        answer = dict(grid_boxes=cells, task="", object_name=self.name, object_part=self.name, small=bool(small))
+        return f"### Thinking\nOracle answer from the ground truth.\n### Output\n{json.dumps(answer)}"

@@ -1,0 +1,167 @@
+"""The ``pap`` command line: ``pap predict`` and ``pap demo``.
+
+Every :class:`~pap_agent.config.PapConfig` option has a flag of the same name
+(``--grid-cols 5``); ``--preset`` picks the starting point.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import typing
+from pathlib import Path
+
+from .config import PRESETS, PapConfig, get_preset
+
+_HELP = {
+    "route_width": "width of the first routing image (height is half)",
+    "sub_route_width": "width of deeper routing images (cell crops)",
+    "sub_route_height": "height of deeper routing images",
+    "grid_cols": "grid columns",
+    "grid_rows": "grid rows",
+    "grid_style": "grid drawing: lines or colour blocks",
+    "line_width": "grid line width at 2000 px wide",
+    "font_size": "cell number font size at 2000 px wide",
+    "block_alpha": "opacity of colour blocks",
+    "max_depth": "routing rounds at most (2 = one zoom into a small target)",
+    "gaze": "adaptive (paper), fixed (authors' code) or none (detector on the ERP crop)",
+    "multi_cell": "several cells: union view, first cell only, or erp (no view)",
+    "margin_deg": "degrees added to the adaptive FoV",
+    "view_size": "long side of a gaze view in pixels",
+    "max_fov_deg": "widest single view; wider regions get several views",
+    "fixed_fov_deg": "gaze=fixed: FoV for a first-round cell",
+    "fixed_sub_fov_deg": "gaze=fixed: FoV for a deeper cell",
+    "detector_fallback": "retry detection with the object part and shorter names",
+    "use_points": "pass detector points to the segmenter",
+    "max_boxes": "box prompts kept per view",
+    "detection_threshold": "minimum detector score",
+    "on_no_detection": "what to do when nothing is detected",
+    "erp_mode": "interpolation of the back-projected mask",
+}
+
+
+def _add_config_flags(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("pipeline options (default: the preset's value)")
+    hints = typing.get_type_hints(PapConfig)
+    for f in dataclasses.fields(PapConfig):
+        if f.name == "preset":
+            continue
+        flag = "--" + f.name.replace("_", "-")
+        kind = hints[f.name]
+        choices = typing.get_args(kind) if typing.get_origin(kind) is typing.Literal else None
+        if kind is bool:
+            g.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=_HELP.get(f.name, ""))
+        else:
+            typ = str if choices else kind
+            g.add_argument(flag, type=typ, choices=choices, default=None, help=f"{_HELP.get(f.name, '')} (paper: {f.default})")
+
+
+def config_from_args(args: argparse.Namespace) -> PapConfig:
+    overrides = {f.name: getattr(args, f.name) for f in dataclasses.fields(PapConfig) if f.name != "preset" and getattr(args, f.name, None) is not None}
+    return get_preset(args.preset, **overrides)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="pap", description="Panoramic affordance prediction (PAP) on equirectangular panoramas.")
+    sub = ap.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("predict", help="predict the affordance mask for one panorama and task", description="Predict the affordance mask of TASK in the ERP panorama IMAGE and write mask.png, overlay.png, trace.json and trace.png into --out.")
+    p.add_argument("image", type=Path, help="equirectangular (2:1) panorama")
+    p.add_argument("--task", required=True, help='the task, e.g. "I want to sit down"')
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--preset", choices=sorted(PRESETS), default="paper", help="option preset (default: paper)")
+    m = p.add_argument_group("models")
+    m.add_argument("--vlm-base-url", help="OpenAI-compatible server for the VLM, e.g. http://localhost:8000/v1")
+    m.add_argument("--vlm-model", help="model name on that server")
+    m.add_argument("--vlm-api-key-env", default="OPENAI_API_KEY", help="environment variable holding the API key (default: OPENAI_API_KEY)")
+    m.add_argument("--vlm-timeout", type=float, default=120.0, help="seconds per VLM request")
+    m.add_argument("--vlm-retries", type=int, default=3, help="retries after timeouts and server errors")
+    m.add_argument("--vlm-json-schema", action="store_true", help="ask the server for schema-constrained JSON")
+    m.add_argument("--scripted-vlm", type=Path, help="replay answers from a file (JSON list, or answers separated by '---' lines)")
+    m.add_argument("--detector", default="rex-omni-http", help="rex-omni-http (served like the VLM), or color:R,G,B (a stand-in)")
+    m.add_argument("--detector-base-url", help="server for rex-omni-http (default: --vlm-base-url)")
+    m.add_argument("--detector-model", default="IDEA-Research/Rex-Omni", help="model name for rex-omni-http")
+    m.add_argument("--segmenter", default="box", help="box (fills detector boxes; a stand-in)")
+    _add_config_flags(p)
+    d = sub.add_parser("demo", help="run the pipeline on a generated panorama with oracle/stand-in models")
+    d.add_argument("--out", type=Path, default=Path("out/demo"))
+    d.add_argument("--preset", choices=sorted(PRESETS), default="paper")
+    return ap
+
+
+def _fail(message: str) -> int:
+    print(f"pap: error: {message}", file=sys.stderr)
+    return 2
+
+
+def _backends(args):
+    from .backends import BoxSegmenter, ColorDetector, ScriptedVLM
+    from .backends.openai_chat import OpenAIChatClient, OpenAIVLM, RexOmniHTTPDetector
+    from .prompts import ROUTING_JSON_SCHEMA
+
+    if args.scripted_vlm:
+        vlm = ScriptedVLM.from_file(args.scripted_vlm)
+    elif args.vlm_base_url and args.vlm_model:
+        client = OpenAIChatClient(args.vlm_base_url, args.vlm_model, api_key_env=args.vlm_api_key_env, timeout=args.vlm_timeout, retries=args.vlm_retries)
+        vlm = OpenAIVLM(client, json_schema=ROUTING_JSON_SCHEMA if args.vlm_json_schema else None)
+    else:
+        raise ValueError("give --vlm-base-url and --vlm-model (or --scripted-vlm FILE)")
+    if args.detector.startswith("color:"):
+        detector = ColorDetector(int(c) for c in args.detector.split(":", 1)[1].split(","))
+    elif args.detector == "rex-omni-http":
+        url = args.detector_base_url or args.vlm_base_url
+        if not url:
+            raise ValueError("rex-omni-http needs --detector-base-url or --vlm-base-url")
+        detector = RexOmniHTTPDetector(OpenAIChatClient(url, args.detector_model, api_key_env=args.vlm_api_key_env, timeout=args.vlm_timeout, retries=args.vlm_retries))
+    else:
+        raise ValueError(f"unknown --detector {args.detector!r}")
+    if args.segmenter != "box":
+        raise ValueError(f"unknown --segmenter {args.segmenter!r}")
+    return vlm, detector, BoxSegmenter()
+
+
+def _probe(vlm) -> None:
+    """Fail fast with a clear message when an HTTP VLM cannot be reached."""
+    client = getattr(vlm, "client", None)
+    if client is None:
+        return
+    import httpx
+
+    try:
+        client._client.get(f"{client.base_url}/models", timeout=10.0)
+    except httpx.TransportError as e:
+        raise ValueError(f"cannot reach the VLM server at {client.base_url}: {e}") from None
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.command == "demo":
+        from .demo import main as demo_main
+
+        return demo_main(["--out", str(args.out), "--preset", args.preset])
+    from .imaging import load_panorama
+    from .pipeline import predict
+    from .trace import write_outputs
+
+    try:
+        if not args.task.strip():
+            raise ValueError("--task must not be empty")
+        config = config_from_args(args)
+        erp = load_panorama(args.image)
+        vlm, detector, segmenter = _backends(args)
+        _probe(vlm)
+    except ValueError as e:
+        return _fail(str(e))
+    pred = predict(erp, args.task, config, vlm=vlm, detector=detector, segmenter=segmenter)
+    paths = write_outputs(pred, erp, args.out)
+    print(f"object: {pred.object_name or '-'}  cells: {list(pred.routing.cells)}  mask pixels: {int(pred.mask.sum())}")
+    for k, v in paths.items():
+        print(f"{k}: {v}")
+    if pred.failure:
+        print(f"pap: warning: {pred.failure}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
