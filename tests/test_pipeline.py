@@ -1,0 +1,156 @@
+import json
+import math
+
+import numpy as np
+import pytest
+
+import panogeo as pg
+from pap_agent import get_preset, predict
+from pap_agent.backends import BoxSegmenter, ColorDetector, MaskOracleDetector, MaskOracleSegmenter, OracleVLM, ScriptedVLM
+from pap_agent.backends.rex_omni import parse_rex_omni
+from pap_agent.config import PapConfig
+from pap_agent.grid_prompt import draw_grid
+from pap_agent.synth import SynthObject, make_scene
+from pap_agent.trace import write_outputs
+
+HW = (512, 1024)
+
+
+def answer(cells, name="thing", small=False):
+    return "### Output\n" + json.dumps(dict(grid_boxes=cells, object_name=name, object_part=name, small=small))
+
+
+
+
+@pytest.fixture(scope="module")
+def scene():
+    objs = [SynthObject("red box", 179, -5, 20, 15, color=(230, 30, 30)), SynthObject("blue box", -60, 10, 5, 4, color=(30, 40, 230))]
+    return make_scene(HW, objs)
+
+
+def test_grid_drawing_scales_and_styles():
+    img = np.zeros((500, 1000, 3), np.uint8)
+    lines = draw_grid(img, PapConfig())
+    assert lines.shape == img.shape and lines[:, 250].any()
+    blocks = draw_grid(img, PapConfig(grid_style="blocks"))
+    assert (blocks != lines).any()
+
+
+def test_scripted_routing_recursion_and_views(scene):
+    erp, masks = scene
+    vlm = ScriptedVLM([answer([6], "blue box", small=True), answer([1, 2], "blue box")])
+    pred = predict(erp, "touch the blue box", get_preset("paper"), vlm=vlm, detector=ColorDetector((30, 40, 230)), segmenter=BoxSegmenter())
+    assert len(pred.routing.rounds) == 2 and pred.routing.cells == (1, 2)
+    assert vlm.calls[0]["shape"] == (1000, 2000, 3) and vlm.calls[1]["shape"] == (1000, 1500, 3)
+    assert pred.gaze.cameras is not None and pred.failure is None
+    iou = (pred.mask & masks["blue box"]).sum() / (pred.mask | masks["blue box"]).sum()
+    assert iou > 0.5
+
+
+def test_seam_object_gets_a_view_and_is_found(scene):
+    erp, masks = scene
+    gt = masks["red box"]
+    assert pg.touches_both_borders(gt)
+    pred = predict(erp, "the red box", get_preset("paper"), vlm=OracleVLM(gt, "red box"), detector=ColorDetector((230, 30, 30)), segmenter=BoxSegmenter())
+    assert pred.gaze.cameras is not None
+    assert pred.mask[:, 0].any() and pred.mask[:, -1].any()
+    iou = (pred.mask & gt).sum() / (pred.mask | gt).sum()
+    assert iou > 0.6
+
+
+def test_official_preset_runs_on_erp_for_several_cells(scene):
+    erp, masks = scene
+    pred = predict(erp, "the red box", get_preset("official"), vlm=OracleVLM(masks["red box"], "red box"), detector=ColorDetector((230, 30, 30)), segmenter=BoxSegmenter())
+    assert pred.gaze.cameras is None and "several cells" in pred.gaze.reason
+    assert pred.views[0].window is not None and pred.mask.any()
+
+
+def test_official_fixed_fov_for_one_cell():
+    from pap_agent.gazing import plan_gaze
+    from pap_agent.routing import RoutingResult
+
+    r = RoutingResult([], pg.Grid(), (6,), "x", "x")
+    plan = plan_gaze(r, get_preset("official"))
+    assert plan.cameras.width == plan.cameras.height == 1200
+    assert math.degrees(float(plan.cameras.fov_x[0])) == pytest.approx(90)
+    adaptive = plan_gaze(r, get_preset("paper"))
+    assert math.degrees(float(adaptive.cameras.fov_x[0])) == pytest.approx(100, abs=0.5)
+
+
+def test_failures_are_recorded_not_raised(scene):
+    erp, _ = scene
+    pred = predict(erp, "anything", vlm=ScriptedVLM("I don't know."), detector=ColorDetector((0, 255, 0)), segmenter=BoxSegmenter())
+    assert pred.failure and "no JSON" in pred.failure and not pred.mask.any()
+
+    class Broken:
+        def chat(self, *a, **k):
+            raise ConnectionError("server down")
+
+    pred2 = predict(erp, "anything", vlm=Broken(), detector=ColorDetector((0, 255, 0)), segmenter=BoxSegmenter())
+    assert "server down" in pred2.failure
+    pred3 = predict(erp, "x", vlm=ScriptedVLM(answer([6], "green thing")), detector=ColorDetector((0, 255, 0)), segmenter=BoxSegmenter())
+    assert "nothing detected" in pred3.failure
+    with pytest.raises(ValueError, match="task"):
+        predict(erp, "  ", vlm=ScriptedVLM(GOOD_ANY := answer([1])), detector=None, segmenter=None)
+    with pytest.raises(ValueError, match="2:1"):
+        predict(np.zeros((10, 10, 3), np.uint8), "x", vlm=ScriptedVLM(GOOD_ANY), detector=None, segmenter=None)
+
+
+def test_oracle_ceiling_is_high_for_adaptive_gaze(scene):
+    erp, masks = scene
+    gt = masks["blue box"]
+    seg = MaskOracleSegmenter()
+
+    class ViewOracle:
+        def __init__(self):
+            self.det = MaskOracleDetector()
+
+        def detect(self, image, query):
+            return self.det.detect(image, query)
+
+    det = ViewOracle()
+
+    # Route, then give the oracles the GT as seen by each view.
+    from pap_agent.gazing import plan_gaze
+    from pap_agent.routing import route
+
+    cfg = get_preset("paper")
+    routing = route(erp, "blue", OracleVLM(gt, "blue box"), cfg)
+    plan = plan_gaze(routing, cfg)
+    cam = plan.cameras[0]
+    view_gt = np.asarray(pg.gaze(gt, cam, "nearest"))
+    det.det.view_mask = view_gt
+    seg.view_mask = view_gt
+    pred = predict(erp, "blue", cfg, vlm=OracleVLM(gt, "blue box"), detector=det, segmenter=seg)
+    iou = (pred.mask & gt).sum() / (pred.mask | gt).sum()
+    assert iou > 0.9
+
+
+def test_trace_outputs(tmp_path, scene):
+    erp, masks = scene
+    pred = predict(erp, "the red box", vlm=OracleVLM(masks["red box"], "red box"), detector=ColorDetector((230, 30, 30)), segmenter=BoxSegmenter())
+    paths = write_outputs(pred, erp, tmp_path)
+    trace = json.loads(paths["trace"].read_text())
+    assert trace["routing"]["cells"] and trace["views"] and "routing" in trace["timings"]
+    from panogeo.io import read_image
+
+    assert read_image(paths["mask"], "L").shape == HW
+    assert read_image(paths["figure"]).shape[1] == 1600
+
+
+def test_rex_omni_parser():
+    text = "<|object_ref_start|>chair<|object_ref_end|><|box_start|><0><0><999><499>, <100><200><300><400><|box_end|>"
+    d = parse_rex_omni(text, 1000, 500)
+    np.testing.assert_allclose(d.boxes[0], [0, 0, 1000, 249.75], atol=0.5)
+    assert len(d.boxes) == 2 and d.label == "chair"
+    p = parse_rex_omni("<|object_ref_start|>x<|object_ref_end|><|box_start|><500><500><|box_end|>", 100, 100)
+    assert p.points.shape == (1, 2) and len(p.boxes) == 0
+    assert len(parse_rex_omni("garbage", 10, 10).boxes) == 0
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="gaze"):
+        PapConfig(gaze="stare")
+    with pytest.raises(ValueError, match="preset"):
+        get_preset("fast")
+    assert get_preset("official").multi_cell == "erp"
