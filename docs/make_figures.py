@@ -1,0 +1,49 @@
+"""Make the README's pictures from generated scenes (no external images): python docs/make_figures.py"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import panogeo as pg  # noqa: E402
+from pap_agent import get_preset, predict  # noqa: E402
+from pap_agent.backends import BoxSegmenter, ColorDetector, OracleVLM  # noqa: E402
+from pap_agent.imaging import resize  # noqa: E402
+from pap_agent.synth import SynthObject, make_scene  # noqa: E402
+from pap_agent.trace import footprint_overlay, trace_figure  # noqa: E402
+from panogeo.io import write_image  # noqa: E402
+
+OUT = Path(__file__).resolve().parent / "img"
+
+
+def main() -> None:
+    OUT.mkdir(parents=True, exist_ok=True)
+    objects = [
+        SynthObject("red chair", 178, -15, 30, 25, color=(220, 40, 40)),
+        SynthObject("blue screen", -60, 5, 6, 4, color=(40, 60, 220)),
+        SynthObject("green lamp", 60, 70, 20, 20, color=(40, 200, 60)),
+    ]
+    erp, masks = make_scene((1024, 2048), objects)
+    # 1. One image, many views (one batched call); the seam-split chair is whole in the yaw-180 view.
+    cams = pg.Camera.from_degrees(np.array([180.0, -60.0, 60.0]), np.array([-15.0, 5.0, 70.0]), 0.0, np.array([60.0, 20.0, 60.0]), width=320, height=240)
+    views = np.asarray(pg.gaze(erp, cams))
+    footprints = footprint_overlay(resize(erp, 960, 480), cams)
+    strip = np.concatenate([v for v in views], axis=1)
+    write_image(OUT / "gaze_views.png", np.concatenate([resize(footprints, 960, 480), resize(strip, 960, 240)], axis=0))
+    # 2. A grid cell, its spherical region and the adaptive gaze camera (with its 10 degree margin).
+    region = pg.Grid().union([5, 8])
+    cams2 = pg.region_cameras(region, size=400)
+    write_image(OUT / "region_cameras.png", footprint_overlay(resize(erp, 960, 480), cams2))
+    # 3. The pipeline's trace figure for the seam-split chair.
+    pred = predict(erp, "I want to sit down.", get_preset("paper"), vlm=OracleVLM(masks["red chair"], "red chair"), detector=ColorDetector((220, 40, 40)), segmenter=BoxSegmenter())
+    fig = trace_figure(pred, erp)
+    write_image(OUT / "trace_chair.png", resize(fig, 800, round(fig.shape[0] * 800 / fig.shape[1])))
+    print("wrote", sorted(p.name for p in OUT.glob("*.png")))
+
+
+if __name__ == "__main__":
+    main()
