@@ -78,10 +78,13 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--vlm-retries", type=int, default=3, help="retries after timeouts and server errors")
     m.add_argument("--vlm-json-schema", action="store_true", help="ask the server for schema-constrained JSON")
     m.add_argument("--scripted-vlm", type=Path, help="replay answers from a file (JSON list, or answers separated by '---' lines)")
-    m.add_argument("--detector", default="rex-omni-http", help="rex-omni-http (served like the VLM), or color:R,G,B (a stand-in)")
+    m.add_argument("--vlm", help="in-process VLM: qwen:PATH (Qwen3-VL / Qwen2.5-VL folder or hub id)")
+    m.add_argument("--detector", default="rex-omni-http", help="rex-omni-http (served like the VLM), rex-omni:PATH, owlv2:PATH, grounding-dino:PATH, or color:R,G,B (a stand-in)")
     m.add_argument("--detector-base-url", help="server for rex-omni-http (default: --vlm-base-url)")
     m.add_argument("--detector-model", default="IDEA-Research/Rex-Omni", help="model name for rex-omni-http")
-    m.add_argument("--segmenter", default="box", help="box (fills detector boxes; a stand-in)")
+    m.add_argument("--segmenter", default="sam2", help="sam2[:PATH], sam[:PATH], or box (fills detector boxes; a stand-in)")
+    m.add_argument("--device", help="torch device for in-process models (default: cuda, mps, then cpu)")
+    m.add_argument("--dtype", choices=["float32", "bfloat16", "float16"], help="torch dtype for in-process models")
     _add_config_flags(p)
     d = sub.add_parser("demo", help="run the pipeline on a generated panorama with oracle/stand-in models")
     d.add_argument("--out", type=Path, default=Path("out/demo"))
@@ -95,29 +98,27 @@ def _fail(message: str) -> int:
 
 
 def _backends(args):
-    from .backends import BoxSegmenter, ColorDetector, ScriptedVLM
-    from .backends.openai_chat import OpenAIChatClient, OpenAIVLM, RexOmniHTTPDetector
+    from .backends import ScriptedVLM
+    from .backends.openai_chat import OpenAIChatClient, OpenAIVLM
+    from .backends.registry import make_detector, make_segmenter, make_vlm
     from .prompts import ROUTING_JSON_SCHEMA
+
+    def client(url, model):
+        return OpenAIChatClient(url, model, api_key_env=args.vlm_api_key_env, timeout=args.vlm_timeout, retries=args.vlm_retries)
 
     if args.scripted_vlm:
         vlm = ScriptedVLM.from_file(args.scripted_vlm)
+    elif args.vlm:
+        vlm = make_vlm(args.vlm, args.device, args.dtype)
     elif args.vlm_base_url and args.vlm_model:
-        client = OpenAIChatClient(args.vlm_base_url, args.vlm_model, api_key_env=args.vlm_api_key_env, timeout=args.vlm_timeout, retries=args.vlm_retries)
-        vlm = OpenAIVLM(client, json_schema=ROUTING_JSON_SCHEMA if args.vlm_json_schema else None)
+        vlm = OpenAIVLM(client(args.vlm_base_url, args.vlm_model), json_schema=ROUTING_JSON_SCHEMA if args.vlm_json_schema else None)
     else:
-        raise ValueError("give --vlm-base-url and --vlm-model (or --scripted-vlm FILE)")
-    if args.detector.startswith("color:"):
-        detector = ColorDetector(int(c) for c in args.detector.split(":", 1)[1].split(","))
-    elif args.detector == "rex-omni-http":
-        url = args.detector_base_url or args.vlm_base_url
-        if not url:
-            raise ValueError("rex-omni-http needs --detector-base-url or --vlm-base-url")
-        detector = RexOmniHTTPDetector(OpenAIChatClient(url, args.detector_model, api_key_env=args.vlm_api_key_env, timeout=args.vlm_timeout, retries=args.vlm_retries))
-    else:
-        raise ValueError(f"unknown --detector {args.detector!r}")
-    if args.segmenter != "box":
-        raise ValueError(f"unknown --segmenter {args.segmenter!r}")
-    return vlm, detector, BoxSegmenter()
+        raise ValueError("give --vlm-base-url and --vlm-model, --vlm qwen:PATH, or --scripted-vlm FILE")
+    _probe(vlm)  # before loading any weights
+    det_url = args.detector_base_url or args.vlm_base_url
+    http = client(det_url, args.detector_model) if det_url and args.detector == "rex-omni-http" else None
+    detector = make_detector(args.detector, args.device, args.dtype, http_client=http)
+    return vlm, detector, make_segmenter(args.segmenter, args.device, args.dtype)
 
 
 def _probe(vlm) -> None:
@@ -149,9 +150,10 @@ def main(argv=None) -> int:
         config = config_from_args(args)
         erp = load_panorama(args.image)
         vlm, detector, segmenter = _backends(args)
-        _probe(vlm)
     except ValueError as e:
         return _fail(str(e))
+    except OSError as e:  # from_pretrained: no such folder, no network, no weights
+        return _fail(f"cannot load a model: {e}")
     pred = predict(erp, args.task, config, vlm=vlm, detector=detector, segmenter=segmenter)
     paths = write_outputs(pred, erp, args.out)
     print(f"object: {pred.object_name or '-'}  cells: {list(pred.routing.cells)}  mask pixels: {int(pred.mask.sum())}")

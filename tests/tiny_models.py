@@ -62,3 +62,45 @@ def tiny_owlv2(folder: Path) -> Path:
     )
     Owlv2ForObjectDetection(cfg).save_pretrained(folder)
     return folder
+
+
+QWEN_SPECIAL = ["<|endoftext|>", "<|im_start|>", "<|im_end|>", "<|vision_start|>", "<|vision_end|>", "<|image_pad|>", "<|video_pad|>", "<|object_ref_start|>", "<|object_ref_end|>", "<|box_start|>", "<|box_end|>"]
+
+
+def tiny_qwen_vl(folder: Path, kind: str = "qwen2_5_vl") -> Path:
+    """A 2-layer Qwen2.5-VL or Qwen3-VL with a trained tokenizer that knows the vision tokens."""
+    tok = train_tokenizer(folder, vocab_size=400, special=("<pad>", "<unk>", "<s>", "</s>", *QWEN_SPECIAL))
+    ids = {t: tok.convert_tokens_to_ids(t) for t in QWEN_SPECIAL}
+    text = dict(vocab_size=len(tok), hidden_size=32, intermediate_size=64, num_hidden_layers=2, num_attention_heads=2, num_key_value_heads=1, max_position_embeddings=512, pad_token_id=tok.pad_token_id)
+    tokens = dict(image_token_id=ids["<|image_pad|>"], video_token_id=ids["<|video_pad|>"], vision_start_token_id=ids["<|vision_start|>"], vision_end_token_id=ids["<|vision_end|>"])
+    if kind == "qwen2_5_vl":
+        from transformers import Qwen2_5_VLConfig as Cfg
+        from transformers import Qwen2_5_VLForConditionalGeneration as Model
+
+        text["rope_parameters"] = dict(rope_type="default", rope_theta=10000.0, mrope_section=[2, 3, 3])
+        vision = dict(depth=2, hidden_size=32, intermediate_size=64, num_heads=2, out_hidden_size=32, patch_size=14, spatial_merge_size=2, temporal_patch_size=2, window_size=56, fullatt_block_indexes=[1])
+    else:
+        from transformers import Qwen3VLConfig as Cfg
+        from transformers import Qwen3VLForConditionalGeneration as Model
+
+        text["head_dim"] = 16
+        text["rope_parameters"] = dict(rope_type="default", rope_theta=10000.0, mrope_section=[2, 3, 3], mrope_interleaved=True)
+        vision = dict(depth=2, hidden_size=32, intermediate_size=64, num_heads=2, out_hidden_size=32, patch_size=16, spatial_merge_size=2, temporal_patch_size=2, num_position_embeddings=64, deepstack_visual_indexes=[1])
+    cfg = Cfg(text_config=text, vision_config=vision, **tokens)
+    cfg.eos_token_id = ids["<|im_end|>"]
+    Model(cfg).save_pretrained(folder)
+    return folder
+
+
+def tiny_grounding_dino(folder: Path) -> Path:
+    from transformers import GroundingDinoConfig, GroundingDinoForObjectDetection
+
+    tok = train_tokenizer(folder)
+    cfg = GroundingDinoConfig(
+        backbone_config=dict(model_type="swin", embed_dim=16, depths=[1, 1, 1, 1], num_heads=[1, 1, 1, 1], window_size=4, image_size=64, out_features=["stage2", "stage3", "stage4"], out_indices=[2, 3, 4]),
+        text_config=dict(model_type="bert", vocab_size=len(tok), hidden_size=32, num_hidden_layers=1, num_attention_heads=2, intermediate_size=64, max_position_embeddings=64, pad_token_id=tok.pad_token_id),
+        d_model=32, encoder_layers=1, decoder_layers=2, encoder_ffn_dim=64, decoder_ffn_dim=64, encoder_attention_heads=2, decoder_attention_heads=2,
+        num_queries=10, max_text_len=16, num_feature_levels=4, encoder_n_points=2, decoder_n_points=2, use_timm_backbone=False,
+    )
+    GroundingDinoForObjectDetection(cfg).save_pretrained(folder)
+    return folder
