@@ -140,7 +140,7 @@ def main(argv=None) -> int:
         from .demo import main as demo_main
 
         return demo_main(["--out", str(args.out), "--preset", args.preset])
-    from .imaging import load_panorama
+    from .imaging import PanoramaSource
     from .pipeline import predict
     from .trace import write_outputs
 
@@ -148,7 +148,7 @@ def main(argv=None) -> int:
         if not args.task.strip():
             raise ValueError("--task must not be empty")
         config = config_from_args(args)
-        erp = load_panorama(args.image)
+        erp = PanoramaSource(args.image)
         vlm, detector, segmenter = _backends(args)
     except ValueError as e:
         return _fail(str(e))

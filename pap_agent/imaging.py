@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 from panogeo.io import read_image
 
-__all__ = ["load_panorama", "resize", "overlay_mask", "read_image"]
+__all__ = ["PanoramaSource", "as_source", "load_panorama", "resize", "overlay_mask", "read_image"]
 
 
 def load_panorama(image) -> np.ndarray:
@@ -33,6 +33,88 @@ def load_panorama(image) -> np.ndarray:
     if w != 2 * h:
         raise ValueError(f"image must be a 2:1 equirectangular panorama, got {w}x{h}")
     return np.ascontiguousarray(arr)
+
+
+class PanoramaSource:
+    """A panorama that is decoded only as finely as each stage needs.
+
+    JPEG files are decoded with libjpeg's DCT scaling (1/2, 1/4, 1/8), which is
+    several times faster than a full decode of a 12K panorama; routing needs a
+    2000 px image and a wide gaze view rarely needs more than half the
+    resolution. The full size comes from the header, so masks are always made
+    at the full resolution.
+    """
+
+    def __init__(self, image):
+        self._cache: dict[int, np.ndarray] = {}
+        self.path: Path | None = None
+        if isinstance(image, (str, Path)):
+            p = Path(image)
+            if not p.is_file():
+                raise ValueError(f"image file not found: {p}")
+            self.path = p
+            pil = _pil_image()
+            try:
+                with pil.open(p) as im:
+                    self.width, self.height = im.size
+                    self._jpeg = im.format == "JPEG"
+            except (OSError, ValueError) as e:
+                raise ValueError(f"cannot read image {p}: {e}") from e
+        else:
+            full = load_panorama(image)
+            self.height, self.width = full.shape[:2]
+            self._jpeg = False
+            self._cache[1] = full
+        if self.width != 2 * self.height:
+            raise ValueError(f"image must be a 2:1 equirectangular panorama, got {self.width}x{self.height}")
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """Full-resolution ``(H, W)``."""
+        return self.height, self.width
+
+    def full(self) -> np.ndarray:
+        """The full-resolution RGB array."""
+        return self.at_width(self.width)
+
+    def at_width(self, min_width: float) -> np.ndarray:
+        """The panorama at the coarsest of scales 1, 1/2, 1/4, 1/8 that is at least ``min_width`` wide.
+
+        A 5% shortfall is accepted (a 1% upsampling is invisible; a full decode is not free).
+        """
+        scale = 1
+        while scale < 8 and self.width // (scale * 2) >= 0.95 * min_width:
+            scale *= 2
+        if scale in self._cache:
+            return self._cache[scale]
+        if self.path is None or not self._jpeg:
+            full = self._cache.get(1)
+            if full is None:
+                full = self._cache[1] = load_panorama(self.path)
+            img = full if scale == 1 else resize(full, self.width // scale, self.height // scale)
+        else:
+            pil = _pil_image()
+            with pil.open(self.path) as im:
+                if scale > 1:
+                    im.draft("RGB", (self.width // scale, self.height // scale))
+                img = np.asarray(im.convert("RGB"))
+            want = (self.width // scale, self.height // scale)
+            if (img.shape[1], img.shape[0]) != want:
+                img = resize(img, *want)
+        self._cache[scale] = img
+        return img
+
+
+def as_source(image) -> PanoramaSource:
+    """``image`` as a :class:`PanoramaSource` (paths, arrays and sources are accepted)."""
+    return image if isinstance(image, PanoramaSource) else PanoramaSource(image)
+
+
+def _pil_image():
+    from PIL import Image
+
+    Image.MAX_IMAGE_PIXELS = None
+    return Image
 
 
 def resize(img: np.ndarray, width: int, height: int) -> np.ndarray:

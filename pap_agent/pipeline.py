@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from pathlib import Path
 
@@ -14,8 +15,10 @@ from .backends.base import Detector, Segmenter, VLM
 from .config import PapConfig, get_preset
 from .gazing import GazePlan, plan_gaze
 from .grounding import Grounding, ground
-from .imaging import load_panorama, resize
+from .imaging import PanoramaSource, as_source, resize
 from .routing import RoutingResult, route
+
+GAZE_DETAIL = 1.25  # ERP samples per view pixel at the view centre (above 1: edges stay sharp too)
 
 
 @dataclasses.dataclass
@@ -77,21 +80,29 @@ class Prediction:
         )
 
 
-def _ground_erp_window(erp, region, size, routing, detector, segmenter, config) -> tuple[ViewResult, np.ndarray]:
-    window = pg.region_window(region, erp.shape[:2])
-    crop = window.crop(erp)
+def _ground_erp_window(src: PanoramaSource, region, size, routing, detector, segmenter, config) -> tuple[ViewResult, np.ndarray]:
+    """Ground on a region's ERP pixel crop (no reprojection); the mask comes back at full resolution."""
+    erp = src.at_width(size * 2 * math.pi / region.lon_width)
+    crop = pg.region_window(region, erp.shape[:2]).crop(erp)
     ch, cw = crop.shape[:2]
     scale = size / max(ch, cw)
     img = resize(crop, max(2, round(cw * scale)), max(2, round(ch * scale)))
     g = ground(img, routing.object_name, routing.object_part, detector, segmenter, config)
-    return ViewResult(img, None, window, g), resize(g.mask, cw, ch)
+    window = pg.region_window(region, src.shape)
+    return ViewResult(img, None, window, g), resize(g.mask, window.width, window.height)
+
+
+def gaze_source(src: PanoramaSource, cameras: pg.Camera) -> np.ndarray:
+    """The coarsest decode whose angular resolution matches the views' centres (ERP px/radian >= focal)."""
+    focal = float(np.max(np.maximum(np.asarray(cameras.fx), np.asarray(cameras.fy))))
+    return src.at_width(2 * math.pi * focal * GAZE_DETAIL)
 
 
 def predict(image, task: str, config: PapConfig | None = None, *, vlm: VLM, detector: Detector, segmenter: Segmenter) -> Prediction:
     """Predict the affordance mask of ``task`` in an ERP panorama.
 
     Args:
-      image: path or ``(H, W, 3)`` uint8 RGB panorama (2:1).
+      image: path, ``(H, W, 3)`` uint8 RGB panorama (2:1) or a :class:`PanoramaSource`.
       task: the question, e.g. "I want to sit down".
       config: a :class:`PapConfig` (default: the ``paper`` preset).
       vlm, detector, segmenter: backends (see :mod:`pap_agent.backends`).
@@ -107,12 +118,12 @@ def predict(image, task: str, config: PapConfig | None = None, *, vlm: VLM, dete
     config = config or get_preset("paper")
     timings: dict[str, float] = {}
     t = time.perf_counter()
-    erp = load_panorama(image)
-    h, w = erp.shape[:2]
+    src = as_source(image)
+    h, w = src.shape
     timings["load"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    routing = route(erp, task, vlm, config)
+    routing = route(src, task, vlm, config)
     timings["routing"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -121,7 +132,7 @@ def predict(image, task: str, config: PapConfig | None = None, *, vlm: VLM, dete
     views: list[ViewResult] = []
     if routing.failure is None:
         if plan.cameras is not None:
-            images = np.asarray(pg.gaze(jnp.asarray(erp), plan.cameras, "bilinear"))
+            images = np.asarray(pg.gaze(jnp.asarray(gaze_source(src, plan.cameras)), plan.cameras, "bilinear"))
             timings["gaze"] = time.perf_counter() - t
             t = time.perf_counter()
             for i in range(plan.cameras.batch_shape[0]):
@@ -137,7 +148,7 @@ def predict(image, task: str, config: PapConfig | None = None, *, vlm: VLM, dete
         else:
             region = plan.region or pg.SphericalRegion.full_sphere()
             size = config.view_size if plan.region is not None else config.route_width
-            view, crop_mask = _ground_erp_window(erp, region, size, routing, detector, segmenter, config)
+            view, crop_mask = _ground_erp_window(src, region, size, routing, detector, segmenter, config)
             views.append(view)
             view.window.paste(view.window.crop(mask) | crop_mask, out=mask)
             timings["grounding"] = time.perf_counter() - t
@@ -145,8 +156,8 @@ def predict(image, task: str, config: PapConfig | None = None, *, vlm: VLM, dete
     return Prediction(mask, task, config, routing, plan, views, timings, failure)
 
 
-def save_prediction(pred: Prediction, erp, out_dir) -> dict[str, Path]:
+def save_prediction(pred: Prediction, image, out_dir) -> dict[str, Path]:
     """Write mask.png, overlay.png, trace.json and trace.png into ``out_dir``; returns the paths."""
     from .trace import write_outputs
 
-    return write_outputs(pred, load_panorama(erp), Path(out_dir))
+    return write_outputs(pred, image, Path(out_dir))

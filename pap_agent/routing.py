@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 
 import numpy as np
@@ -11,7 +12,7 @@ import panogeo as pg
 from .backends.base import VLM
 from .config import PapConfig
 from .grid_prompt import draw_grid
-from .imaging import resize
+from .imaging import PanoramaSource, as_source, resize
 from .parsing import ParseFailure, RoutingDecision, parse_routing_answer
 from .prompts import routing_prompt
 
@@ -69,27 +70,29 @@ class RoutingResult:
         )
 
 
-def route_image(erp: np.ndarray, region: pg.SphericalRegion, depth: int, config: PapConfig) -> np.ndarray:
+def route_image(src: PanoramaSource, region: pg.SphericalRegion, depth: int, config: PapConfig) -> np.ndarray:
     """The image of a routing round: the whole ERP downsampled, or a region's pixel crop resampled."""
     if depth == 0:
-        return resize(erp, config.route_width, config.route_width // 2)
+        return resize(src.at_width(config.route_width), config.route_width, config.route_width // 2)
+    erp = src.at_width(config.sub_route_width * 2 * math.pi / region.lon_width)
     window = pg.region_window(region, erp.shape[:2])
     return resize(window.crop(erp), config.sub_route_width, config.sub_route_height)
 
 
-def route(erp: np.ndarray, task: str, vlm: VLM, config: PapConfig) -> RoutingResult:
+def route(image, task: str, vlm: VLM, config: PapConfig) -> RoutingResult:
     """Run the grid prompts, recursing into one small cell while ``max_depth`` allows.
 
     A failed round after a successful one keeps the earlier decision; a failed
     first round ends routing with ``failure`` set.
     """
+    src = as_source(image)
     region = pg.SphericalRegion.full_sphere()
     rounds: list[RoutingRound] = []
     best: tuple[pg.Grid, RoutingDecision] | None = None
     system = routing_prompt(task, config.grid_cols, config.grid_rows)
     for depth in range(config.max_depth):
         grid = pg.Grid(region, config.grid_cols, config.grid_rows)
-        shown = draw_grid(route_image(erp, region, depth, config), config)
+        shown = draw_grid(route_image(src, region, depth, config), config)
         t0 = time.perf_counter()
         try:
             answer = vlm.chat(shown, f"The task instruction is: {task}", system=system)

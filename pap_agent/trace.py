@@ -11,7 +11,7 @@ from panogeo.io import write_image
 from PIL import Image, ImageDraw
 
 from .grid_prompt import draw_grid
-from .imaging import overlay_mask, resize
+from .imaging import PanoramaSource, as_source, overlay_mask, resize
 
 FIG_WIDTH = 1600
 
@@ -77,12 +77,18 @@ def trace_figure(pred, erp: np.ndarray) -> np.ndarray:
     return np.concatenate(out[:-1], axis=0)
 
 
-def write_outputs(pred, erp: np.ndarray, out_dir: Path) -> dict[str, Path]:
-    """Write ``mask.png`` (ERP size, 0/255), ``overlay.png``, ``trace.json`` and ``trace.png``."""
+def write_outputs(pred, image, out_dir: Path) -> dict[str, Path]:
+    """Write ``mask.png`` (ERP size, 0/255), ``overlay.png`` (at most 4096 px wide), ``trace.json`` and ``trace.png``.
+
+    ``image`` is the panorama (array, path or :class:`PanoramaSource`).
+    """
+    src = as_source(image)
+    erp = src.at_width(min(4096, src.width))
+    out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = dict(mask=out_dir / "mask.png", overlay=out_dir / "overlay.png", trace=out_dir / "trace.json", figure=out_dir / "trace.png")
     write_image(paths["mask"], pred.mask)
-    write_image(paths["overlay"], _fit(overlay_mask(erp, pred.mask), min(4096, erp.shape[1])))
+    write_image(paths["overlay"], overlay_mask(erp, pred.mask))
     tmp = paths["trace"].with_suffix(".json.tmp")
     tmp.write_text(json.dumps(pred.trace(), indent=2))
     tmp.replace(paths["trace"])

@@ -154,3 +154,23 @@ def test_config_validation():
     with pytest.raises(ValueError, match="preset"):
         get_preset("fast")
     assert get_preset("official").multi_cell == "erp"
+
+
+def test_panorama_source_decodes_only_what_is_needed(tmp_path, scene):
+    from pap_agent.imaging import PanoramaSource
+    from PIL import Image
+
+    erp, masks = scene
+    path = tmp_path / "p.jpg"
+    Image.fromarray(erp).save(path, quality=95)
+    src = PanoramaSource(path)
+    assert src.shape == HW
+    quarter = src.at_width(200)
+    assert quarter.shape == (HW[0] // 4, HW[1] // 4, 3)
+    assert src.at_width(HW[1]).shape == HW + (3,)
+    assert np.abs(src.full().astype(int) - erp).mean() < 5  # JPEG of a noisy scene
+    pred = predict(path, "the red box", vlm=OracleVLM(masks["red box"], "red box"), detector=ColorDetector((230, 30, 30)), segmenter=BoxSegmenter())
+    assert pred.mask.shape == HW and pred.mask.any()
+    Image.fromarray(erp[:, :600]).save(tmp_path / "bad.png")
+    with pytest.raises(ValueError, match="2:1"):
+        PanoramaSource(tmp_path / "bad.png")
