@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import panogeo as pg
 
-from .backends.base import Detector, Segmenter, VLM
+from .backends.base import Detector, Segmenter, ViewAware, VLM
 from .config import PapConfig, get_preset
 from .gazing import GazePlan, plan_gaze
 from .grounding import Grounding, ground
@@ -87,9 +87,17 @@ def _ground_erp_window(src: PanoramaSource, region, size, routing, detector, seg
     ch, cw = crop.shape[:2]
     scale = size / max(ch, cw)
     img = resize(crop, max(2, round(cw * scale)), max(2, round(ch * scale)))
-    g = ground(img, routing.object_name, routing.object_part, detector, segmenter, config)
     window = pg.region_window(region, src.shape)
+    _tell_view(detector, segmenter, None, window, img.shape[:2], src.shape)
+    g = ground(img, routing.object_name, routing.object_part, detector, segmenter, config)
     return ViewResult(img, None, window, g), resize(g.mask, window.width, window.height)
+
+
+def _tell_view(detector, segmenter, camera, window, image_hw, erp_hw) -> None:
+    """Tell view-aware backends (oracles) where the next image comes from."""
+    for b in {id(detector): detector, id(segmenter): segmenter}.values():
+        if isinstance(b, ViewAware):
+            b.on_view(camera, window, image_hw, erp_hw)
 
 
 def gaze_source(src: PanoramaSource, cameras: pg.Camera) -> np.ndarray:
@@ -136,7 +144,9 @@ def predict(image, task: str, config: PapConfig | None = None, *, vlm: VLM, dete
             timings["gaze"] = time.perf_counter() - t
             t = time.perf_counter()
             for i in range(plan.cameras.batch_shape[0]):
-                views.append(ViewResult(images[i], plan.cameras[i], None, ground(images[i], routing.object_name, routing.object_part, detector, segmenter, config)))
+                cam = plan.cameras[i]
+                _tell_view(detector, segmenter, cam, None, images[i].shape[:2], (h, w))
+                views.append(ViewResult(images[i], cam, None, ground(images[i], routing.object_name, routing.object_part, detector, segmenter, config)))
             timings["grounding"] = time.perf_counter() - t
             t = time.perf_counter()
             for v in views:

@@ -96,34 +96,17 @@ def test_failures_are_recorded_not_raised(scene):
         predict(np.zeros((10, 10, 3), np.uint8), "x", vlm=ScriptedVLM(GOOD_ANY), detector=None, segmenter=None)
 
 
-def test_oracle_ceiling_is_high_for_adaptive_gaze(scene):
+@pytest.mark.parametrize("preset, floor", [("paper", 0.9), ("official", 0.6)])
+def test_oracle_ceiling_is_high(scene, preset, floor):
+    from pap_agent.backends import GroundTruthView
+
     erp, masks = scene
-    gt = masks["blue box"]
-    seg = MaskOracleSegmenter()
-
-    class ViewOracle:
-        def __init__(self):
-            self.det = MaskOracleDetector()
-
-        def detect(self, image, query):
-            return self.det.detect(image, query)
-
-    det = ViewOracle()
-
-    # Route, then give the oracles the GT as seen by each view.
-    from pap_agent.gazing import plan_gaze
-    from pap_agent.routing import route
-
-    cfg = get_preset("paper")
-    routing = route(erp, "blue", OracleVLM(gt, "blue box"), cfg)
-    plan = plan_gaze(routing, cfg)
-    cam = plan.cameras[0]
-    view_gt = np.asarray(pg.gaze(gt, cam, "nearest"))
-    det.det.view_mask = view_gt
-    seg.view_mask = view_gt
-    pred = predict(erp, "blue", cfg, vlm=OracleVLM(gt, "blue box"), detector=det, segmenter=seg)
-    iou = (pred.mask & gt).sum() / (pred.mask | gt).sum()
-    assert iou > 0.9
+    for name in ("blue box", "red box"):
+        gt = masks[name]
+        oracle = GroundTruthView(gt)
+        pred = predict(erp, name, get_preset(preset), vlm=OracleVLM(gt, name), detector=oracle, segmenter=oracle)
+        iou = (pred.mask & gt).sum() / (pred.mask | gt).sum()
+        assert iou > floor, (name, iou)
 
 
 def test_trace_outputs(tmp_path, scene):

@@ -74,5 +74,14 @@ class Segmenter(Protocol):
         ...
 
 
+@runtime_checkable
+class ViewAware(Protocol):
+    """Optional: a detector or segmenter told where each image it gets comes from (oracles use it)."""
+
+    def on_view(self, camera, window, image_hw: tuple[int, int], erp_hw: tuple[int, int]) -> None:
+        """``camera`` (a single panogeo.Camera) for a gaze view, or ``window`` (an ErpWindow) for an ERP crop."""
+        ...
+
+
 class BackendError(RuntimeError):
     """A backend failed in a way the pipeline records (server down, bad reply ...)."""

@@ -53,3 +53,41 @@ class OracleVLM:
                 self.region = grid.cell(cells[0])
         answer = dict(grid_boxes=cells, task="", object_name=self.name, object_part=self.name, small=bool(small))
         return f"### Thinking\nOracle answer from the ground truth.\n### Output\n{json.dumps(answer)}"
+
+
+class GroundTruthView:
+    """Detector and segmenter in one: the GT mask as the current view sees it (geometry ceilings).
+
+    The pipeline calls :meth:`on_view` before grounding each image; the
+    detector answer is the box (and an inner point) of the visible GT, the
+    segmenter answer is the visible GT itself, so any IoU lost is the
+    pipeline's geometry (routing cells, gaze coverage, resampling).
+    """
+
+    def __init__(self, gt_mask: np.ndarray):
+        self.gt = np.asarray(gt_mask, bool)
+        self.view_mask: np.ndarray | None = None
+
+    def on_view(self, camera, window, image_hw, erp_hw) -> None:
+        from ..imaging import resize
+
+        if camera is not None:
+            gt = self.gt
+            if gt.shape != tuple(erp_hw):
+                gt = resize(gt, erp_hw[1], erp_hw[0])
+            self.view_mask = np.asarray(pg.gaze(gt, camera, "nearest"))
+        else:
+            crop = window.crop(self.gt)
+            self.view_mask = resize(crop, image_hw[1], image_hw[0])
+
+    def detect(self, image: np.ndarray, query: str):
+        from .scripted import MaskOracleDetector
+
+        det = MaskOracleDetector()
+        det.view_mask = self.view_mask
+        return det.detect(image, query)
+
+    def segment(self, image: np.ndarray, boxes: np.ndarray, points: np.ndarray) -> np.ndarray:
+        h, w = image.shape[:2]
+        m = np.zeros((h, w), bool) if self.view_mask is None else self.view_mask
+        return m[None].copy()
