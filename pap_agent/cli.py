@@ -62,14 +62,7 @@ def config_from_args(args: argparse.Namespace) -> PapConfig:
     return get_preset(args.preset, **overrides)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="pap", description="Panoramic affordance prediction (PAP) on equirectangular panoramas.")
-    sub = ap.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("predict", help="predict the affordance mask for one panorama and task", description="Predict the affordance mask of TASK in the ERP panorama IMAGE and write mask.png, overlay.png, trace.json and trace.png into --out.")
-    p.add_argument("image", type=Path, help="equirectangular (2:1) panorama")
-    p.add_argument("--task", required=True, help='the task, e.g. "I want to sit down"')
-    p.add_argument("--out", type=Path, required=True, help="output folder")
-    p.add_argument("--preset", choices=sorted(PRESETS), default="paper", help="option preset (default: paper)")
+def _add_model_flags(p: argparse.ArgumentParser) -> None:
     m = p.add_argument_group("models")
     m.add_argument("--vlm-base-url", help="OpenAI-compatible server for the VLM, e.g. http://localhost:8000/v1")
     m.add_argument("--vlm-model", help="model name on that server")
@@ -85,7 +78,33 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--segmenter", default="sam2", help="sam2[:PATH], sam[:PATH], or box (fills detector boxes; a stand-in)")
     m.add_argument("--device", help="torch device for in-process models (default: cuda, mps, then cpu)")
     m.add_argument("--dtype", choices=["float32", "bfloat16", "float16"], help="torch dtype for in-process models")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="pap", description="Panoramic affordance prediction (PAP) on equirectangular panoramas.")
+    sub = ap.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("predict", help="predict the affordance mask for one panorama and task", description="Predict the affordance mask of TASK in the ERP panorama IMAGE and write mask.png, overlay.png, trace.json and trace.png into --out.")
+    p.add_argument("image", type=Path, help="equirectangular (2:1) panorama")
+    p.add_argument("--task", required=True, help='the task, e.g. "I want to sit down"')
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--preset", choices=sorted(PRESETS), default="paper", help="option preset (default: paper)")
+    _add_model_flags(p)
     _add_config_flags(p)
+    e = sub.add_parser("eval", help="evaluate on a dataset (also: pap eval merge | score | report)", description="Run the pipeline on every sample of DATASET (PAP-12K layout or metadata.jsonl), appending results to --out; a rerun resumes. Subcommands: 'pap eval merge SHARDS... --out DIR', 'pap eval score RUN_DIR', 'pap eval report RUN_DIR', 'pap eval synth OUT'.")
+    e.add_argument("dataset", type=Path, help="dataset folder")
+    e.add_argument("--out", type=Path, required=True, help="run folder (created; rerun to resume)")
+    e.add_argument("--preset", choices=sorted(PRESETS), default="paper", help="option preset (default: paper)")
+    e.add_argument("--shard", default="0/1", help="run shard i of n (i/n); join shards with 'pap eval merge'")
+    e.add_argument("--workers", type=int, default=1, help="samples in flight (use > 1 with HTTP backends)")
+    e.add_argument("--limit", type=int, help="first N samples only")
+    e.add_argument("--scene-types", nargs="+", help="only these scene types")
+    e.add_argument("--fraction", type=float, help="seeded random fraction of the samples (paper's ablations: 0.1)")
+    e.add_argument("--seed", type=int, default=0, help="seed of --fraction")
+    e.add_argument("--oracle", choices=["none", "vlm", "all"], default="none", help="answer from the GT: the VLM only, or VLM + detector + segmenter (geometry ceilings)")
+    e.add_argument("--oracle-error", default="0,0", help="oracle VLM error model DROP_FRACTION,RATE: a cell with less than DROP_FRACTION of the object is left out with probability RATE")
+    e.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_model_flags(e)
+    _add_config_flags(e)
     d = sub.add_parser("demo", help="run the pipeline on a generated panorama with oracle/stand-in models")
     d.add_argument("--out", type=Path, default=Path("out/demo"))
     d.add_argument("--preset", choices=sorted(PRESETS), default="paper")
@@ -97,7 +116,7 @@ def _fail(message: str) -> int:
     return 2
 
 
-def _backends(args):
+def _backends(args, need_vlm: bool = True):
     from .backends import ScriptedVLM
     from .backends.openai_chat import OpenAIChatClient, OpenAIVLM
     from .backends.registry import make_detector, make_segmenter, make_vlm
@@ -106,7 +125,9 @@ def _backends(args):
     def client(url, model):
         return OpenAIChatClient(url, model, api_key_env=args.vlm_api_key_env, timeout=args.vlm_timeout, retries=args.vlm_retries)
 
-    if args.scripted_vlm:
+    if not need_vlm:
+        vlm = None
+    elif args.scripted_vlm:
         vlm = ScriptedVLM.from_file(args.scripted_vlm)
     elif args.vlm:
         vlm = make_vlm(args.vlm, args.device, args.dtype)
@@ -114,7 +135,8 @@ def _backends(args):
         vlm = OpenAIVLM(client(args.vlm_base_url, args.vlm_model), json_schema=ROUTING_JSON_SCHEMA if args.vlm_json_schema else None)
     else:
         raise ValueError("give --vlm-base-url and --vlm-model, --vlm qwen:PATH, or --scripted-vlm FILE")
-    _probe(vlm)  # before loading any weights
+    if vlm is not None:
+        _probe(vlm)  # before loading any weights
     det_url = args.detector_base_url or args.vlm_base_url
     http = client(det_url, args.detector_model) if det_url and args.detector == "rex-omni-http" else None
     detector = make_detector(args.detector, args.device, args.dtype, http_client=http)
@@ -135,7 +157,18 @@ def _probe(vlm) -> None:
 
 
 def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    from .eval.commands import SUBCOMMANDS, run_command, run_subcommand
+
+    if len(argv) >= 2 and argv[0] == "eval" and argv[1] in SUBCOMMANDS:
+        return run_subcommand(argv[1], argv[2:])
     args = build_parser().parse_args(argv)
+    if args.command == "eval":
+        try:
+            config = config_from_args(args)
+        except ValueError as e:
+            return _fail(str(e))
+        return run_command(args, config, _backends)
     if args.command == "demo":
         from .demo import main as demo_main
 
