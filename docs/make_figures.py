@@ -15,9 +15,16 @@ from pap_agent.backends import BoxSegmenter, ColorDetector, OracleVLM  # noqa: E
 from pap_agent.imaging import resize  # noqa: E402
 from pap_agent.synth import SynthObject, make_scene  # noqa: E402
 from pap_agent.trace import footprint_overlay, trace_figure  # noqa: E402
-from panogeo.io import write_image  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "img"
+
+
+def save(name: str, img: np.ndarray, width: int = 800) -> None:
+    """A palette PNG, small enough to commit."""
+    from PIL import Image
+
+    img = resize(img, width, round(img.shape[0] * width / img.shape[1]))
+    Image.fromarray(img).quantize(colors=128).save(OUT / name, optimize=True)
 
 
 def main() -> None:
@@ -33,15 +40,15 @@ def main() -> None:
     views = np.asarray(pg.gaze(erp, cams))
     footprints = footprint_overlay(resize(erp, 960, 480), cams)
     strip = np.concatenate([v for v in views], axis=1)
-    write_image(OUT / "gaze_views.png", np.concatenate([resize(footprints, 960, 480), resize(strip, 960, 240)], axis=0))
-    # 2. A grid cell, its spherical region and the adaptive gaze camera (with its 10 degree margin).
+    save("gaze_views.png", np.concatenate([resize(footprints, 960, 480), resize(strip, 960, 240)], axis=0))
+    # 2. Cells 8 and 5 (neighbours across the seam): their union and its three overlapping adaptive views.
     region = pg.Grid().union([5, 8])
     cams2 = pg.region_cameras(region, size=400)
-    write_image(OUT / "region_cameras.png", footprint_overlay(resize(erp, 960, 480), cams2))
+    save("region_cameras.png", footprint_overlay(resize(erp, 960, 480), cams2))
     # 3. The pipeline's trace figure for the seam-split chair.
     pred = predict(erp, "I want to sit down.", get_preset("paper"), vlm=OracleVLM(masks["red chair"], "red chair"), detector=ColorDetector((220, 40, 40)), segmenter=BoxSegmenter())
     fig = trace_figure(pred, erp)
-    write_image(OUT / "trace_chair.png", resize(fig, 800, round(fig.shape[0] * 800 / fig.shape[1])))
+    save("trace_chair.png", fig)
     print("wrote", sorted(p.name for p in OUT.glob("*.png")))
 
 

@@ -4,6 +4,7 @@ The public API is flat and re-exported here; every convention (angle signs,
 pixel centres, FoV definition) is stated once in :mod:`panogeo.conventions`.
 """
 
+from . import io
 from .backprojection import WindowedValues, backproject, backproject_window, footprint_window
 from .camera import Camera
 from .conventions import DEFAULT_FOV_CONVENTION, FovConvention, focal_from_fov, fov_from_focal

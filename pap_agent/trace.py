@@ -49,19 +49,32 @@ def _fit(img: np.ndarray, width: int) -> np.ndarray:
     return resize(img, width, max(1, round(h * width / w)))
 
 
+def _label(text: str) -> np.ndarray:
+    """A white band with a caption, as wide as the figure."""
+    from .grid_prompt import _font
+
+    band = Image.new("RGB", (FIG_WIDTH, 34), (255, 255, 255))
+    ImageDraw.Draw(band).text((8, 6), text, fill=(20, 20, 20), font=_font(20))
+    return np.asarray(band)
+
+
 def trace_figure(pred, erp: np.ndarray) -> np.ndarray:
     """One picture of the whole query: grid prompts with the chosen cells, footprints on the ERP, each view with boxes, points and mask."""
     panels: list[np.ndarray] = []
     cfg = pred.config
     for rnd in pred.routing.rounds:
         chosen = rnd.decision.cells if rnd.decision else ()
+        said = f"cells {list(chosen)}, object '{rnd.decision.object_name}', small={rnd.decision.small}" if rnd.decision else f"failed: {rnd.failure}"
+        panels.append(_label(f"Routing round {rnd.depth + 1} ({rnd.image.shape[1]}x{rnd.image.shape[0]}): {said}"[:140]))
         # Outline the chosen cells on the image the VLM saw.
         panels.append(_fit(draw_grid(rnd.image, cfg, highlight=chosen), FIG_WIDTH))
     small = resize(erp, FIG_WIDTH, FIG_WIDTH // 2)
     cov = footprint_overlay(small, pred.gaze.cameras, [v.window for v in pred.views if v.window is not None])
+    panels.append(_label(f"Gaze: {pred.gaze.reason}. Yellow: what the views cover; red: the predicted mask"[:140]))
     panels.append(overlay_mask(cov, pred.mask, color=(255, 40, 40), alpha=0.55))
     views = [_draw_detections(v.image, v.grounding) for v in pred.views]
     if views:
+        panels.append(_label("Views: detector boxes (green), points (blue), segmentation (red)"))
         tile_w = FIG_WIDTH // max(1, min(len(views), 4))
         tiles = [_fit(v, tile_w) for v in views]
         th = max(t.shape[0] for t in tiles)
