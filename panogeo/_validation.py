@@ -61,24 +61,19 @@ def check_erp_hw(name: str, hw: Any) -> tuple[int, int]:
     return h, w
 
 
-def check_erp_image(name: str, erp: Any) -> tuple[int, int]:
-    """Validate an ERP image of shape ``(H, W)`` or ``(H, W, C)``; return ``(H, W)``."""
-    shape = getattr(erp, "shape", None)
-    if shape is None:
-        raise ValueError(f"{name} must be an array, got {type(erp).__name__}")
-    if len(shape) not in (2, 3):
-        raise ValueError(f"{name} must have shape (H, W) or (H, W, C), got shape {tuple(shape)}")
-    return check_erp_hw(f"{name}.shape", shape[:2])
-
-
 def check_image(name: str, img: Any) -> tuple[int, int]:
-    """Validate a planar image of shape ``(h, w)`` or ``(h, w, C)``."""
+    """Validate an image of shape ``(h, w)`` or ``(h, w, C)``; return ``(h, w)``."""
     shape = getattr(img, "shape", None)
     if shape is None:
         raise ValueError(f"{name} must be an array, got {type(img).__name__}")
     if len(shape) not in (2, 3):
-        raise ValueError(f"{name} must have shape (h, w) or (h, w, C), got shape {tuple(shape)}")
+        raise ValueError(f"{name} must have shape (H, W) or (H, W, C), got shape {tuple(shape)}")
     return check_hw(f"{name}.shape", shape[:2])
+
+
+def check_erp_image(name: str, erp: Any) -> tuple[int, int]:
+    """Validate an ERP image of shape ``(H, W)`` or ``(H, W, C)`` with ``W == 2 H``; return ``(H, W)``."""
+    return check_erp_hw(f"{name}.shape", check_image(name, erp))
 
 
 def check_mode(mode: str, allowed: tuple[str, ...] = ("bilinear", "nearest")) -> str:

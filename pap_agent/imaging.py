@@ -93,16 +93,31 @@ class PanoramaSource:
                 full = self._cache[1] = load_panorama(self.path)
             img = full if scale == 1 else resize(full, self.width // scale, self.height // scale)
         else:
-            pil = _pil_image()
-            with pil.open(self.path) as im:
-                if scale > 1:
-                    im.draft("RGB", (self.width // scale, self.height // scale))
-                img = np.asarray(im.convert("RGB"))
-            want = (self.width // scale, self.height // scale)
-            if (img.shape[1], img.shape[0]) != want:
-                img = resize(img, *want)
+            img = _decode_jpeg(self.path, self.width // scale, self.height // scale)
         self._cache[scale] = img
         return img
+
+
+def _decode_jpeg(path: Path, width: int, height: int) -> np.ndarray:
+    """Decode a JPEG at (at least) ``width x height`` with libjpeg's DCT scaling, then fit exactly.
+
+    Uses simplejpeg (libjpeg-turbo, several times faster on 12K files) when
+    installed, else Pillow's draft mode.
+    """
+    try:
+        import simplejpeg
+
+        img = simplejpeg.decode_jpeg(path.read_bytes(), colorspace="RGB", min_width=width, min_height=height)
+    except ImportError:
+        pil = _pil_image()
+        with pil.open(path) as im:
+            im.draft("RGB", (width, height))
+            img = np.asarray(im.convert("RGB"))
+    except ValueError as e:  # simplejpeg's error for a broken file
+        raise ValueError(f"cannot read image {path}: {e}") from e
+    if (img.shape[1], img.shape[0]) != (width, height):
+        img = resize(img, width, height)
+    return img
 
 
 def as_source(image) -> PanoramaSource:
