@@ -23,6 +23,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 MARKER = "<!-- pipeline -->"
 
 
@@ -140,9 +141,9 @@ def main(argv=None) -> None:
         lines.append(f"| {names[k]} | {r.get('median_total', r['total']):.3f} | {r['peak_mb']:.0f} | {st} |")
     lines += ["", "Peak RSS includes the Python, JAX and OpenCV runtimes (about 300-400 MB before any image).", ""]
     section = "\n".join(lines)
-    text = args.out.read_text() if args.out.exists() else ""
-    text = text[: text.index(MARKER)] if MARKER in text else text
-    args.out.write_text(text.rstrip() + "\n\n" + section)
+    from _results import replace_section
+
+    replace_section(args.out, MARKER, section)
     print(section)
 
 

@@ -19,7 +19,9 @@ import jax
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 import panogeo as pg  # noqa: E402
+from _results import replace_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent
 
@@ -166,7 +168,8 @@ def bench_backprojection(P, repeat):
 
 def to_markdown(sections) -> str:
     lines = [
-        "# Benchmarks",
+        "<!-- peers -->",
+        "## Geometry against peer libraries",
         "",
         f"Machine: {platform.machine()}, {jax.device_count()} JAX device(s) ({jax.devices()[0].platform}), "
         f"Python {platform.python_version()}, jax {jax.__version__}. Medians in ms; ratio = time / fastest peer "
@@ -174,7 +177,7 @@ def to_markdown(sections) -> str:
         "",
     ]
     for title, rows in sections:
-        lines += [f"## {title}", "", "| case | library | median ms | ratio vs fastest peer |", "|---|---|---:|---:|"]
+        lines += [f"### {title}", "", "| case | library | median ms | ratio vs fastest peer |", "|---|---|---:|---:|"]
         for case, res in rows:
             peer_times = [t for k, t in res.items() if not k.startswith("panogeo")]
             best = min(peer_times) if peer_times else float("nan")
@@ -196,10 +199,7 @@ def main(argv=None):
         ("Mask back-projection", bench_backprojection(P, args.repeat)),
     ]
     md = to_markdown(sections)
-    existing = args.out.read_text() if args.out.exists() else ""
-    marker = "<!-- pipeline -->"
-    tail = existing[existing.index(marker):] if marker in existing else ""
-    args.out.write_text(md + ("\n" + tail if tail else ""))
+    replace_section(args.out, "<!-- peers -->", md)
     print(md)
 
 

@@ -16,7 +16,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
+from _results import replace_section  # noqa: E402
 from pap_agent import get_preset  # noqa: E402
 from pap_agent.eval.commands import oracle_factory  # noqa: E402
 from pap_agent.eval.dataset import load_dataset  # noqa: E402
@@ -60,14 +62,7 @@ def main(argv=None) -> None:
     for name, b in rows:
         lines.append(f"| {name} | {b['all'].giou:.2f} | {b['normal'].giou:.2f} | {b['hard'].giou:.2f} | {b['all'].ciou:.2f} | {b['all'].p50:.2f} | {b['all'].p50_95:.2f} |")
     section = "\n".join(lines) + "\n"
-    text = args.out.read_text() if args.out.exists() else ""
-    if MARKER in text:
-        head, rest = text.split(MARKER, 1)
-        tail = rest[rest.index("<!--"):] if "<!--" in rest else ""
-        text = head + section + ("\n" + tail if tail else "")
-    else:
-        text = text.rstrip() + "\n\n" + section
-    args.out.write_text(text)
+    replace_section(args.out, MARKER, section)
     print(section)
 
 

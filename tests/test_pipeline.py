@@ -6,7 +6,7 @@ import pytest
 
 import panogeo as pg
 from pap_agent import get_preset, predict
-from pap_agent.backends import BoxSegmenter, ColorDetector, MaskOracleDetector, MaskOracleSegmenter, OracleVLM, ScriptedVLM
+from pap_agent.backends import BoxSegmenter, ColorDetector, OracleVLM, ScriptedVLM
 from pap_agent.backends.rex_omni import parse_rex_omni
 from pap_agent.config import PapConfig
 from pap_agent.grid_prompt import draw_grid

@@ -2,9 +2,8 @@
 
 from .base import BackendError, Detections, Detector, Segmenter, ViewAware, VLM
 from .oracle import GroundTruthView, OracleVLM
-from .scripted import BoxSegmenter, ColorDetector, MaskOracleDetector, MaskOracleSegmenter, ScriptedVLM
+from .scripted import BoxSegmenter, ColorDetector, ScriptedVLM
 
 __all__ = [
-    "BackendError", "BoxSegmenter", "GroundTruthView", "ViewAware", "ColorDetector", "Detections", "Detector", "MaskOracleDetector",
-    "MaskOracleSegmenter", "OracleVLM", "ScriptedVLM", "Segmenter", "VLM",
+    "BackendError", "BoxSegmenter", "GroundTruthView", "ViewAware", "ColorDetector", "Detections", "Detector", "OracleVLM", "ScriptedVLM", "Segmenter", "VLM",
 ]

@@ -27,10 +27,12 @@ def _best_masks(pred_masks, iou_scores) -> np.ndarray:
 
 
 class _SamBase:
-    model_cls = None
+    model_class = ""  # the transformers class name
 
     def __init__(self, name_or_path: str, device: str | None = None, dtype: str | None = None):
-        self.model = load_model(self.model_cls, name_or_path, device, dtype)
+        import transformers
+
+        self.model = load_model(getattr(transformers, self.model_class), name_or_path, device, dtype)
 
     @property
     def size(self) -> int:
@@ -61,7 +63,7 @@ class _SamBase:
 class SamSegmenter(_SamBase):
     """SAM (``SamModel``): longest side resized to the model size, padded square, ImageNet-normalised."""
 
-    from transformers import SamModel as model_cls  # noqa: N813
+    model_class = "SamModel"
 
     def segment(self, image: np.ndarray, boxes: np.ndarray, points: np.ndarray) -> np.ndarray:
         h, w = image.shape[:2]
@@ -82,7 +84,7 @@ class SamSegmenter(_SamBase):
 class Sam2Segmenter(_SamBase):
     """SAM-2 (``Sam2Model``): resized to the model's square size, ImageNet-normalised."""
 
-    from transformers import Sam2Model as model_cls  # noqa: N813
+    model_class = "Sam2Model"
 
     def segment(self, image: np.ndarray, boxes: np.ndarray, points: np.ndarray) -> np.ndarray:
         h, w = image.shape[:2]

@@ -7,6 +7,9 @@ import json
 import numpy as np
 import panogeo as pg
 
+from .base import Detections
+from .scripted import mask_box
+
 
 class OracleVLM:
     """Routes like a perfect VLM: the grid cells the GT mask touches, ``small`` from its size.
@@ -80,12 +83,13 @@ class GroundTruthView:
             crop = window.crop(self.gt)
             self.view_mask = resize(crop, image_hw[1], image_hw[0])
 
-    def detect(self, image: np.ndarray, query: str):
-        from .scripted import MaskOracleDetector
-
-        det = MaskOracleDetector()
-        det.view_mask = self.view_mask
-        return det.detect(image, query)
+    def detect(self, image: np.ndarray, query: str) -> Detections:
+        box = None if self.view_mask is None else mask_box(self.view_mask)
+        if box is None:
+            return Detections(label=query)
+        ys, xs = np.nonzero(self.view_mask)
+        i = len(ys) // 2  # a pixel of the mask, as a point prompt
+        return Detections(boxes=box[None], scores=[1.0], points=[[xs[i], ys[i]]], label=query)
 
     def segment(self, image: np.ndarray, boxes: np.ndarray, points: np.ndarray) -> np.ndarray:
         h, w = image.shape[:2]

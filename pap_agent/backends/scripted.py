@@ -46,34 +46,6 @@ def mask_box(mask: np.ndarray) -> np.ndarray | None:
     return np.array([xs.min() - 0.5, ys.min() - 0.5, xs.max() + 0.5, ys.max() + 0.5], np.float32)
 
 
-class MaskOracleDetector:
-    """Returns the box of a known view mask, set per call through :attr:`view_mask` (geometry ceilings)."""
-
-    def __init__(self):
-        self.view_mask: np.ndarray | None = None
-
-    def detect(self, image: np.ndarray, query: str) -> Detections:
-        box = None if self.view_mask is None else mask_box(self.view_mask)
-        if box is None:
-            return Detections(label=query)
-        ys, xs = np.nonzero(self.view_mask)
-        i = len(ys) // 2
-        return Detections(boxes=box[None], scores=[1.0], points=[[xs[i], ys[i]]], label=query)
-
-
-class MaskOracleSegmenter:
-    """Returns the known view mask clipped to each box (geometry ceilings)."""
-
-    def __init__(self):
-        self.view_mask: np.ndarray | None = None
-
-    def segment(self, image: np.ndarray, boxes: np.ndarray, points: np.ndarray) -> np.ndarray:
-        h, w = image.shape[:2]
-        m = np.zeros((h, w), bool) if self.view_mask is None else self.view_mask.astype(bool)
-        n = max(1, len(boxes))
-        return np.broadcast_to(m, (n, h, w)).copy()
-
-
 class BoxSegmenter:
     """Fills each box: a segmenter stand-in for smoke tests and demos without SAM weights."""
 

@@ -21,7 +21,7 @@ from ..synth import SynthObject, make_scene
 SCENE_TYPES = ("balcony", "bathroom", "bedroom", "classroom", "corridor", "gym", "kitchen", "livingroom", "office", "pantry", "workshop", "others")
 NOUNS = ("chair", "lamp", "screen", "door", "cabinet", "poster", "box", "board", "clock", "mirror", "rug", "shelf")
 COLORS = {"red": (220, 40, 40), "blue": (40, 70, 220), "green": (40, 180, 70), "yellow": (230, 210, 40), "purple": (150, 50, 190), "orange": (240, 140, 30), "cyan": (40, 200, 210), "pink": (240, 120, 180)}
-KINDS = ("normal", "normal", "normal", "normal", "normal", "normal", "tiny", "huge", "seam", "pole", "distorted")
+KINDS = ("normal",) * 9 + ("tiny", "huge", "seam", "pole", "distorted")  # about 30% Hard, as PAP-12K
 TEMPLATES = ("I want to use the {name}.", "Where is the {name}?", "Show me the {name} so I can reach it.")
 
 
