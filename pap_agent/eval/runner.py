@@ -23,6 +23,7 @@ import panogeo as pg
 from panogeo.io import read_image, write_image
 
 from ..config import PapConfig
+from ..imaging import PanoramaSource
 from ..pipeline import predict
 from .dataset import Sample
 from .metrics import SampleScore, breakdown, score_mask
@@ -91,7 +92,29 @@ class _Writer:
         self.f.close()
 
 
-def _evaluate_one(sample: Sample, run_dir: Path, config: PapConfig, factory: BackendFactory) -> dict:
+class _SourceCache:
+    """The last few decoded panoramas: the questions of one scene share one decode."""
+
+    def __init__(self, size: int = 2):
+        self.size = size
+        self.items: dict[str, PanoramaSource] = {}
+        self.lock = threading.Lock()
+
+    def get(self, path: Path) -> PanoramaSource:
+        key = str(path)
+        with self.lock:
+            if key in self.items:
+                self.items[key] = self.items.pop(key)  # most recent last
+                return self.items[key]
+        src = PanoramaSource(path)  # decoding happens lazily, outside the lock
+        with self.lock:
+            self.items[key] = src
+            while len(self.items) > self.size:
+                self.items.pop(next(iter(self.items)))
+        return src
+
+
+def _evaluate_one(sample: Sample, run_dir: Path, config: PapConfig, factory: BackendFactory, sources: _SourceCache) -> dict:
     t0 = time.perf_counter()
     base = dict(sample.to_dict(), failed=True, failure=None, intersection=0, union=0, gt_pixels=None, pred_pixels=0, hard=False, iou=0.0, mask_file=None, object_name="", cells=[])
     try:
@@ -103,7 +126,7 @@ def _evaluate_one(sample: Sample, run_dir: Path, config: PapConfig, factory: Bac
     pred_mask, failure = None, None
     try:
         vlm, detector, segmenter = factory(sample, gt)
-        pred = predict(sample.image, sample.question, config, vlm=vlm, detector=detector, segmenter=segmenter)
+        pred = predict(sources.get(sample.image), sample.question, config, vlm=vlm, detector=detector, segmenter=segmenter)
         pred_mask, failure = pred.mask, pred.failure
         base.update(object_name=pred.object_name, cells=list(pred.routing.cells))
     except ValueError as e:  # unreadable or malformed image
@@ -161,9 +184,10 @@ def run_eval(samples: list[Sample], run_dir, config: PapConfig, factory: Backend
     ious: list[float] = [r["iou"] for r in previous]
     failed = [sum(bool(r["failed"]) for r in previous)]
     lock = threading.Lock()
+    sources = _SourceCache(size=max(2, workers))
 
     def work(sample: Sample) -> None:
-        rec = _evaluate_one(sample, run_dir, config, factory)
+        rec = _evaluate_one(sample, run_dir, config, factory, sources)
         writer.write(rec)
         with lock:
             ious.append(rec["iou"])
