@@ -90,7 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", choices=sorted(PRESETS), default="paper", help="option preset (default: paper)")
     _add_model_flags(p)
     _add_config_flags(p)
-    e = sub.add_parser("eval", help="evaluate on a dataset (also: pap eval merge | score | report)", description="Run the pipeline on every sample of DATASET (PAP-12K layout or metadata.jsonl), appending results to --out; a rerun resumes. Subcommands: 'pap eval merge SHARDS... --out DIR', 'pap eval score RUN_DIR', 'pap eval report RUN_DIR', 'pap eval synth OUT'.")
+    e = sub.add_parser("eval", help="evaluate on a dataset (also: pap eval merge | score | report | synth)", description="Run the pipeline on every sample of DATASET (PAP-12K layout or metadata.jsonl), appending results to --out; a rerun resumes. Subcommands: 'pap eval merge SHARDS... --out DIR', 'pap eval score RUN_DIR', 'pap eval report RUN_DIR', 'pap eval synth OUT'.")
     e.add_argument("dataset", type=Path, help="dataset folder")
     e.add_argument("--out", type=Path, required=True, help="run folder (created; rerun to resume)")
     e.add_argument("--preset", choices=sorted(PRESETS), default="paper", help="option preset (default: paper)")

@@ -164,3 +164,16 @@ def test_unreadable_inputs_are_reported(synth, tmp_path):
     assert any("unusable image" in (r["failure"] or "") for r in recs)
     assert any("unreadable GT" in (r["failure"] or "") for r in recs)
     assert len(recs) == len(load_dataset(data))
+
+
+def test_pipeline_failure_counts_as_failed(synth, tmp_path):
+    out = tmp_path / "run"
+    answers = tmp_path / "a.txt"
+    answers.write_text("I have no idea.")
+    assert cli_main(["eval", str(synth), "--out", str(out), "--scripted-vlm", str(answers), "--detector", "color:1,2,3", "--segmenter", "box", "--no-progress", "--limit", "2"]) == 0
+    recs = read_results(out)
+    assert all(r["failed"] and "no JSON" in r["failure"] for r in recs)
+    from pap_agent.eval.runner import scores_of
+
+    scores, _ = scores_of(out)
+    assert summarize(scores).giou == 0 and summarize(scores, failure_policy="exclude").n == 0

@@ -139,7 +139,10 @@ def _evaluate_one(sample: Sample, run_dir: Path, config: PapConfig, factory: Bac
         write_image(tmp, pred_mask)
         os.replace(tmp, run_dir / mask_rel)
         s = score_mask(pred_mask, gt, sample.sample_id, sample.scene_type, crit.hard)
-        base.update(failed=False, intersection=s.intersection, union=s.union, pred_pixels=s.pred_pixels, iou=round(s.iou(), 6), mask_file=str(mask_rel))
+        # A pipeline failure that left an empty mask is a failed sample (the authors' script has no mask file
+        # for it); under the "zero" policy that scores the same as the empty mask itself.
+        failed = failure is not None and s.pred_pixels == 0
+        base.update(failed=failed, intersection=s.intersection, union=s.union, pred_pixels=s.pred_pixels, iou=round(s.iou(), 6), mask_file=str(mask_rel))
     base.update(failure=failure, seconds=round(time.perf_counter() - t0, 3))
     return base
 
@@ -221,7 +224,10 @@ def scores_of(run_dir) -> tuple[list[SampleScore], list[dict]]:
 
 
 def rescore(run_dir, gt_lookup: Callable[[dict], np.ndarray] | None = None) -> list[SampleScore]:
-    """Recount every sample from its saved mask and the GT (paths from the records); no model runs."""
+    """Recount every sample from its saved mask and the GT (paths from the records); no model runs.
+
+    A sample keeps the ``failed`` flag of its record.
+    """
     run_dir = Path(run_dir)
     out = []
     for r in sorted({r["sample_id"]: r for r in read_results(run_dir)}.values(), key=lambda r: r["sample_id"]):
@@ -230,7 +236,7 @@ def rescore(run_dir, gt_lookup: Callable[[dict], np.ndarray] | None = None) -> l
         except (ValueError, OSError):
             continue
         pred = read_image(run_dir / r["mask_file"], "L") if r.get("mask_file") else None
-        out.append(dataclasses.replace(score_mask(pred, gt, r["sample_id"], r["scene_type"], r["hard"]), failed=pred is None))
+        out.append(dataclasses.replace(score_mask(pred, gt, r["sample_id"], r["scene_type"], r["hard"]), failed=bool(r["failed"]) or pred is None))
     return out
 
 
