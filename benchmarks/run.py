@@ -88,6 +88,8 @@ def bench_views(P, repeat):
             res = {}
             e_j = jax.device_put(erp)
             res["panogeo"] = median_ms(lambda: pg.gaze(e_j, cams), repeat)
+            map_u, map_v = pg.gaze_coordinates(cams, erp.shape[:2])
+            res["panogeo (precomputed map)"] = median_ms(lambda: pg.remap(e_j, map_u, map_v), repeat)
             if "py360convert" in P:
                 m = P["py360convert"]
                 res["py360convert (cached map)"] = median_ms(lambda: [m.e2p(erp, 90, y, 10, (1024, 1024)) for y in yaws], repeat)

@@ -22,7 +22,7 @@ from .masks import (
 )
 from .regions import Grid, SphericalRegion, crop_region, union_regions
 from .rotation import rotation_from_ypr, rotation_look_at, ypr_from_direction, ypr_from_rotation
-from .sampling import sample_erp
+from .sampling import remap, sample_erp
 from .spherical import (
     angular_distance,
     erp_grid_lonlat,
@@ -46,7 +46,7 @@ __all__ = [
     "e2c", "erp_grid_lonlat", "erp_row_solid_angles", "face_cameras", "faces_from_format", "faces_to_format",
     "focal_from_fov", "footprint_window", "fov_from_focal", "gaze", "gaze_coordinates", "hard_criteria",
     "lonlat_to_pixel", "lonlat_to_vec", "mask_region", "pixel_fraction", "pixel_to_lonlat", "pixel_to_vec",
-    "region_cameras", "region_window", "rotate_erp", "rotation_from_ypr", "rotation_look_at", "sample_erp", "solid_angle_fraction",
+    "region_cameras", "region_window", "remap", "rotate_erp", "rotation_from_ypr", "rotation_look_at", "sample_erp", "solid_angle_fraction",
     "touches_both_borders", "union_regions", "vec_to_lonlat", "vec_to_pixel", "wrap_lon", "ypr_from_direction",
     "ypr_from_rotation",
 ]

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 
+import jax
 import jax.numpy as jnp
 from jax import Array
 
@@ -116,6 +117,33 @@ def sample_erp(erp, lon, lat, mode: str = "bilinear") -> Array:
     lon = wrap_lon(lon)
     lat = jnp.clip(lat, -math.pi / 2, math.pi / 2)
     return sample_erp_uv(erp, lon_to_u(lon, w), lat_to_v(lat, h), mode)
+
+
+_sample_erp_uv_jit = jax.jit(sample_erp_uv, static_argnames=("mode",))
+
+
+def remap(erp, u, v, mode: str = "bilinear") -> Array:
+    """Sample an ERP image with a precomputed map, e.g. from :func:`panogeo.gaze_coordinates`.
+
+    ``remap(erp, *gaze_coordinates(camera, erp.shape[:2]))`` equals
+    ``gaze(erp, camera)``; keeping the map skips the ray math when the same
+    cameras see many images (video, datasets).
+
+    Args:
+      erp: ``(H, W)`` or ``(H, W, C)`` panorama, ``W == 2 H``.
+      u, v: ERP columns in ``[-0.5, W - 0.5]`` and rows in ``[-0.5, H - 0.5]``, same shape ``S``.
+      mode: ``"bilinear"`` or ``"nearest"``.
+
+    Returns:
+      ``(*S)`` or ``(*S, C)`` array of ``erp.dtype``.
+    """
+    V.check_erp_image("erp", erp)
+    V.check_mode(mode)
+    V.check_dtype_for_mode("erp", erp.dtype, mode)
+    u, v = jnp.asarray(u), jnp.asarray(v)
+    if u.shape != v.shape:
+        raise ValueError(f"u and v must have the same shape, got {u.shape} and {v.shape}")
+    return _sample_erp_uv_jit(jnp.asarray(erp), u, v, mode)
 
 
 def sample_planar(img: Array, x: Array, y: Array, mode: str = "bilinear") -> Array:

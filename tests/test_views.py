@@ -196,3 +196,11 @@ def test_sample_erp_wraps_longitude():
     a = pg.sample_erp(erp, 0.3, 0.1, "nearest")
     b = pg.sample_erp(erp, 0.3 + 2 * math.pi, 0.1, "nearest")
     assert float(a) == float(b)
+
+
+def test_remap_with_gaze_coordinates_equals_gaze():
+    erp = np.random.default_rng(5).integers(0, 255, (64, 128, 3)).astype(np.uint8)
+    cams = pg.Camera.from_degrees(np.array([170.0, -20.0]), 30.0, 0.0, 80.0, width=32, height=24)
+    np.testing.assert_array_equal(pg.remap(erp, *pg.gaze_coordinates(cams, (64, 128))), pg.gaze(erp, cams))
+    with pytest.raises(ValueError, match="same shape"):
+        pg.remap(erp, np.zeros(3), np.zeros(4))
