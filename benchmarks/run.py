@@ -26,7 +26,7 @@ from _results import replace_section  # noqa: E402
 ROOT = Path(__file__).resolve().parent
 
 
-def median_ms(fn, repeat: int, warmup: int = 1) -> float:
+def median_ms(fn, repeat: int, warmup: int = 3) -> float:
     for _ in range(warmup):
         jax.block_until_ready(fn())
     times = []
