@@ -58,6 +58,7 @@ def _add_config_flags(p: argparse.ArgumentParser) -> None:
 
 
 def config_from_args(args: argparse.Namespace) -> PapConfig:
+    """The preset named by ``--preset`` with every given option flag applied."""
     overrides = {f.name: getattr(args, f.name) for f in dataclasses.fields(PapConfig) if f.name != "preset" and getattr(args, f.name, None) is not None}
     return get_preset(args.preset, **overrides)
 
@@ -81,6 +82,7 @@ def _add_model_flags(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``pap`` argument parser (predict, eval, demo)."""
     ap = argparse.ArgumentParser(prog="pap", description="Panoramic affordance prediction (PAP) on equirectangular panoramas.")
     sub = ap.add_subparsers(dest="command", required=True)
     p = sub.add_parser("predict", help="predict the affordance mask for one panorama and task", description="Predict the affordance mask of TASK in the ERP panorama IMAGE and write mask.png, overlay.png, trace.json and trace.png into --out.")
@@ -157,6 +159,7 @@ def _probe(vlm) -> None:
 
 
 def main(argv=None) -> int:
+    """Entry point of ``pap``; returns the exit status (0 ok, 1 the query failed, 2 bad input)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     from .eval.commands import SUBCOMMANDS, run_command, run_subcommand
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .backends.oracle import OracleVLM
+from .backends.oracle import GroundTruthView, OracleVLM
 from .backends.scripted import BoxSegmenter, ColorDetector
 from .config import get_preset
 from .pipeline import predict
@@ -17,6 +17,7 @@ from .trace import write_outputs
 
 
 def main(argv=None) -> int:
+    """Run the demo queries and write their outputs under ``--out``."""
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--out", type=Path, default=Path("out/demo"))
     ap.add_argument("--preset", default="paper")
@@ -32,7 +33,14 @@ def main(argv=None) -> int:
         gt = masks[obj.name]
         iou = (pred.mask & gt).sum() / max(1, (pred.mask | gt).sum())
         paths = write_outputs(pred, erp, args.out / obj.name.replace(" ", "_"))
-        print(f"{obj.name}: cells {list(pred.routing.cells)} after {len(pred.routing.rounds)} round(s), IoU {iou:.3f} -> {paths['figure']}")
+        # The same query with grounding that returns the GT as each view sees it: the geometry's ceiling.
+        oracle = GroundTruthView(gt)
+        ceil = predict(erp, f"I need the {obj.name}.", get_preset(args.preset), vlm=OracleVLM(gt, obj.name), detector=oracle, segmenter=oracle)
+        ceil_iou = (ceil.mask & gt).sum() / max(1, (ceil.mask | gt).sum())
+        print(
+            f"{obj.name}: cells {list(pred.routing.cells)} after {len(pred.routing.rounds)} round(s), {len(pred.views)} view(s); "
+            f"IoU {iou:.3f} with the box stand-in segmenter, {ceil_iou:.3f} with GT grounding -> {paths['figure']}"
+        )
     return 0
 
 

@@ -54,6 +54,7 @@ class Prediction:
 
     @property
     def object_name(self) -> str:
+        """The object the VLM named (empty when routing failed)."""
         return self.routing.object_name
 
     def trace(self) -> dict:

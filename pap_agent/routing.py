@@ -54,9 +54,11 @@ class RoutingResult:
 
     @property
     def depth(self) -> int:
+        """Number of successful routing rounds."""
         return len([r for r in self.rounds if r.decision is not None])
 
     def cell_regions(self) -> list[pg.SphericalRegion]:
+        """Spherical regions of the chosen cells (of the last successful round)."""
         return [] if self.grid is None else self.grid.cells(self.cells)
 
     def to_dict(self) -> dict:

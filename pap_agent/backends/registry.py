@@ -26,6 +26,7 @@ def _split(spec: str) -> tuple[str, str]:
 
 
 def make_vlm(spec: str, device: str | None = None, dtype: str | None = None):
+    """An in-process VLM from a spec (``qwen:PATH``)."""
     kind, arg = _split(spec)
     if kind == "qwen":
         from .hf_qwen import QwenVL
@@ -35,6 +36,7 @@ def make_vlm(spec: str, device: str | None = None, dtype: str | None = None):
 
 
 def make_detector(spec: str, device: str | None = None, dtype: str | None = None, http_client=None):
+    """A detector from a spec; ``rex-omni-http`` needs ``http_client`` (an OpenAIChatClient)."""
     kind, arg = _split(spec)
     if kind == "color":
         from .scripted import ColorDetector
@@ -65,6 +67,7 @@ def make_detector(spec: str, device: str | None = None, dtype: str | None = None
 
 
 def make_segmenter(spec: str, device: str | None = None, dtype: str | None = None):
+    """A segmenter from a spec (``sam2[:PATH]``, ``sam[:PATH]``, ``box``)."""
     kind, arg = _split(spec)
     if kind == "box":
         from .scripted import BoxSegmenter

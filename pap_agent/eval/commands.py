@@ -20,6 +20,7 @@ def _policy_flags(p: argparse.ArgumentParser) -> None:
 
 
 def sub_parser(name: str) -> argparse.ArgumentParser:
+    """The parser of ``pap eval NAME`` (merge, score, report, synth)."""
     p = argparse.ArgumentParser(prog=f"pap eval {name}")
     if name == "merge":
         p.description = "Join shard run folders into one."
@@ -51,6 +52,7 @@ def _fail(message: str) -> int:
 
 
 def run_subcommand(name: str, argv: list[str]) -> int:
+    """Run ``pap eval NAME ARGS``; returns the exit status."""
     args = sub_parser(name).parse_args(argv)
     try:
         if name == "merge":

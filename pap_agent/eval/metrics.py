@@ -41,6 +41,7 @@ class SampleScore:
     hard: bool = False
 
     def iou(self, empty_gt: EmptyGtPolicy = "zero") -> float:
+        """Intersection over union; an empty-GT, empty-prediction pair gives 0, or 1 under ``"one"``."""
         if self.union == 0:  # both empty
             return 1.0 if empty_gt == "one" else 0.0
         return self.intersection / self.union

@@ -44,6 +44,7 @@ def parse_shard(text: str) -> tuple[int, int]:
 
 
 def shard_samples(samples: list[Sample], shard: tuple[int, int]) -> list[Sample]:
+    """Every n-th sample starting at i: shards interleave, so each gets every scene type."""
     i, n = shard
     return samples[i::n]
 
