@@ -157,3 +157,29 @@ def test_panorama_source_decodes_only_what_is_needed(tmp_path, scene):
     Image.fromarray(erp[:, :600]).save(tmp_path / "bad.png")
     with pytest.raises(ValueError, match="2:1"):
         PanoramaSource(tmp_path / "bad.png")
+
+
+@pytest.mark.parametrize("name, cells", [("pap_demo_lib.jpg", [6]), ("pap_demo_classroom.png", [10])])
+def test_real_panorama_fixtures(fixtures_dir, tmp_path, name, cells):
+    """Real photos end to end (scripted VLM, stand-in grounding): decoding, routing, views, outputs."""
+    from pap_agent.backends.base import Detections
+    from pap_agent.imaging import PanoramaSource
+    from tests.conftest import fixture_file
+
+    class CentreBox:
+        def detect(self, image, query):
+            h, w = image.shape[:2]
+            return Detections(boxes=[[w * 0.4, h * 0.4, w * 0.6, h * 0.6]], scores=[1.0], label=query)
+
+    path = fixture_file(fixtures_dir, name)
+    src = PanoramaSource(path)
+    pred = predict(src, "a task", get_preset("paper"), vlm=ScriptedVLM(answer(cells, "object")), detector=CentreBox(), segmenter=BoxSegmenter())
+    assert pred.failure is None and pred.mask.shape == src.shape and pred.mask.any()
+    assert pred.routing.rounds[0].image.shape == (1000, 2000, 3)
+    cam = pred.gaze.cameras
+    # The view's centre pixel looks where the routed cells' centre is.
+    centre = pg.union_regions(pg.Grid().cells(cells))
+    lon, lat = (float(x) for x in pg.vec_to_lonlat(cam[0].rotation()[:, 2]))
+    assert abs(lon - centre.lon_center) < 1e-4 and abs(lat - centre.lat_center) < 1e-4
+    paths = write_outputs(pred, src, tmp_path)
+    assert paths["figure"].is_file()

@@ -1,4 +1,7 @@
-"""Backends that replay canned answers or read the ground truth: for tests, demos and geometry ceilings."""
+"""Stand-in backends for tests and demos: canned VLM answers, a colour "detector", a box "segmenter".
+
+Ground-truth oracles live in :mod:`pap_agent.backends.oracle`.
+"""
 
 from __future__ import annotations
 
