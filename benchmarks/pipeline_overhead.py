@@ -135,8 +135,9 @@ def main(argv=None) -> None:
         results[child] = json.loads(out.stdout.strip().splitlines()[-1])
     lines = [MARKER, "## Pipeline overhead, one query on a 11904x5952 JPEG (models excluded)", "",
              "| path | seconds | peak RSS (MB) | stages (s) |", "|---|---:|---:|---|"]
-    names = {"ours-wide": "pap_agent, 2-cell target (one view)", "ours-small": "pap_agent, small target (zoom round + view)", "authors": "authors' geometry path (numpy + OpenCV re-implementation)"}
+    names = {"ours-wide": "pap_agent, target in cells 6+7 ({views} views)", "ours-small": "pap_agent, small target: zoom into cell 6, then sub-cells 6+7 ({views} view(s))", "authors": "authors' geometry path (numpy + OpenCV re-implementation)"}
     for k, r in results.items():
+        names[k] = names[k].format(views=r.get("views", "?"))
         st = ", ".join(f"{a} {b:.3f}" for a, b in r["stages"].items())
         lines.append(f"| {names[k]} | {r.get('median_total', r['total']):.3f} | {r['peak_mb']:.0f} | {st} |")
     lines += ["", "Peak RSS includes the Python, JAX and OpenCV runtimes (about 300-400 MB before any image).", ""]
