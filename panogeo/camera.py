@@ -161,12 +161,13 @@ class Camera:
         return rotation_from_ypr(self.yaw, self.pitch, self.roll)
 
     def intrinsics(self) -> Array:
-        """The 3x3 intrinsic matrix for image coordinates with rows growing down.
+        """The intrinsic matrices ``(*batch_shape, 3, 3)`` for image coordinates with rows growing down.
 
         ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` maps camera coordinates with
         ``y`` *down*; flip ``Y_c`` to use it with panogeo's ``y``-up frame.
         """
-        fx, fy = jnp.broadcast_arrays(self.fx, self.fy)
+        fx = jnp.broadcast_to(self.fx, self.batch_shape)
+        fy = jnp.broadcast_to(self.fy, self.batch_shape)
         o, i = jnp.zeros_like(fx), jnp.ones_like(fx)
         cx, cy = o + self.cx, o + self.cy
         return jnp.stack([jnp.stack([fx, o, cx], -1), jnp.stack([o, fy, cy], -1), jnp.stack([o, o, i], -1)], -2)

@@ -62,8 +62,6 @@ from __future__ import annotations
 import math
 from typing import Literal
 
-import numpy as np
-
 FovConvention = Literal["edges", "centers"]
 """How a field of view relates to pixel positions (see the module docstring)."""
 
@@ -143,12 +141,3 @@ def v_to_lat(v, height: int):
     """Latitude of an ERP row coordinate."""
     return math.pi / 2.0 - (v + 0.5) * (math.pi / height)
 
-
-def erp_column_lons(width: int) -> np.ndarray:
-    """Longitudes of the ERP column centres, shape ``(width,)``, float64."""
-    return u_to_lon(np.arange(width, dtype=np.float64), width)
-
-
-def erp_row_lats(height: int) -> np.ndarray:
-    """Latitudes of the ERP row centres, shape ``(height,)``, float64."""
-    return v_to_lat(np.arange(height, dtype=np.float64), height)

@@ -134,3 +134,11 @@ def test_region_window_matches_pixel_crop():
     seam = pg.region_window(pg.SphericalRegion.from_degrees(150, -150, -15, 15), (12, 24))
     assert seam.wraps and seam.cols().tolist() == [22, 23, 0, 1]
     assert pg.region_window(pg.SphericalRegion.full_sphere(), (12, 24)).width == 24
+
+
+def test_region_solid_angle_and_contains():
+    g = pg.Grid()
+    assert sum(c.solid_angle for c in g.cells()) == pytest.approx(4 * math.pi)
+    seam = pg.SphericalRegion.from_degrees(170, -170, -5, 5)
+    assert seam.contains(math.radians(179.5), 0.0) and seam.contains(math.radians(-175), 0.0)
+    assert not seam.contains(0.0, 0.0)

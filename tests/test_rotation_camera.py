@@ -84,3 +84,10 @@ def test_camera_bad_arguments(kwargs, match):
     args.update(kwargs)
     with pytest.raises(ValueError, match=match):
         pg.Camera.from_degrees(**args)
+
+
+def test_intrinsics_matrix():
+    cam = pg.Camera.from_degrees(0, 0, 0, 90, width=200, height=100)
+    k = np.asarray(cam.intrinsics())
+    np.testing.assert_allclose(k, [[100, 0, 99.5], [0, 100, 49.5], [0, 0, 1]], atol=1e-4)
+    assert pg.Camera.from_degrees(np.zeros(3), 0, width=8).intrinsics().shape == (3, 3, 3)

@@ -26,7 +26,7 @@ from ..config import PapConfig
 from ..imaging import PanoramaSource
 from ..pipeline import predict
 from .dataset import Sample
-from .metrics import SampleScore, breakdown, score_mask
+from .metrics import SampleScore, score_mask
 
 BackendFactory = Callable[[Sample, np.ndarray], tuple]
 """``(sample, gt_mask) -> (vlm, detector, segmenter)``; oracles use the GT, real models ignore it."""
@@ -271,7 +271,3 @@ def merge_runs(run_dirs: list[Path], out_dir) -> int:
             f.write(json.dumps(seen[sid], sort_keys=True) + "\n")
     return len(seen)
 
-
-def summary_tables(scores: list[SampleScore], **policies) -> dict:
-    """Overall / per-scene / Hard-Normal summaries as dicts."""
-    return {k: v.to_dict() for k, v in breakdown(scores, **policies).items()}
