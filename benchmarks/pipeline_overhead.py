@@ -76,7 +76,7 @@ def run_authors(path: str) -> dict:
     erp = cv2.cvtColor(cv2.imread(path), cv2.COLOR_BGR2RGB)
     h, w = erp.shape[:2]
     t1 = time.perf_counter()
-    yaw, pitch = math.radians(-45.0), 0.0
+    yaw = math.radians(-45.0)  # the view looks at lon -45, on the horizon
     lon = ((np.arange(w, dtype=np.float32) + 0.5) / w * 2 - 1) * np.pi
     lat = (0.5 - (np.arange(h, dtype=np.float32) + 0.5) / h) * np.pi
     cl, sl = np.cos(lat)[:, None], np.sin(lat)[:, None]

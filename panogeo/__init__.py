@@ -41,7 +41,7 @@ from .windows import ErpWindow, region_window
 __version__ = "0.1.0"
 
 __all__ = [
-    "Camera", "DEFAULT_FOV_CONVENTION", "ErpWindow", "FovConvention", "Grid", "HardCriteria", "SphericalRegion",
+    "io", "Camera", "DEFAULT_FOV_CONVENTION", "ErpWindow", "FovConvention", "Grid", "HardCriteria", "SphericalRegion",
     "WindowedValues", "angular_distance", "backproject", "backproject_window", "binarize", "c2e", "crop_region",
     "e2c", "erp_grid_lonlat", "erp_row_solid_angles", "face_cameras", "faces_from_format", "faces_to_format",
     "focal_from_fov", "footprint_window", "fov_from_focal", "gaze", "gaze_coordinates", "hard_criteria",

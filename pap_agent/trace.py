@@ -11,7 +11,7 @@ from panogeo.io import write_image
 from PIL import Image, ImageDraw
 
 from .grid_prompt import draw_grid
-from .imaging import PanoramaSource, as_source, overlay_mask, resize
+from .imaging import as_source, overlay_mask, resize
 
 FIG_WIDTH = 1600
 

@@ -54,7 +54,7 @@ def generate(out_dir, n_scenes: int = 6, objects_per_scene: int = 3, erp_hw: tup
         colors = rng.permutation(list(COLORS))[:objects_per_scene]
         nouns = rng.permutation(NOUNS)[:objects_per_scene]
         kinds = [KINDS[k] for k in rng.integers(0, len(KINDS), objects_per_scene)]
-        objs = [_object(k, f"{c} {n}", COLORS[c], rng) for k, c, n in zip(kinds, colors, nouns)]
+        objs = [_object(k, f"{c} {n}", COLORS[c], rng) for k, c, n in zip(kinds, colors, nouns, strict=True)]
         # Big objects first so small ones stay visible on top of them.
         order = sorted(range(len(objs)), key=lambda j: -objs[j].width_deg * objs[j].height_deg)
         objs = [objs[j] for j in order]
@@ -65,7 +65,7 @@ def generate(out_dir, n_scenes: int = 6, objects_per_scene: int = 3, erp_hw: tup
         from PIL import Image
 
         Image.fromarray(erp).save(scene_dir / f"{scene_id}.jpg", quality=95)
-        for obj, kind in zip(objs, kinds):
+        for obj, kind in zip(objs, kinds, strict=True):
             m = masks[obj.name]
             if not m.any():
                 continue
