@@ -40,30 +40,42 @@ class ErpWindow:
         a = np.asarray(erp)
         return np.take(a[self.row0 : self.row0 + self.height], self.cols(), axis=1)
 
-    def paste(self, values, fill=0, out: np.ndarray | None = None) -> np.ndarray:
+    def paste(self, values, fill=0, out: np.ndarray | None = None, where=None) -> np.ndarray:
         """Place window ``values`` ``(height, width, ...)`` into a full ERP array (host).
 
         Args:
           values: the window's values.
           fill: value of pixels outside the window (ignored with ``out``).
           out: an existing ``(H, W, ...)`` array to write into (in place).
+          where: optional window-shaped bool mask: only those pixels are written
+            (``paste(m, out=full, where=m)`` ORs a bool mask into ``full``).
         """
         v = np.asarray(values)
         h, w = self.erp_hw
         if out is None:
             out = np.full((h, w) + v.shape[2:], fill, dtype=v.dtype)
+        wh = None if where is None else np.asarray(where, bool)
         r = slice(self.row0, self.row0 + self.height)
         first = min(self.width, w - self.col0)
-        out[r, self.col0 : self.col0 + first] = v[:, :first]
-        if first < self.width:
-            out[r, : self.width - first] = v[:, first:]
+        # Two column runs at most: up to the right border, then from column 0.
+        for dst, src in ((slice(self.col0, self.col0 + first), slice(0, first)), (slice(0, self.width - first), slice(first, self.width))):
+            if src.stop > src.start:
+                if wh is None:
+                    out[r, dst] = v[:, src]
+                else:
+                    m = wh[:, src]
+                    np.copyto(out[r, dst], v[:, src], where=m.reshape(m.shape + (1,) * (v.ndim - 2)))
         return out
+
+    def scaled_to(self, erp_hw: tuple[int, int]) -> "ErpWindow":
+        """The same part of the sphere in a panorama of another size (e.g. a thumbnail)."""
+        h, w = erp_hw
+        sh, sw = self.erp_hw
+        return ErpWindow(self.row0 * h // sh, self.col0 * w // sw, max(1, self.height * h // sh), max(1, self.width * w // sw), (h, w))
 
     def to_dict(self) -> dict:
         """JSON-friendly description."""
         return dict(row0=self.row0, col0=self.col0, height=self.height, width=self.width, erp_hw=list(self.erp_hw))
-
-
 
 
 def region_window(region, erp_hw: tuple[int, int]) -> ErpWindow:

@@ -153,15 +153,14 @@ def predict(image, task: str, config: PapConfig | None = None, *, vlm: VLM, dete
             for v in views:
                 if v.grounding.mask.any():
                     res = pg.backproject_window(v.grounding.mask, v.camera, (h, w), mode=config.erp_mode)
-                    win = res.window
-                    win.paste(win.crop(mask) | np.asarray(res.values), out=mask)
+                    res.window.paste(res.values, out=mask, where=res.values)
             timings["backprojection"] = time.perf_counter() - t
         else:
             region = plan.region or pg.SphericalRegion.full_sphere()
             size = config.view_size if plan.region is not None else config.route_width
             view, crop_mask = _ground_erp_window(src, region, size, routing, detector, segmenter, config)
             views.append(view)
-            view.window.paste(view.window.crop(mask) | crop_mask, out=mask)
+            view.window.paste(crop_mask, out=mask, where=crop_mask)
             timings["grounding"] = time.perf_counter() - t
     failure = routing.failure or next((v.grounding.failure for v in views if v.grounding.failure and not v.grounding.mask.any()), None)
     return Prediction(mask, task, config, routing, plan, views, timings, failure)

@@ -49,12 +49,8 @@ def render_object(erp: np.ndarray, obj: SynthObject, view_px: int = 256) -> np.n
     stripes = ((xx // max(2, vw // 8) + yy // max(2, vh // 8)) % 2).astype(np.float32)
     tex = (np.asarray(obj.color, np.float32) * (0.75 + 0.25 * stripes[..., None])).astype(np.uint8)
     res = pg.backproject_window(tex, cam, (h, w), mode="nearest")
-    win = res.window
-    valid = np.asarray(res.valid)
-    region = win.crop(erp)
-    region[valid] = np.asarray(res.values)[valid]
-    win.paste(region, out=erp)
-    return win.paste(valid, fill=False)
+    res.window.paste(res.values, out=erp, where=res.valid)
+    return res.window.paste(res.valid, fill=False)
 
 
 def make_scene(erp_hw: tuple[int, int], objects: list[SynthObject], seed: int = 0) -> tuple[np.ndarray, dict[str, np.ndarray]]:

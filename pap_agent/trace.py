@@ -24,9 +24,9 @@ def footprint_overlay(erp_small: np.ndarray, cameras: pg.Camera | None, windows=
         for i in range(cameras.batch_shape[0]):
             cam = cameras[i]
             res = pg.backproject_window(np.ones((cam.height, cam.width), bool), cam, (h, w))
-            res.window.paste(res.window.crop(cover) | np.asarray(res.valid), out=cover)
+            res.window.paste(res.valid, out=cover, where=res.valid)
     for win in windows:
-        scaled = pg.ErpWindow(win.row0 * h // win.erp_hw[0], win.col0 * w // win.erp_hw[1], max(1, win.height * h // win.erp_hw[0]), max(1, win.width * w // win.erp_hw[1]), (h, w))
+        scaled = win.scaled_to((h, w))
         scaled.paste(np.ones((scaled.height, scaled.width), bool), out=cover)
     return overlay_mask(erp_small, cover, color=(255, 220, 0), alpha=0.35)
 

@@ -97,3 +97,20 @@ def test_erp_window_paste_and_crop_round_trip():
     full = win.paste(vals)
     np.testing.assert_array_equal(win.crop(full), vals)
     assert full[3, 500] == 0 and full[3, 12 + 0] == vals[0, 24]
+
+
+def test_erp_window_paste_where_and_scaling():
+    win = pg.ErpWindow(row0=1, col0=10, height=2, width=4, erp_hw=(8, 16))
+    full = np.zeros((8, 16), bool)
+    full[1, 11] = True
+    m = np.array([[True, False, False, True], [False, False, True, False]])
+    win.paste(m, out=full, where=m)  # OR across the seam
+    assert full[1, 10] and full[1, 11] and full[1, 13] and full[2, 12] and full.sum() == 4
+    rgb = np.zeros((8, 16, 3), np.uint8)
+    win.paste(np.full((2, 4, 3), 9, np.uint8), out=rgb, where=m)
+    assert (rgb[1, 10] == 9).all() and (rgb[1, 11] == 0).all()
+    wrap = pg.ErpWindow(row0=0, col0=14, height=1, width=4, erp_hw=(8, 16))
+    out = wrap.paste(np.ones((1, 4), bool), out=np.zeros((8, 16), bool), where=np.array([[False, True, True, False]]))
+    assert out[0, 15] and out[0, 0] and out.sum() == 2
+    small = pg.ErpWindow(row0=4, col0=8, height=4, width=6, erp_hw=(16, 32)).scaled_to((8, 16))
+    assert (small.row0, small.col0, small.height, small.width) == (2, 4, 2, 3)
