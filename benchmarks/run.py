@@ -152,6 +152,11 @@ def authors_backproject(mask, cam: pg.Camera, erp_hw, cv2):
     return cv2.remap(mask.astype(np.uint8) * 255, x, y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT)
 
 
+def compact_to_full(res: pg.WindowedValues) -> np.ndarray:
+    """The full ERP mask from the compact form (one back-projection, one paste)."""
+    return res.window.paste(res.values)
+
+
 def bench_backprojection(P, repeat):
     erp_hw = (5952, 11904)
     cam = pg.Camera.from_degrees(35.0, 15.0, 0.0, 90.0, width=1200, height=1200)
@@ -159,8 +164,7 @@ def bench_backprojection(P, repeat):
     mask = (xx - 600) ** 2 / 400**2 + (yy - 650) ** 2 / 300**2 < 1
     res = {
         "panogeo backproject_window (compact)": median_ms(lambda: pg.backproject_window(mask, cam, erp_hw).valid, repeat),
-        "panogeo compact + numpy paste": median_ms(lambda: pg.backproject_window(mask, cam, erp_hw).window.paste(
-            pg.backproject_window(mask, cam, erp_hw).values), repeat),
+        "panogeo compact + numpy paste": median_ms(lambda: compact_to_full(pg.backproject_window(mask, cam, erp_hw)), repeat),
         "panogeo backproject (full jax arrays)": median_ms(lambda: pg.backproject(mask, cam, erp_hw), repeat),
     }
     if "cv2" in P:
