@@ -10,7 +10,7 @@ from panogeo.io import read_image
 
 from ..imaging import PanoramaSource, overlay_mask, resize
 from .metrics import breakdown, markdown_table
-from .runner import read_results, scores_of
+from .runner import scores_of, unique_results
 
 THUMB_W = 640
 
@@ -49,7 +49,7 @@ def _gallery_sections(recs: list[dict], per: int) -> dict[str, list[dict]]:
 def write_report(run_dir, failure_policy: str = "zero", empty_gt_policy: str = "zero", per_section: int = 8) -> dict[str, Path]:
     """Write ``report.md``, ``report.html`` and ``gallery/`` into the run folder; returns their paths."""
     run_dir = Path(run_dir)
-    recs = sorted({r["sample_id"]: r for r in read_results(run_dir)}.values(), key=lambda r: r["sample_id"])
+    recs = unique_results(run_dir)
     if not recs:
         raise ValueError(f"{run_dir} has no results")
     scores, invalid = scores_of(run_dir)

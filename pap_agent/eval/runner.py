@@ -65,6 +65,11 @@ def read_results(run_dir: Path) -> list[dict]:
     return out
 
 
+def unique_results(run_dir) -> list[dict]:
+    """The run's records, one per sample (the last line wins), sorted by sample id."""
+    return sorted({r["sample_id"]: r for r in read_results(run_dir)}.values(), key=lambda r: r["sample_id"])
+
+
 def record_score(rec: dict) -> SampleScore | None:
     """The counts of a result line (None for a sample whose GT could not be read)."""
     if rec.get("gt_pixels") is None:
@@ -216,7 +221,7 @@ def run_eval(samples: list[Sample], run_dir, config: PapConfig, factory: Backend
 
 def scores_of(run_dir) -> tuple[list[SampleScore], list[dict]]:
     """Scores of a run's samples (sorted by id) and the records that could not be scored."""
-    recs = sorted({r["sample_id"]: r for r in read_results(run_dir)}.values(), key=lambda r: r["sample_id"])
+    recs = unique_results(run_dir)
     scores, invalid = [], []
     for r in recs:
         s = record_score(r)
@@ -231,7 +236,7 @@ def rescore(run_dir, gt_lookup: Callable[[dict], np.ndarray] | None = None) -> l
     """
     run_dir = Path(run_dir)
     out = []
-    for r in sorted({r["sample_id"]: r for r in read_results(run_dir)}.values(), key=lambda r: r["sample_id"]):
+    for r in unique_results(run_dir):
         try:
             gt = gt_lookup(r) if gt_lookup else read_image(r["mask"], "L")
         except (ValueError, OSError):
