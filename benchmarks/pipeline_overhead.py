@@ -49,7 +49,7 @@ def run_ours(path: str, cells: list[int], small: bool) -> dict:
     class Det:
         def detect(self, image, query):
             h, w = image.shape[:2]
-            return Detections(boxes=[[w * 0.3, h * 0.3, w * 0.7, h * 0.7]], scores=[1.0], label=query)
+            return Detections(boxes=[[w * 0.3, h * 0.3, w * 0.7, h * 0.7]], scores=[1.0], query=query)
 
     class Seg:
         def segment(self, image, boxes, points):

@@ -14,47 +14,21 @@ from pathlib import Path
 
 from .config import PRESETS, PapConfig, get_preset
 
-_HELP = {
-    "route_width": "width of the first routing image (height is half)",
-    "sub_route_width": "width of deeper routing images (cell crops)",
-    "sub_route_height": "height of deeper routing images",
-    "grid_cols": "grid columns",
-    "grid_rows": "grid rows",
-    "grid_style": "grid drawing: lines or colour blocks",
-    "line_width": "grid line width at 2000 px wide",
-    "font_size": "cell number font size at 2000 px wide",
-    "block_alpha": "opacity of colour blocks",
-    "max_depth": "routing rounds at most (2 = one zoom into a small target)",
-    "gaze": "adaptive (paper), fixed (authors' code) or none (detector on the ERP crop)",
-    "multi_cell": "several cells: union view, first cell only, or erp (no view)",
-    "margin_deg": "degrees added to the adaptive FoV",
-    "view_size": "long side of a gaze view in pixels",
-    "max_fov_deg": "widest single view; wider regions get several views",
-    "fixed_fov_deg": "gaze=fixed: FoV for a first-round cell",
-    "fixed_sub_fov_deg": "gaze=fixed: FoV for a deeper cell",
-    "detector_fallback": "retry detection with the object part and shorter names",
-    "use_points": "pass detector points to the segmenter",
-    "max_boxes": "box prompts kept per view",
-    "detection_threshold": "minimum detector score",
-    "on_no_detection": "what to do when nothing is detected",
-    "erp_mode": "interpolation of the back-projected mask",
-}
-
-
 def _add_config_flags(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("pipeline options (default: the preset's value)")
     hints = typing.get_type_hints(PapConfig)
     for f in dataclasses.fields(PapConfig):
         if f.name == "preset":
             continue
+        text = f.metadata.get("help", "").replace("%", "%%")  # argparse formats help with %
         flag = "--" + f.name.replace("_", "-")
         kind = hints[f.name]
         choices = typing.get_args(kind) if typing.get_origin(kind) is typing.Literal else None
         if kind is bool:
-            g.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=_HELP.get(f.name, ""))
+            g.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=text)
         else:
             typ = str if choices else kind
-            g.add_argument(flag, type=typ, choices=choices, default=None, help=f"{_HELP.get(f.name, '')} (paper: {f.default})")
+            g.add_argument(flag, type=typ, choices=choices, default=None, help=f"{text} (paper: {f.default})")
 
 
 def config_from_args(args: argparse.Namespace) -> PapConfig:

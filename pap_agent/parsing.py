@@ -17,6 +17,8 @@ import json
 import re
 from typing import Any
 
+from .failures import FailureKind
+
 _TRUE = {"true", "yes", "y", "1", "small"}
 _FALSE = {"false", "no", "n", "0", "none", "null", "", "not small"}
 
@@ -38,13 +40,14 @@ class RoutingDecision:
 
 @dataclasses.dataclass(frozen=True)
 class ParseFailure:
-    """Why an answer could not be used."""
+    """Why an answer could not be used (``kind``: a :class:`~pap_agent.failures.FailureKind`)."""
 
     reason: str
     raw: str
+    kind: FailureKind = FailureKind.UNPARSEABLE
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        return dict(reason=self.reason, raw=self.raw, kind=self.kind.value)
 
 
 def _strip_comments(text: str) -> str:
@@ -187,22 +190,22 @@ def parse_routing_answer(text: Any, num_cells: int = 12, need_small: bool = True
       need_small: whether ``small`` matters (only when one cell is chosen).
     """
     if not isinstance(text, str):
-        return ParseFailure(reason=f"answer is not text ({type(text).__name__})", raw=repr(text))
+        return ParseFailure(reason=f"answer is not text ({type(text).__name__})", raw=repr(text), kind=FailureKind.NO_ANSWER)
     if not text.strip():
-        return ParseFailure(reason="empty answer", raw=text)
+        return ParseFailure(reason="empty answer", raw=text, kind=FailureKind.NO_ANSWER)
     obj, reasoning = _find_json(text)
     if obj is None:
         return ParseFailure(reason="no JSON object with grid_boxes/object_name found", raw=text)
     lowered = {str(k).strip().lower(): v for k, v in obj.items()}
     cells, warnings = _as_cells(lowered.get("grid_boxes", lowered.get("cells")), num_cells)
     if not cells:
-        return ParseFailure(reason="no valid grid cell in the answer" + (f" ({'; '.join(warnings)})" if warnings else ""), raw=text)
+        return ParseFailure(reason="no valid grid cell in the answer" + (f" ({'; '.join(warnings)})" if warnings else ""), raw=text, kind=FailureKind.NO_CELLS)
     name = lowered.get("object_name")
     part = lowered.get("object_part")
     name = name.strip() if isinstance(name, str) else ""
     part = part.strip() if isinstance(part, str) else ""
     if not name and not part:
-        return ParseFailure(reason="answer names no object (object_name and object_part missing)", raw=text)
+        return ParseFailure(reason="answer names no object (object_name and object_part missing)", raw=text, kind=FailureKind.NO_OBJECT)
     if not name:
         name, warnings = part, warnings + ["object_name missing: using object_part"]
     if not part:

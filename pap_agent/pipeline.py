@@ -13,8 +13,9 @@ import panogeo as pg
 
 from .backends.base import Detector, Segmenter, ViewAware, VLM
 from .config import PapConfig, get_preset
+from .failures import Failure, FailureKind
 from .gazing import GazePlan, plan_gaze
-from .grounding import Grounding, ground
+from .grounding import Grounding, ground_views
 from .imaging import PanoramaSource, as_source, resize
 from .routing import RoutingResult, route
 
@@ -40,7 +41,10 @@ class Prediction:
       task: the question.
       routing, gaze, views: every stage's output.
       timings: seconds per stage.
-      failure: the first stage failure, or None.
+      failure: why the mask is empty (a backend error first, else the first
+        stage failure); None whenever the mask is not empty.
+      errors: every backend error met, even when the mask is not empty (an
+        evaluation treats such a prediction as errored, not as a result).
     """
 
     mask: np.ndarray
@@ -50,7 +54,13 @@ class Prediction:
     gaze: GazePlan
     views: list[ViewResult]
     timings: dict[str, float]
-    failure: str | None
+    failure: Failure | None
+    errors: tuple[Failure, ...] = ()
+
+    @property
+    def errored(self) -> bool:
+        """True when any backend error happened (the mask may be incomplete)."""
+        return bool(self.errors)
 
     @property
     def object_name(self) -> str:
@@ -77,34 +87,56 @@ class Prediction:
             mask_pixels=int(self.mask.sum()),
             mask_pixel_fraction=float(self.mask.mean()),
             timings={k: round(t, 4) for k, t in self.timings.items()},
-            failure=self.failure,
+            failure=None if self.failure is None else self.failure.to_dict(),
+            errors=[e.to_dict() for e in self.errors],
         )
 
 
-def _ground_erp_window(src: PanoramaSource, region, size, routing, detector, segmenter, config) -> tuple[ViewResult, np.ndarray]:
-    """Ground on a region's ERP pixel crop (no reprojection); the mask comes back at full resolution."""
+def _announcer(detector, segmenter, sources: list[tuple], erp_hw: tuple[int, int]):
+    """An ``announce(i, crop)`` for :func:`ground_views` when a backend is view-aware (oracles), else None.
+
+    ``sources[i]`` is ``(camera, window, image_hw)`` of image ``i``.
+    """
+    aware = [b for b in {id(detector): detector, id(segmenter): segmenter}.values() if isinstance(b, ViewAware)]
+    if not aware:
+        return None
+
+    def announce(i: int, crop) -> None:
+        camera, window, image_hw = sources[i]
+        for b in aware:
+            b.on_view(camera, window, image_hw, erp_hw, crop=crop)
+
+    return announce
+
+
+def _ground_erp_window(src: PanoramaSource, region, size, routing, detector, segmenter, config, query=None) -> tuple[ViewResult, np.ndarray]:
+    """Ground on a region's ERP pixel crop (no reprojection); the mask comes back at the window's full resolution."""
     erp = src.at_width(size * 2 * math.pi / region.lon_width)
     crop = pg.region_window(region, erp.shape[:2]).crop(erp)
     ch, cw = crop.shape[:2]
     scale = size / max(ch, cw)
     img = resize(crop, max(2, round(cw * scale)), max(2, round(ch * scale)))
     window = pg.region_window(region, src.shape)
-    _tell_view(detector, segmenter, None, window, img.shape[:2], src.shape)
-    g = ground(img, routing.object_name, routing.object_part, detector, segmenter, config)
+    announce = _announcer(detector, segmenter, [(None, window, img.shape[:2])], src.shape)
+    (g,) = ground_views([img], routing.object_name, routing.object_part, detector, segmenter, config, query=query, announce=announce)
     return ViewResult(img, None, window, g), resize(g.mask, window.width, window.height)
-
-
-def _tell_view(detector, segmenter, camera, window, image_hw, erp_hw) -> None:
-    """Tell view-aware backends (oracles) where the next image comes from."""
-    for b in {id(detector): detector, id(segmenter): segmenter}.values():
-        if isinstance(b, ViewAware):
-            b.on_view(camera, window, image_hw, erp_hw)
 
 
 def gaze_source(src: PanoramaSource, cameras: pg.Camera) -> np.ndarray:
     """The coarsest decode whose angular resolution matches the views' centres (ERP px/radian >= focal)."""
     focal = float(np.max(np.maximum(np.asarray(cameras.fx), np.asarray(cameras.fy))))
     return src.at_width(2 * math.pi * focal * GAZE_DETAIL)
+
+
+def _final_failure(routing: RoutingResult, views: list[ViewResult], mask: np.ndarray) -> tuple[Failure | None, tuple[Failure, ...]]:
+    """``(failure, errors)``: the failure only when the mask is empty; every backend error seen."""
+    stage_failures = [routing.failure] + [v.grounding.failure for v in views]
+    errors = tuple(f for f in stage_failures if f is not None and f.is_error)
+    if mask.any():
+        return None, errors
+    if errors:
+        return errors[0], errors
+    return next((f for f in stage_failures if f is not None), Failure(FailureKind.EMPTY_MASK, "backprojection", "the views' masks left nothing on the panorama")), errors
 
 
 def predict(image, task: str, config: PapConfig | None = None, *, vlm: VLM, detector: Detector, segmenter: Segmenter) -> Prediction:
@@ -117,7 +149,8 @@ def predict(image, task: str, config: PapConfig | None = None, *, vlm: VLM, dete
       vlm, detector, segmenter: backends (see :mod:`pap_agent.backends`).
 
     Returns:
-      A :class:`Prediction`; stage failures are recorded in it, not raised.
+      A :class:`Prediction`; stage failures and backend errors are recorded in
+      it, not raised. ``failure`` is set only when the final mask is empty.
 
     Raises:
       ValueError: unreadable or non-2:1 image, empty task.
@@ -144,10 +177,11 @@ def predict(image, task: str, config: PapConfig | None = None, *, vlm: VLM, dete
             images = np.asarray(pg.gaze(jnp.asarray(gaze_source(src, plan.cameras)), plan.cameras, "bilinear"))
             timings["gaze"] = time.perf_counter() - t
             t = time.perf_counter()
-            for i in range(plan.cameras.batch_shape[0]):
-                cam = plan.cameras[i]
-                _tell_view(detector, segmenter, cam, None, images[i].shape[:2], (h, w))
-                views.append(ViewResult(images[i], cam, None, ground(images[i], routing.object_name, routing.object_part, detector, segmenter, config)))
+            n = plan.cameras.batch_shape[0]
+            cams = [plan.cameras[i] for i in range(n)]
+            announce = _announcer(detector, segmenter, [(c, None, images[i].shape[:2]) for i, c in enumerate(cams)], (h, w))
+            found = ground_views(list(images), routing.object_name, routing.object_part, detector, segmenter, config, announce=announce)
+            views = [ViewResult(images[i], cams[i], None, found[i]) for i in range(n)]
             timings["grounding"] = time.perf_counter() - t
             t = time.perf_counter()
             for v in views:
@@ -162,8 +196,8 @@ def predict(image, task: str, config: PapConfig | None = None, *, vlm: VLM, dete
             views.append(view)
             view.window.paste(crop_mask, out=mask, where=crop_mask)
             timings["grounding"] = time.perf_counter() - t
-    failure = routing.failure or next((v.grounding.failure for v in views if v.grounding.failure and not v.grounding.mask.any()), None)
-    return Prediction(mask, task, config, routing, plan, views, timings, failure)
+    failure, errors = _final_failure(routing, views, mask)
+    return Prediction(mask, task, config, routing, plan, views, timings, failure, errors)
 
 
 def save_prediction(pred: Prediction, image, out_dir) -> dict[str, Path]:

@@ -13,6 +13,7 @@ from .backends.base import VLM
 from .config import PapConfig
 from .grid_prompt import draw_grid
 from .imaging import PanoramaSource, as_source, resize
+from .failures import Failure, backend_failure
 from .parsing import ParseFailure, RoutingDecision, parse_routing_answer
 from .prompts import routing_prompt
 
@@ -26,7 +27,7 @@ class RoutingRound:
     image: np.ndarray  # the gridded image shown to the VLM
     answer: str
     decision: RoutingDecision | None
-    failure: str | None
+    failure: Failure | None
     seconds: float
 
     def to_dict(self) -> dict:
@@ -36,7 +37,7 @@ class RoutingRound:
             image_size=[int(self.image.shape[1]), int(self.image.shape[0])],
             answer=self.answer,
             decision=None if self.decision is None else self.decision.to_dict(),
-            failure=self.failure,
+            failure=None if self.failure is None else self.failure.to_dict(),
             seconds=round(self.seconds, 4),
         )
 
@@ -50,7 +51,7 @@ class RoutingResult:
     cells: tuple[int, ...]
     object_name: str
     object_part: str
-    failure: str | None = None
+    failure: Failure | None = None
 
     @property
     def depth(self) -> int:
@@ -68,7 +69,7 @@ class RoutingResult:
             cell_regions_deg=[c.to_degrees() for c in self.cell_regions()],
             object_name=self.object_name,
             object_part=self.object_part,
-            failure=self.failure,
+            failure=None if self.failure is None else self.failure.to_dict(),
         )
 
 
@@ -98,12 +99,13 @@ def route(image, task: str, vlm: VLM, config: PapConfig) -> RoutingResult:
         t0 = time.perf_counter()
         try:
             answer = vlm.chat(shown, f"The task instruction is: {task}", system=system)
-            parsed = parse_routing_answer(answer, grid.num_cells)
         except Exception as e:  # a backend error is recorded, never raised
-            answer, parsed = "", ParseFailure(reason=f"VLM call failed: {type(e).__name__}: {e}", raw="")
+            rounds.append(RoutingRound(depth, region, shown, "", None, backend_failure("routing", e), time.perf_counter() - t0))
+            break
+        parsed = parse_routing_answer(answer, grid.num_cells)
         seconds = time.perf_counter() - t0
         if isinstance(parsed, ParseFailure):
-            rounds.append(RoutingRound(depth, region, shown, answer, None, parsed.reason, seconds))
+            rounds.append(RoutingRound(depth, region, shown, answer, None, Failure(parsed.kind, "routing", parsed.reason), seconds))
             break
         rounds.append(RoutingRound(depth, region, shown, answer, parsed, None, seconds))
         best = (grid, parsed)
@@ -111,6 +113,6 @@ def route(image, task: str, vlm: VLM, config: PapConfig) -> RoutingResult:
             break
         region = grid.cell(parsed.cells[0])
     if best is None:
-        return RoutingResult(rounds, None, (), "", "", failure=rounds[-1].failure if rounds else "no routing round ran")
+        return RoutingResult(rounds, None, (), "", "", failure=rounds[-1].failure)
     grid, decision = best
     return RoutingResult(rounds, grid, decision.cells, decision.object_name, decision.object_part)

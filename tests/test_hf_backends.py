@@ -17,20 +17,24 @@ def image():
 def test_sam_segmenter(tmp_path, image):
     from pap_agent.backends.hf_sam import SamSegmenter
 
+    from pap_agent.backends.base import Prompt
+
     seg = SamSegmenter(str(tiny_models.tiny_sam(tmp_path / "sam")))
-    masks = seg.segment(image, np.array([[5, 5, 40, 30], [10, 10, 70, 40]]), np.zeros((0, 2)))
+    masks = seg.segment(image, [Prompt([5, 5, 40, 30]), Prompt([10, 10, 70, 40])])
     assert masks.shape == (2, 48, 80) and masks.dtype == bool
-    by_point = seg.segment(image, np.zeros((0, 4)), np.array([[20.0, 20.0]]))
+    by_point = seg.segment(image, [Prompt(points=[[20.0, 20.0]])])
     assert by_point.shape == (1, 48, 80)
-    with pytest.raises(ValueError, match="box or point"):
-        seg.segment(image, np.zeros((0, 4)), np.zeros((0, 2)))
+    with pytest.raises(ValueError, match="box or at least one point"):
+        Prompt()
 
 
 def test_sam2_segmenter(tmp_path, image):
     from pap_agent.backends.hf_sam import Sam2Segmenter
 
+    from pap_agent.backends.base import Prompt
+
     seg = Sam2Segmenter(str(tiny_models.tiny_sam2(tmp_path / "sam2")))
-    masks = seg.segment(image, np.array([[5, 5, 40, 30]]), np.array([[20.0, 15.0]]))
+    masks = seg.segment(image, [Prompt([5, 5, 40, 30], [[20.0, 15.0]])])
     assert masks.shape == (1, 48, 80) and masks.dtype == bool
 
 
@@ -58,7 +62,7 @@ def test_rex_omni_in_process(tmp_path, image):
 
     det = RexOmniDetector(str(tiny_models.tiny_qwen_vl(tmp_path / "rex")), max_new_tokens=8, min_pixels=32 * 32, max_pixels=64 * 64)
     d = det.detect(image, "cup")  # random weights: no boxes, but the whole path runs
-    assert d.boxes.shape[1] == 4 and d.label == "cup"
+    assert d.boxes.shape[1] == 4 and d.query == "cup"
 
 
 def test_patchify_matches_grid():
@@ -91,8 +95,8 @@ def test_cli_with_tiny_detector_and_segmenter(tmp_path):
     (tmp_path / "a.txt").write_text('{"grid_boxes": [7], "object_name": "red box", "object_part": "red box", "small": false}')
     owl = tiny_models.tiny_owlv2(tmp_path / "owl")
     sam = tiny_models.tiny_sam(tmp_path / "sam")
-    rc = main(["predict", str(tmp_path / "p.png"), "--task", "grab it", "--out", str(tmp_path / "o"), "--scripted-vlm", str(tmp_path / "a.txt"), "--detector", f"owlv2:{owl}", "--segmenter", f"sam:{sam}", "--view-size", "64"])
+    rc = main(["predict", str(tmp_path / "p.png"), "--task", "grab it", "--out", str(tmp_path / "o"), "--scripted-vlm", str(tmp_path / "a.txt"), "--detector", f"owlv2:{owl}", "--segmenter", f"sam:{sam}", "--view-size", "64", "--max-boxes", "1"])
     trace = json.loads((tmp_path / "o" / "trace.json").read_text())
     assert rc == 0 and trace["failure"] is None
     grounding = trace["views"][0]["grounding"]
-    assert grounding["queries"] == ["red box"] and len(grounding["detections"]["boxes"]) == 1  # max_boxes = 1
+    assert grounding["queries"] == ["red box"] and len(grounding["kept"]["boxes"]) == 1  # max_boxes = 1

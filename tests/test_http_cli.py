@@ -147,7 +147,11 @@ def test_cli_scripted_and_errors(pano, tmp_path, capsys):
     path, _ = pano
     answers = tmp_path / "answers.json"
     answers.write_text(json.dumps(['{"grid_boxes": [7], "object_name": "red box", "object_part": "red box", "small": false}']))
-    assert cli_main(["predict", str(path), "--task", "x", "--out", str(tmp_path / "o"), "--scripted-vlm", str(answers), "--detector", "color:230,30,30", "--segmenter", "box", "--preset", "official"]) == 0
+    official = ["predict", str(path), "--task", "x", "--scripted-vlm", str(answers), "--detector", "color:230,30,30", "--segmenter", "box", "--preset", "official"]
+    # The authors keep a detection only with a box and a point; the colour detector gives boxes only.
+    assert cli_main(official + ["--out", str(tmp_path / "o0")]) == 1
+    assert "nothing_detected" in capsys.readouterr().err
+    assert cli_main(official + ["--out", str(tmp_path / "o"), "--keep-detections", "all"]) == 0
     assert cli_main(["predict", str(tmp_path / "nope.jpg"), "--task", "x", "--out", str(tmp_path / "o2"), "--scripted-vlm", str(answers)]) == 2
     assert "not found" in capsys.readouterr().err
     assert cli_main(["predict", str(path), "--task", " ", "--out", str(tmp_path / "o3"), "--scripted-vlm", str(answers)]) == 2

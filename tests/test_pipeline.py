@@ -60,7 +60,7 @@ def test_seam_object_gets_a_view_and_is_found(scene):
 
 def test_official_preset_runs_on_erp_for_several_cells(scene):
     erp, masks = scene
-    pred = predict(erp, "the red box", get_preset("official"), vlm=OracleVLM(masks["red box"], "red box"), detector=ColorDetector((230, 30, 30)), segmenter=BoxSegmenter())
+    pred = predict(erp, "the red box", get_preset("official", keep_detections="all"), vlm=OracleVLM(masks["red box"], "red box"), detector=ColorDetector((230, 30, 30)), segmenter=BoxSegmenter())
     assert pred.gaze.cameras is None and "several cells" in pred.gaze.reason
     assert pred.views[0].window is not None and pred.mask.any()
 
@@ -80,16 +80,16 @@ def test_official_fixed_fov_for_one_cell():
 def test_failures_are_recorded_not_raised(scene):
     erp, _ = scene
     pred = predict(erp, "anything", vlm=ScriptedVLM("I don't know."), detector=ColorDetector((0, 255, 0)), segmenter=BoxSegmenter())
-    assert pred.failure and "no JSON" in pred.failure and not pred.mask.any()
+    assert pred.failure.kind.value == "unparseable" and "no JSON" in pred.failure.message and not pred.mask.any()
 
     class Broken:
         def chat(self, *a, **k):
             raise ConnectionError("server down")
 
     pred2 = predict(erp, "anything", vlm=Broken(), detector=ColorDetector((0, 255, 0)), segmenter=BoxSegmenter())
-    assert "server down" in pred2.failure
+    assert pred2.failure.is_error and "server down" in pred2.failure.message
     pred3 = predict(erp, "x", vlm=ScriptedVLM(answer([6], "green thing")), detector=ColorDetector((0, 255, 0)), segmenter=BoxSegmenter())
-    assert "nothing detected" in pred3.failure
+    assert pred3.failure.kind.value == "nothing_detected" and not pred3.failure.is_error
     with pytest.raises(ValueError, match="task"):
         predict(erp, "  ", vlm=ScriptedVLM(GOOD_ANY := answer([1])), detector=None, segmenter=None)
     with pytest.raises(ValueError, match="2:1"):
@@ -125,7 +125,7 @@ def test_rex_omni_parser():
     text = "<|object_ref_start|>chair<|object_ref_end|><|box_start|><0><0><999><499>, <100><200><300><400><|box_end|>"
     d = parse_rex_omni(text, 1000, 500)
     np.testing.assert_allclose(d.boxes[0], [0, 0, 1000, 249.75], atol=0.5)
-    assert len(d.boxes) == 2 and d.label == "chair"
+    assert len(d.boxes) == 2 and d.box_names == ("chair", "chair")
     p = parse_rex_omni("<|object_ref_start|>x<|object_ref_end|><|box_start|><500><500><|box_end|>", 100, 100)
     assert p.points.shape == (1, 2) and len(p.boxes) == 0
     assert len(parse_rex_omni("garbage", 10, 10).boxes) == 0
@@ -169,7 +169,7 @@ def test_real_panorama_fixtures(fixtures_dir, tmp_path, name, cells):
     class CentreBox:
         def detect(self, image, query):
             h, w = image.shape[:2]
-            return Detections(boxes=[[w * 0.4, h * 0.4, w * 0.6, h * 0.6]], scores=[1.0], label=query)
+            return Detections(boxes=[[w * 0.4, h * 0.4, w * 0.6, h * 0.6]], scores=[1.0], query=query)
 
     path = fixture_file(fixtures_dir, name)
     src = PanoramaSource(path)

@@ -47,4 +47,4 @@ class GroundingDinoDetector:
         cxcywh = out.pred_boxes[0].float().cpu().numpy() * [w, h, w, h]
         boxes = np.clip(np.concatenate([cxcywh[:, :2] - cxcywh[:, 2:] / 2, cxcywh[:, :2] + cxcywh[:, 2:] / 2], axis=1), 0, [w, h, w, h])
         order = np.argsort(-scores)
-        return Detections(boxes=boxes[order], scores=scores[order], label=query)
+        return Detections(boxes=boxes[order], scores=scores[order], query=query)

@@ -37,4 +37,4 @@ class Owlv2Detector:
         boxes = np.concatenate([cxcywh[:, :2] - cxcywh[:, 2:] / 2, cxcywh[:, :2] + cxcywh[:, 2:] / 2], axis=1)
         boxes = np.clip(boxes, 0, [w, h, w, h])
         order = np.argsort(-scores)[:100]
-        return Detections(boxes=boxes[order], scores=scores[order], label=query)
+        return Detections(boxes=boxes[order], scores=scores[order], query=query)

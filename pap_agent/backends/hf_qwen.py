@@ -13,7 +13,7 @@ import numpy as np
 
 from .base import Detections
 from .hf_common import CLIP_MEAN, CLIP_STD, load_model, normalize
-from .rex_omni import detect_prompt, parse_rex_omni
+from .rex_omni import combine, detect_prompt, parse_rex_omni
 
 
 def smart_resize(height: int, width: int, factor: int, min_pixels: int, max_pixels: int) -> tuple[int, int]:
@@ -100,4 +100,4 @@ class RexOmniDetector:
         h, w = image.shape[:2]
         boxes = parse_rex_omni(self.vlm.chat(image, detect_prompt(query, "box")), w, h)
         pts = parse_rex_omni(self.vlm.chat(image, detect_prompt(query, "point")), w, h) if self.points else Detections()
-        return Detections(boxes=boxes.boxes, scores=boxes.scores, points=pts.points, label=query)
+        return combine(query, boxes, pts)

@@ -8,22 +8,16 @@ import numpy as np
 from .hf_common import IMAGENET_MEAN, IMAGENET_STD, load_model, normalize, to_tensor
 
 
-def _prompts(boxes: np.ndarray, points: np.ndarray):
-    """Box prompts (paired with a point when counts match), else one prompt per point."""
-    boxes = np.asarray(boxes, np.float32).reshape(-1, 4)
-    points = np.asarray(points, np.float32).reshape(-1, 2)
-    if len(boxes):
-        return boxes, (points[:, None, :] if len(points) == len(boxes) else None)
-    if len(points):
-        return None, points[:, None, :]
-    raise ValueError("the segmenter needs at least one box or point")
+def _multimask(prompt, policy: str) -> bool:
+    """Whether to ask for three candidate masks (see :data:`~pap_agent.backends.base.MultimaskPolicy`)."""
+    return policy == "best" or (policy == "auto" and prompt.lone_point())
 
 
-def _best_masks(pred_masks, iou_scores) -> np.ndarray:
-    """The highest-IoU-score mask of each prompt: ``(n, hm, wm)`` float logits."""
-    m = pred_masks[0].float().cpu().numpy()  # (n, k, hm, wm)
-    s = iou_scores[0].float().cpu().numpy()  # (n, k)
-    return m[np.arange(len(m)), s.argmax(-1)]
+def _best_mask(pred_masks, iou_scores) -> np.ndarray:
+    """The highest-IoU-score mask of a single prompt: ``(hm, wm)`` float logits."""
+    m = pred_masks[0, 0].float().cpu().numpy()  # (k, hm, wm)
+    s = iou_scores[0, 0].float().cpu().numpy()  # (k,)
+    return m[int(s.argmax())]
 
 
 class _SamBase:
@@ -39,25 +33,25 @@ class _SamBase:
         s = self.model.config.vision_config.image_size if hasattr(self.model.config.vision_config, "image_size") else self.model.config.vision_config.backbone_config.image_size
         return int(s[0] if isinstance(s, (list, tuple)) else s)
 
-    def _run(self, pixel_values, boxes, points, scale_xy):
+    def _run(self, pixel_values, prompts, scale_xy, multimask: str) -> list[np.ndarray]:
         import torch
 
         p = next(self.model.parameters())
-        kwargs = {}
-        if boxes is not None:
-            b = boxes.copy()
-            b[:, [0, 2]] *= scale_xy[0]
-            b[:, [1, 3]] *= scale_xy[1]
-            kwargs["input_boxes"] = torch.from_numpy(b[None]).to(p.device, p.dtype)
-        if points is not None:
-            q = points.copy()
-            q[..., 0] *= scale_xy[0]
-            q[..., 1] *= scale_xy[1]
-            kwargs["input_points"] = torch.from_numpy(q[None]).to(p.device, p.dtype)
-            kwargs["input_labels"] = torch.ones(q.shape[:2], dtype=torch.long, device=p.device)[None]
-        with torch.no_grad():
-            out = self.model(pixel_values=pixel_values, multimask_output=True, **kwargs)
-        return _best_masks(out.pred_masks, out.iou_scores)
+        sx, sy = scale_xy
+        out_masks = []
+        for pr in prompts:
+            kwargs = {}
+            if pr.box is not None:
+                b = pr.box * np.array([sx, sy, sx, sy], np.float32)
+                kwargs["input_boxes"] = torch.from_numpy(b[None, None]).to(p.device, p.dtype)
+            if len(pr.points):
+                q = pr.points * np.array([sx, sy], np.float32)
+                kwargs["input_points"] = torch.from_numpy(q[None, None]).to(p.device, p.dtype)
+                kwargs["input_labels"] = torch.from_numpy(pr.labels[None, None]).to(p.device)
+            with torch.no_grad():
+                out = self.model(pixel_values=pixel_values, multimask_output=_multimask(pr, multimask), **kwargs)
+            out_masks.append(_best_mask(out.pred_masks, out.iou_scores))
+        return out_masks
 
 
 class SamSegmenter(_SamBase):
@@ -65,20 +59,19 @@ class SamSegmenter(_SamBase):
 
     model_class = "SamModel"
 
-    def segment(self, image: np.ndarray, boxes: np.ndarray, points: np.ndarray) -> np.ndarray:
+    def segment(self, image: np.ndarray, prompts, *, multimask: str = "auto") -> np.ndarray:
         h, w = image.shape[:2]
         s = self.size
         scale = s / max(h, w)
         rh, rw = max(1, round(h * scale)), max(1, round(w * scale))
         x = np.zeros((s, s, 3), np.float32)
         x[:rh, :rw] = normalize(cv2.resize(image, (rw, rh), interpolation=cv2.INTER_LINEAR), IMAGENET_MEAN, IMAGENET_STD).transpose(1, 2, 0)
-        b, q = _prompts(boxes, points)
-        low = self._run(to_tensor(x.transpose(2, 0, 1), self.model), b, q, (scale, scale))
+        low = self._run(to_tensor(x.transpose(2, 0, 1), self.model), prompts, (scale, scale), multimask)
         out = []
         for m in low:
             full = cv2.resize(m, (s, s), interpolation=cv2.INTER_LINEAR)[:rh, :rw]
             out.append(cv2.resize(full, (w, h), interpolation=cv2.INTER_LINEAR) > 0)
-        return np.stack(out)
+        return np.stack(out) if out else np.zeros((0, h, w), bool)
 
 
 class Sam2Segmenter(_SamBase):
@@ -86,10 +79,9 @@ class Sam2Segmenter(_SamBase):
 
     model_class = "Sam2Model"
 
-    def segment(self, image: np.ndarray, boxes: np.ndarray, points: np.ndarray) -> np.ndarray:
+    def segment(self, image: np.ndarray, prompts, *, multimask: str = "auto") -> np.ndarray:
         h, w = image.shape[:2]
         s = self.size
         x = normalize(cv2.resize(image, (s, s), interpolation=cv2.INTER_LINEAR), IMAGENET_MEAN, IMAGENET_STD)
-        b, q = _prompts(boxes, points)
-        low = self._run(to_tensor(x, self.model), b, q, (s / w, s / h))
-        return np.stack([cv2.resize(m, (w, h), interpolation=cv2.INTER_LINEAR) > 0 for m in low])
+        low = self._run(to_tensor(x, self.model), prompts, (s / w, s / h), multimask)
+        return np.stack([cv2.resize(m, (w, h), interpolation=cv2.INTER_LINEAR) > 0 for m in low]) if low else np.zeros((0, h, w), bool)

@@ -13,7 +13,7 @@ import numpy as np
 from PIL import Image
 
 from .base import BackendError, Detections
-from .rex_omni import detect_prompt, parse_rex_omni
+from .rex_omni import combine, detect_prompt, parse_rex_omni
 
 
 def image_data_url(image: np.ndarray, quality: int = 90) -> str:
@@ -118,4 +118,4 @@ class RexOmniHTTPDetector:
         h, w = image.shape[:2]
         boxes = parse_rex_omni(self._ask(image, detect_prompt(query, "box")), w, h)
         pts = parse_rex_omni(self._ask(image, detect_prompt(query, "point")), w, h) if self.points else Detections()
-        return Detections(boxes=boxes.boxes, scores=boxes.scores, points=pts.points, label=query)
+        return combine(query, boxes, pts)

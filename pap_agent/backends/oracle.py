@@ -71,27 +71,27 @@ class GroundTruthView:
         self.gt = np.asarray(gt_mask, bool)
         self.view_mask: np.ndarray | None = None
 
-    def on_view(self, camera, window, image_hw, erp_hw) -> None:
+    def on_view(self, camera, window, image_hw, erp_hw, *, crop=None) -> None:
         from ..imaging import resize
 
         if camera is not None:
             gt = self.gt
             if gt.shape != tuple(erp_hw):
                 gt = resize(gt, erp_hw[1], erp_hw[0])
-            self.view_mask = np.asarray(pg.gaze(gt, camera, "nearest"))
+            view = np.asarray(pg.gaze(gt, camera, "nearest"))
         else:
-            crop = window.crop(self.gt)
-            self.view_mask = resize(crop, image_hw[1], image_hw[0])
+            view = resize(window.crop(self.gt), image_hw[1], image_hw[0])
+        self.view_mask = view if crop is None else view[crop[1] : crop[3], crop[0] : crop[2]]
 
     def detect(self, image: np.ndarray, query: str) -> Detections:
         box = None if self.view_mask is None else mask_box(self.view_mask)
         if box is None:
-            return Detections(label=query)
+            return Detections(query=query)
         ys, xs = np.nonzero(self.view_mask)
-        i = len(ys) // 2  # a pixel of the mask, as a point prompt
-        return Detections(boxes=box[None], scores=[1.0], points=[[xs[i], ys[i]]], label=query)
+        i = len(ys) // 2  # a pixel of the mask, as a point prompt (its centre, image coordinates)
+        return Detections(boxes=box[None], scores=[1.0], points=[[xs[i] + 0.5, ys[i] + 0.5]], query=query)
 
-    def segment(self, image: np.ndarray, boxes: np.ndarray, points: np.ndarray) -> np.ndarray:
+    def segment(self, image: np.ndarray, prompts, *, multimask: str = "auto") -> np.ndarray:
         h, w = image.shape[:2]
-        m = np.zeros((h, w), bool) if self.view_mask is None else self.view_mask
-        return m[None].copy()
+        m = np.zeros((h, w), bool) if self.view_mask is None or self.view_mask.shape != (h, w) else self.view_mask
+        return np.repeat(m[None], len(prompts), axis=0)

@@ -42,21 +42,30 @@ class ScriptedVLM:
 
 
 def mask_box(mask: np.ndarray) -> np.ndarray | None:
-    """Tight ``x0, y0, x1, y1`` box (pixel edges) of a bool mask, or None when empty."""
+    """Tight ``x0, y0, x1, y1`` box of a bool mask in image coordinates (pixel corners), or None when empty."""
     ys, xs = np.nonzero(mask)
     if ys.size == 0:
         return None
-    return np.array([xs.min() - 0.5, ys.min() - 0.5, xs.max() + 0.5, ys.max() + 0.5], np.float32)
+    return np.array([xs.min(), ys.min(), xs.max() + 1, ys.max() + 1], np.float32)
+
+
+def box_mask(box, height: int, width: int) -> np.ndarray:
+    """``(height, width)`` bool: the pixels whose centres lie inside ``box`` (image coordinates)."""
+    x0, y0, x1, y1 = (float(v) for v in box)
+    cols = (np.arange(width) + 0.5 >= x0) & (np.arange(width) + 0.5 <= x1)
+    rows = (np.arange(height) + 0.5 >= y0) & (np.arange(height) + 0.5 <= y1)
+    return rows[:, None] & cols[None, :]
 
 
 class BoxSegmenter:
-    """Fills each box: a segmenter stand-in for smoke tests and demos without SAM weights."""
+    """Fills each prompt's box (a point-only prompt gives an empty mask): a SAM stand-in for smoke tests and demos."""
 
-    def segment(self, image: np.ndarray, boxes: np.ndarray, points: np.ndarray) -> np.ndarray:
+    def segment(self, image: np.ndarray, prompts, *, multimask: str = "auto") -> np.ndarray:
         h, w = image.shape[:2]
-        out = np.zeros((max(1, len(boxes)), h, w), bool)
-        for i, (x0, y0, x1, y1) in enumerate(np.asarray(boxes).reshape(-1, 4)):
-            out[i, max(0, int(round(y0 + 0.5))) : int(round(y1 + 0.5)), max(0, int(round(x0 + 0.5))) : int(round(x1 + 0.5))] = True
+        out = np.zeros((len(prompts), h, w), bool)
+        for i, p in enumerate(prompts):
+            if p.box is not None:
+                out[i] = box_mask(p.box, h, w)
         return out
 
 
@@ -71,5 +80,5 @@ class ColorDetector:
         close = np.abs(image.astype(np.int32) - self.rgb).max(-1) < self.tolerance
         box = mask_box(close)
         if box is None:
-            return Detections(label=query)
-        return Detections(boxes=box[None], scores=[float(close.mean())], label=query)
+            return Detections(query=query)
+        return Detections(boxes=box[None], scores=[float(close.mean())], query=query)

@@ -133,7 +133,7 @@ def _evaluate_one(sample: Sample, run_dir: Path, config: PapConfig, factory: Bac
     try:
         vlm, detector, segmenter = factory(sample, gt)
         pred = predict(sources.get(sample.image), sample.question, config, vlm=vlm, detector=detector, segmenter=segmenter)
-        pred_mask, failure = pred.mask, pred.failure
+        pred_mask, failure = pred.mask, (None if pred.failure is None else str(pred.failure))
         base.update(object_name=pred.object_name, cells=list(pred.routing.cells))
     except ValueError as e:  # unreadable or malformed image
         failure = f"unusable image: {e}"
