@@ -125,6 +125,10 @@ class PapConfig:
             (self.view_size >= 16, "view_size must be >= 16"),
             (self.max_boxes >= 0, "max_boxes must be >= 0 (0 = all)"),
             (0.0 <= self.detection_threshold <= 1.0, "detection_threshold must be in [0, 1]"),
+            (
+                self.routing_prompt != "released" or ((self.grid_cols, self.grid_rows) == (4, 3) and self.chain_of_thought and self.grid_style != "text"),
+                "routing_prompt='released' is the authors' file for a drawn 4x3 grid with chain of thought; use routing_prompt='appendix' for other grids and the ablations",
+            ),
         ]
         for ok, message in checks:
             if not ok:

@@ -109,7 +109,7 @@ def _announcer(detector, segmenter, sources: list[tuple], erp_hw: tuple[int, int
     return announce
 
 
-def _ground_erp_window(src: PanoramaSource, region, size, routing, detector, segmenter, config, query=None) -> tuple[ViewResult, np.ndarray]:
+def _ground_erp_window(src: PanoramaSource, region, size, routing, detector, segmenter, config) -> tuple[ViewResult, np.ndarray]:
     """Ground on a region's ERP pixel crop (no reprojection); the mask comes back at the window's full resolution."""
     erp = src.at_width(size * 2 * math.pi / region.lon_width)
     crop = pg.region_window(region, erp.shape[:2]).crop(erp)
@@ -118,8 +118,17 @@ def _ground_erp_window(src: PanoramaSource, region, size, routing, detector, seg
     img = resize(crop, max(2, round(cw * scale)), max(2, round(ch * scale)))
     window = pg.region_window(region, src.shape)
     announce = _announcer(detector, segmenter, [(None, window, img.shape[:2])], src.shape)
-    (g,) = ground_views([img], routing.object_name, routing.object_part, detector, segmenter, config, query=query, announce=announce)
+    (g,) = ground_views([img], routing.object_name, routing.object_part, detector, segmenter, config, announce=announce)
     return ViewResult(img, None, window, g), resize(g.mask, window.width, window.height)
+
+
+def _ground_routing_image(routing: RoutingResult, erp_hw: tuple[int, int], detector, segmenter, config) -> ViewResult:
+    """Ground on the first routing image (the whole panorama at routing size), as the authors do for several cells."""
+    img = routing.first_image
+    window = pg.ErpWindow(0, 0, erp_hw[0], erp_hw[1], erp_hw)
+    announce = _announcer(detector, segmenter, [(None, window, img.shape[:2])], erp_hw)
+    (g,) = ground_views([img], routing.object_name, routing.object_part, detector, segmenter, config, query=routing.erp_query, announce=announce)
+    return ViewResult(img, None, window, g)
 
 
 def gaze_source(src: PanoramaSource, cameras: pg.Camera) -> np.ndarray:
@@ -174,7 +183,8 @@ def predict(image, task: str, config: PapConfig | None = None, *, vlm: VLM, dete
     views: list[ViewResult] = []
     if routing.failure is None:
         if plan.cameras is not None:
-            images = np.asarray(pg.gaze(jnp.asarray(gaze_source(src, plan.cameras)), plan.cameras, "bilinear"))
+            source = src.full() if config.gaze_source == "full" else gaze_source(src, plan.cameras)
+            images = np.asarray(pg.gaze(jnp.asarray(source), plan.cameras, "bilinear"))
             timings["gaze"] = time.perf_counter() - t
             t = time.perf_counter()
             n = plan.cameras.batch_shape[0]
@@ -189,12 +199,15 @@ def predict(image, task: str, config: PapConfig | None = None, *, vlm: VLM, dete
                     res = pg.backproject_window(v.grounding.mask, v.camera, (h, w), mode=config.erp_mode)
                     res.window.paste(res.values, out=mask, where=res.values)
             timings["backprojection"] = time.perf_counter() - t
-        else:
-            region = plan.region or pg.SphericalRegion.full_sphere()
-            size = config.view_size if plan.region is not None else config.route_width
-            view, crop_mask = _ground_erp_window(src, region, size, routing, detector, segmenter, config)
+        elif plan.region is not None:
+            view, crop_mask = _ground_erp_window(src, plan.region, config.view_size, routing, detector, segmenter, config)
             views.append(view)
             view.window.paste(crop_mask, out=mask, where=crop_mask)
+            timings["grounding"] = time.perf_counter() - t
+        else:  # several cells under multi_cell="erp", or an unusable answer under on_routing_failure="erp"
+            view = _ground_routing_image(routing, (h, w), detector, segmenter, config)
+            views.append(view)
+            mask = resize(view.grounding.mask, w, h)  # nearest, as the authors' metric resizes
             timings["grounding"] = time.perf_counter() - t
     failure, errors = _final_failure(routing, views, mask)
     return Prediction(mask, task, config, routing, plan, views, timings, failure, errors)
