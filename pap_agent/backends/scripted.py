@@ -15,7 +15,7 @@ from .base import Detections
 
 
 class ScriptedVLM:
-    """Replays answers in order (the last one repeats); records every prompt it was shown."""
+    """Replays answers in order (the last one repeats); records every call (image, prompt, system) in ``calls``."""
 
     def __init__(self, answers: Sequence[str] | str):
         self.answers = [answers] if isinstance(answers, str) else list(answers)
@@ -37,7 +37,7 @@ class ScriptedVLM:
         return cls([a.strip() for a in text.split("\n---\n") if a.strip()])
 
     def chat(self, image: np.ndarray, prompt: str, *, system: str | None = None) -> str:
-        self.calls.append(dict(shape=tuple(image.shape), prompt=prompt, system=system))
+        self.calls.append(dict(shape=tuple(image.shape), prompt=prompt, system=system, image=image))
         return next(self._it)
 
 
