@@ -54,6 +54,8 @@ class OracleVLM:
             small = total < self.small_fraction * win.height * win.width
             if small:
                 self.region = grid.cell(cells[0])
+        if "sub_grid_boxes" in prompt:  # the authors' round-2 prompt asks for the sub-cells only
+            return json.dumps(dict(sub_grid_boxes=cells))
         answer = dict(grid_boxes=cells, task="", object_name=self.name, object_part=self.name, small=bool(small))
         return f"### Thinking\nOracle answer from the ground truth.\n### Output\n{json.dumps(answer)}"
 
