@@ -1,18 +1,23 @@
-"""Shared pieces of the in-process transformers backends.
+"""Shared pieces of the in-process transformers backends: loading, devices, precision, checkpoint files.
 
-The image preprocessing is done here with numpy/OpenCV, not with the
-transformers processors: several of those need torchvision, which cannot be
-installed beside the CPU torch this project tests with.
+Every backend feeds its model what the model's reference processor would:
+transformers' PIL-backed image processors (``*ImageProcessorPil``, no
+torchvision needed) configured from the checkpoint's own
+``preprocessor_config.json``, so a hub checkpoint brings its own settings.
+Only SAM-2's processor needs torchvision; :mod:`.hf_sam` reproduces it.
+
+Precision: ``dtype=None`` picks what the model card recommends on a CUDA GPU
+(``gpu_dtype``) and float32 elsewhere; pass ``"float32"`` to force full
+precision. ``device="auto"`` spreads a model that does not fit one device over
+all of them (``device_map="auto"``, needs ``accelerate``).
 """
 
 from __future__ import annotations
 
-import numpy as np
+import contextlib
+import json
 
-IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
-IMAGENET_STD = np.array([0.229, 0.224, 0.225], np.float32)
-CLIP_MEAN = np.array([0.48145466, 0.4578275, 0.40821073], np.float32)
-CLIP_STD = np.array([0.26862954, 0.26130258, 0.27577711], np.float32)
+import numpy as np
 
 
 def torch_device(device: str | None) -> str:
@@ -28,26 +33,109 @@ def torch_device(device: str | None) -> str:
     return "cpu"
 
 
-def load_model(cls, name_or_path: str, device: str | None, dtype: str | None = None):
-    """``cls.from_pretrained`` (local folder or hub id) moved to ``device`` in eval mode."""
+def resolve_dtype(dtype: str | None, device: str, gpu_dtype: str | None = None):
+    """The torch dtype to load weights in: ``dtype`` by name, else ``gpu_dtype`` on CUDA, else None (float32)."""
     import torch
 
+    name = dtype or (gpu_dtype if device.startswith("cuda") or device == "auto" else None)
+    if name is None:
+        return None
+    value = getattr(torch, str(name), None)
+    if not isinstance(value, torch.dtype):
+        raise ValueError(f"dtype must be a torch dtype name such as 'bfloat16' or 'float32', got {name!r}")
+    return value
+
+
+def load_model(cls, name_or_path: str, device: str | None, dtype: str | None = None, *, gpu_dtype: str | None = None):
+    """``cls.from_pretrained`` (local folder or hub id) on ``device`` in eval mode.
+
+    ``device="auto"`` loads with ``device_map="auto"`` (several GPUs, or GPU + CPU).
+    """
+    dev = torch_device(device)
     kwargs = {}
-    if dtype:
-        kwargs["dtype"] = getattr(torch, dtype)
-    model = cls.from_pretrained(name_or_path, **kwargs)
-    return model.to(torch_device(device)).eval()
+    torch_dtype = resolve_dtype(dtype, dev, gpu_dtype)
+    if torch_dtype is not None:
+        kwargs["dtype"] = torch_dtype
+    if dev == "auto":
+        model = cls.from_pretrained(name_or_path, device_map="auto", **kwargs)
+    else:
+        model = cls.from_pretrained(name_or_path, **kwargs).to(dev)
+    return model.eval()
 
 
-def normalize(image: np.ndarray, mean: np.ndarray, std: np.ndarray) -> np.ndarray:
-    """uint8 ``(h, w, 3)`` to float ``(3, h, w)``, scaled to [0, 1] then standardised."""
-    x = (image.astype(np.float32) / 255.0 - mean) / std
-    return np.ascontiguousarray(x.transpose(2, 0, 1))
+def model_device_dtype(model):
+    """``(device, dtype)`` of the model's first parameter (where its inputs go)."""
+    p = next(model.parameters())
+    return p.device, p.dtype
 
 
-def to_tensor(array: np.ndarray, model):
-    """A batch-of-one float tensor on the model's device and dtype."""
+def to_model(batch: dict, model) -> dict:
+    """Tensors of ``batch`` moved to the model's input device; floating ones cast to its dtype."""
     import torch
 
-    p = next(model.parameters())
-    return torch.from_numpy(np.asarray(array)[None]).to(device=p.device, dtype=p.dtype)
+    device, dtype = model_device_dtype(model)
+    out = {}
+    for k, v in batch.items():
+        if isinstance(v, np.ndarray):
+            v = torch.from_numpy(v)
+        if isinstance(v, torch.Tensor):
+            v = v.to(device=device, dtype=dtype) if v.is_floating_point() else v.to(device)
+        out[k] = v
+    return out
+
+
+def inference(model, autocast_dtype: str | None = None):
+    """``torch.inference_mode()``, plus CUDA autocast to ``autocast_dtype`` when given and on CUDA."""
+    import torch
+
+    stack = contextlib.ExitStack()
+    stack.enter_context(torch.inference_mode())
+    device, _ = model_device_dtype(model)
+    if autocast_dtype and device.type == "cuda":
+        stack.enter_context(torch.autocast("cuda", dtype=getattr(torch, autocast_dtype)))
+    return stack
+
+
+def checkpoint_file(name_or_path: str, filename: str) -> str | None:
+    """Local path of ``filename`` in a checkpoint folder or hub repo, or None when it has none."""
+    from transformers.utils import cached_file
+
+    try:
+        return cached_file(name_or_path, filename, _raise_exceptions_for_missing_entries=False, _raise_exceptions_for_connection_errors=False)
+    except OSError:
+        return None
+
+
+def checkpoint_json(name_or_path: str, filename: str) -> dict:
+    """A JSON file of the checkpoint; ValueError naming the checkpoint when it is missing."""
+    path = checkpoint_file(name_or_path, filename)
+    if path is None:
+        raise ValueError(f"{name_or_path} has no {filename}; the backend configures its preprocessing from it")
+    with open(path, encoding="utf-8") as f:
+        return json.load(f)
+
+
+def pil_image_processor(cls, name_or_path: str, **overrides):
+    """A transformers ``*ImageProcessorPil`` from the checkpoint's ``preprocessor_config.json`` (+ overrides)."""
+    checkpoint_json(name_or_path, "preprocessor_config.json")  # clear error when absent
+    return cls.from_pretrained(name_or_path, **overrides)
+
+
+def rgb_images(images) -> list[np.ndarray]:
+    """``(h, w, 3)`` uint8 RGB arrays; ValueError naming the bad argument otherwise."""
+    out = []
+    for i, im in enumerate(images):
+        a = np.asarray(im)
+        if a.ndim != 3 or a.shape[2] < 3 or a.dtype != np.uint8:
+            raise ValueError(f"image {i} must be (h, w, 3) uint8 RGB, got shape {a.shape} dtype {a.dtype}")
+        out.append(np.ascontiguousarray(a[..., :3]))
+    return out
+
+
+def detections_from(result: dict, query: str, keep: int | None = None):
+    """A transformers post-processor result (``scores``, ``boxes`` x0 y0 x1 y1) as Detections, best first (the first ``keep``; all when None)."""
+    from .base import Detections
+
+    scores, boxes = result["scores"].float().cpu().numpy(), result["boxes"].float().cpu().numpy()
+    order = np.argsort(-scores, kind="stable")[:keep]
+    return Detections(boxes=boxes[order], scores=scores[order], query=query)

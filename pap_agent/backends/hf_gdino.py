@@ -1,50 +1,53 @@
-"""Grounding DINO open-vocabulary detector (transformers ``GroundingDinoForObjectDetection``)."""
+"""Grounding DINO open-vocabulary detector (transformers ``GroundingDinoForObjectDetection``).
+
+Inputs and boxes come from ``GroundingDinoProcessor`` itself, built from the
+checkpoint's tokenizer and ``GroundingDinoImageProcessorPil`` (shortest side
+800, longest at most 1333, ImageNet-normalised, padded with a pixel mask; the
+query lower-cased and ended with "."). Boxes are
+``post_process_grounded_object_detection``'s: a box's score is its highest
+sigmoid over all text tokens, special tokens included, kept above its default
+thresholds (0.25 box, 0.25 text).
+"""
 
 from __future__ import annotations
 
-import cv2
+from typing import Sequence
+
 import numpy as np
 
 from .base import Detections
-from .hf_common import IMAGENET_MEAN, IMAGENET_STD, load_model, normalize, to_tensor
+from .hf_common import detections_from, inference, load_model, pil_image_processor, rgb_images, to_model
 
 
 class GroundingDinoDetector:
-    """Boxes for a text query; a box's score is its best sigmoid over the query's tokens.
+    """Boxes for a text query; ``detect_batch`` runs all images in one forward.
+
+    Images of different sizes are padded to the largest (with a pixel mask), as
+    the processor batches them; the backbone then sees the zero padding, so
+    batched results equal single-image ones only for images of one size.
 
     Args:
-      shortest_side, longest_side: the resize rule of Grounding DINO (800, 1333).
+      threshold, text_threshold: those of ``post_process_grounded_object_detection`` (its defaults).
+      max_detections: keep at most this many boxes, best first (None: all, as the post-processor returns).
     """
 
-    def __init__(self, name_or_path: str, device: str | None = None, dtype: str | None = None, shortest_side: int = 800, longest_side: int = 1333):
-        from transformers import AutoTokenizer, GroundingDinoForObjectDetection
+    def __init__(self, name_or_path: str, device: str | None = None, dtype: str | None = None, *, threshold: float = 0.25, text_threshold: float = 0.25, max_detections: int | None = None):
+        from transformers import AutoTokenizer, GroundingDinoForObjectDetection, GroundingDinoImageProcessorPil, GroundingDinoProcessor
 
         self.model = load_model(GroundingDinoForObjectDetection, name_or_path, device, dtype)
-        self.tokenizer = AutoTokenizer.from_pretrained(name_or_path)
-        self.shortest_side, self.longest_side = shortest_side, longest_side
+        self.processor = GroundingDinoProcessor(image_processor=pil_image_processor(GroundingDinoImageProcessorPil, name_or_path), tokenizer=AutoTokenizer.from_pretrained(name_or_path))
+        self.threshold, self.text_threshold, self.max_detections = threshold, text_threshold, max_detections
 
     def detect(self, image: np.ndarray, query: str) -> Detections:
-        import torch
+        """Boxes of ``query`` in ``image`` above the thresholds, best first (image coordinates)."""
+        return self.detect_batch([image], query)[0]
 
-        h, w = image.shape[:2]
-        scale = min(self.shortest_side / min(h, w), self.longest_side / max(h, w))
-        rw, rh = max(1, round(w * scale)), max(1, round(h * scale))
-        x = normalize(cv2.resize(image, (rw, rh), interpolation=cv2.INTER_LINEAR), IMAGENET_MEAN, IMAGENET_STD)
-        text = query.strip().lower()
-        text = text if text.endswith(".") else text + "."
-        max_len = self.model.config.max_text_len
-        tok = self.tokenizer([text], return_tensors="pt", truncation=True, max_length=max_len)
-        dev = next(self.model.parameters()).device
-        ids = tok["input_ids"].to(dev)
-        mask = tok["attention_mask"].to(dev)
-        types = tok.get("token_type_ids", torch.zeros_like(tok["input_ids"])).to(dev)
-        with torch.no_grad():
-            out = self.model(pixel_values=to_tensor(x, self.model), input_ids=ids, attention_mask=mask, token_type_ids=types, pixel_mask=torch.ones((1, rh, rw), dtype=torch.long, device=dev))
-        logits = torch.sigmoid(out.logits[0]).float().cpu().numpy()  # (queries, max_text_len)
-        special = set(self.tokenizer.all_special_ids) | {self.tokenizer.convert_tokens_to_ids(".")}
-        valid = [i for i, t in enumerate(ids[0].tolist()) if t not in special and i < logits.shape[1]]
-        scores = logits[:, valid].max(axis=1) if valid else np.zeros(len(logits), np.float32)
-        cxcywh = out.pred_boxes[0].float().cpu().numpy() * [w, h, w, h]
-        boxes = np.clip(np.concatenate([cxcywh[:, :2] - cxcywh[:, 2:] / 2, cxcywh[:, :2] + cxcywh[:, 2:] / 2], axis=1), 0, [w, h, w, h])
-        order = np.argsort(-scores)
-        return Detections(boxes=boxes[order], scores=scores[order], query=query)
+    def detect_batch(self, images: Sequence[np.ndarray], query: str) -> list[Detections]:
+        """:meth:`detect` on several images in one forward."""
+        images = rgb_images(images)
+        inputs = self.processor(images=images, text=[[query]] * len(images), return_tensors="pt")
+        with inference(self.model):
+            outputs = self.model(**to_model(inputs, self.model))
+        outputs.logits, outputs.pred_boxes = outputs.logits.float().cpu(), outputs.pred_boxes.float().cpu()
+        results = self.processor.post_process_grounded_object_detection(outputs, input_ids=inputs["input_ids"], threshold=self.threshold, text_threshold=self.text_threshold, target_sizes=[im.shape[:2] for im in images])
+        return [detections_from(r, query, self.max_detections) for r in results]

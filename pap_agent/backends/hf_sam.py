@@ -1,87 +1,203 @@
-"""SAM and SAM-2 segmenters (transformers ``SamModel`` / ``Sam2Model``), prompted by boxes and points."""
+"""SAM and SAM-2 segmenters (transformers ``SamModel`` / ``Sam2Model``), prompted by boxes and points.
+
+Inputs are what the reference processors build. SAM: ``SamImageProcessorPil``
+from the checkpoint (longest side to 1024, PIL bilinear, normalised, zero
+padded to 1024²) and its ``post_process_masks``. SAM-2: ``Sam2ImageProcessor``
+needs torchvision, so :class:`Sam2ImageInputs` reproduces it (square resize
+with an antialiased bilinear filter on the uint8 image, as torchvision does on
+CPU, then normalised) and :func:`sam2_masks` its ``post_process_masks``.
+Prompt coordinates are scaled to the resized image as ``SamProcessor`` /
+``Sam2Processor`` scale them; prompts of one image with different numbers of
+points are padded with points labelled -10 (the processors' pad value, which
+the prompt encoder turns into zero embeddings).
+
+All prompts of one image that share a kind (box or not, points or not, one or
+three candidate masks) go through one prompt-encoder/mask-decoder call, and
+``segment_batch`` runs the image encoder once for all images.
+"""
 
 from __future__ import annotations
 
-import cv2
+from typing import Sequence
+
 import numpy as np
 
-from .hf_common import IMAGENET_MEAN, IMAGENET_STD, load_model, normalize, to_tensor
+from .base import MULTIMASK_POLICIES, Prompt
+from .hf_common import checkpoint_json, inference, load_model, pil_image_processor, rgb_images, to_model
+
+POINT_PAD = -10
+"""Label (and coordinate) of padding points, as ``SamProcessor`` / ``Sam2Processor`` pad."""
 
 
-def _multimask(prompt, policy: str) -> bool:
+def wants_multimask(prompt: Prompt, policy: str) -> bool:
     """Whether to ask for three candidate masks (see :data:`~pap_agent.backends.base.MultimaskPolicy`)."""
     return policy == "best" or (policy == "auto" and prompt.lone_point())
 
 
-def _best_mask(pred_masks, iou_scores) -> np.ndarray:
-    """The highest-IoU-score mask of a single prompt: ``(hm, wm)`` float logits."""
-    m = pred_masks[0, 0].float().cpu().numpy()  # (k, hm, wm)
-    s = iou_scores[0, 0].float().cpu().numpy()  # (k,)
-    return m[int(s.argmax())]
+def prompt_groups(prompts: Sequence[Prompt], policy: str) -> dict[tuple[bool, bool, bool], list[int]]:
+    """Indices of the prompts that can share one decoder call: ``{(has_box, has_points, multimask): [i, ...]}``."""
+    if policy not in MULTIMASK_POLICIES:
+        raise ValueError(f"multimask must be one of {list(MULTIMASK_POLICIES)}, got {policy!r}")
+    groups: dict[tuple[bool, bool, bool], list[int]] = {}
+    for i, p in enumerate(prompts):
+        if not isinstance(p, Prompt):
+            raise ValueError(f"prompts must be Prompt objects, got {type(p).__name__} at {i}")
+        groups.setdefault((p.box is not None, len(p.points) > 0, wants_multimask(p, policy)), []).append(i)
+    return groups
+
+
+def prompt_arrays(prompts: Sequence[Prompt], sx: float, sy: float) -> dict[str, np.ndarray]:
+    """One group's prompts as model inputs for one image, scaled by ``(sx, sy)``.
+
+    Returns ``input_boxes`` ``(1, n, 4)`` float32 and/or ``input_points``
+    ``(1, n, k, 2)`` float32 with ``input_labels`` ``(1, n, k)`` int64, padded
+    to the longest prompt with :data:`POINT_PAD`.
+    """
+    out = {}
+    if prompts[0].box is not None:
+        out["input_boxes"] = np.stack([p.box * np.float32([sx, sy, sx, sy]) for p in prompts])[None].astype(np.float32)
+    k = max(len(p.points) for p in prompts)
+    if k:
+        pts = np.full((len(prompts), k, 2), POINT_PAD, np.float32)
+        lab = np.full((len(prompts), k), POINT_PAD, np.int64)
+        for j, p in enumerate(prompts):
+            pts[j, : len(p.points)] = p.points * np.float32([sx, sy])
+            lab[j, : len(p.points)] = p.labels
+        out["input_points"], out["input_labels"] = pts[None], lab[None]
+    return out
+
+
+def best_of(pred_masks, iou_scores):
+    """The highest-predicted-IoU candidate of each prompt: ``(n, 1, hm, wm)`` logits from ``(1, n, k, hm, wm)``."""
+    import torch
+
+    idx = iou_scores[0].float().argmax(-1)  # (n,)
+    return pred_masks[0, torch.arange(len(idx)), idx][:, None]
 
 
 class _SamBase:
+    """The shared loop: encode all images once, decode each image's prompt groups, upscale the chosen masks."""
+
     model_class = ""  # the transformers class name
+    autocast: str | None = None  # CUDA autocast dtype (the official inference code's)
 
     def __init__(self, name_or_path: str, device: str | None = None, dtype: str | None = None):
         import transformers
 
         self.model = load_model(getattr(transformers, self.model_class), name_or_path, device, dtype)
 
-    @property
-    def size(self) -> int:
-        s = self.model.config.vision_config.image_size if hasattr(self.model.config.vision_config, "image_size") else self.model.config.vision_config.backbone_config.image_size
-        return int(s[0] if isinstance(s, (list, tuple)) else s)
+    def segment(self, image: np.ndarray, prompts: Sequence[Prompt], *, multimask: str = "auto") -> np.ndarray:
+        """Masks ``(len(prompts), h, w)`` bool, one per prompt (see :mod:`pap_agent.backends.base`)."""
+        return self.segment_batch([image], [prompts], multimask=multimask)[0]
 
-    def _run(self, pixel_values, prompts, scale_xy, multimask: str) -> list[np.ndarray]:
-        import torch
-
-        p = next(self.model.parameters())
-        sx, sy = scale_xy
-        out_masks = []
-        for pr in prompts:
-            kwargs = {}
-            if pr.box is not None:
-                b = pr.box * np.array([sx, sy, sx, sy], np.float32)
-                kwargs["input_boxes"] = torch.from_numpy(b[None, None]).to(p.device, p.dtype)
-            if len(pr.points):
-                q = pr.points * np.array([sx, sy], np.float32)
-                kwargs["input_points"] = torch.from_numpy(q[None, None]).to(p.device, p.dtype)
-                kwargs["input_labels"] = torch.from_numpy(pr.labels[None, None]).to(p.device)
-            with torch.no_grad():
-                out = self.model(pixel_values=pixel_values, multimask_output=_multimask(pr, multimask), **kwargs)
-            out_masks.append(_best_mask(out.pred_masks, out.iou_scores))
-        return out_masks
+    def segment_batch(self, images: Sequence[np.ndarray], prompts: Sequence[Sequence[Prompt]], *, multimask: str = "auto") -> list[np.ndarray]:
+        """:meth:`segment` for several images; one image-encoder forward for all of them."""
+        images = rgb_images(images)
+        if len(prompts) != len(images):
+            raise ValueError(f"{len(images)} images but {len(prompts)} prompt lists")
+        groups = [prompt_groups(p, multimask) for p in prompts]
+        out = [np.zeros((len(p), *im.shape[:2]), bool) for im, p in zip(images, prompts, strict=True)]
+        todo = [i for i, p in enumerate(prompts) if len(p)]
+        if not todo:
+            return out
+        batch = self._preprocess([images[i] for i in todo])
+        with inference(self.model, self.autocast):
+            embeddings = self.model.get_image_embeddings(to_model({"pixel_values": batch.pop("pixel_values")}, self.model)["pixel_values"])
+            for b, i in enumerate(todo):
+                for (_, _, multi), idx in groups[i].items():
+                    arrays = prompt_arrays([prompts[i][j] for j in idx], *self._scale(batch, b))
+                    res = self.model(image_embeddings=self._embedding(embeddings, b), multimask_output=multi, **to_model(arrays, self.model))
+                    masks = best_of(res.pred_masks, res.iou_scores) if multi else res.pred_masks[0]
+                    out[i][idx] = self._postprocess(masks.float(), batch, b)
+        return out
 
 
 class SamSegmenter(_SamBase):
-    """SAM (``SamModel``): longest side resized to the model size, padded square, ImageNet-normalised."""
+    """SAM (``SamModel``) with ``SamImageProcessorPil`` from the checkpoint and its ``post_process_masks``."""
 
     model_class = "SamModel"
 
-    def segment(self, image: np.ndarray, prompts, *, multimask: str = "auto") -> np.ndarray:
-        h, w = image.shape[:2]
-        s = self.size
-        scale = s / max(h, w)
-        rh, rw = max(1, round(h * scale)), max(1, round(w * scale))
-        x = np.zeros((s, s, 3), np.float32)
-        x[:rh, :rw] = normalize(cv2.resize(image, (rw, rh), interpolation=cv2.INTER_LINEAR), IMAGENET_MEAN, IMAGENET_STD).transpose(1, 2, 0)
-        low = self._run(to_tensor(x.transpose(2, 0, 1), self.model), prompts, (scale, scale), multimask)
+    def __init__(self, name_or_path: str, device: str | None = None, dtype: str | None = None):
+        from transformers import SamImageProcessorPil
+
+        super().__init__(name_or_path, device, dtype)
+        self.image_processor = pil_image_processor(SamImageProcessorPil, name_or_path)
+
+    def _preprocess(self, images):
+        enc = self.image_processor(images=images, return_tensors="pt")
+        return dict(pixel_values=enc["pixel_values"], original_sizes=enc["original_sizes"].tolist(), reshaped_input_sizes=enc["reshaped_input_sizes"].tolist())
+
+    def _scale(self, batch, b):
+        (h, w), (rh, rw) = batch["original_sizes"][b], batch["reshaped_input_sizes"][b]
+        return rw / w, rh / h
+
+    def _embedding(self, embeddings, b):
+        return embeddings[b : b + 1]
+
+    def _postprocess(self, masks, batch, b):
+        m = self.image_processor.post_process_masks([masks.cpu()], [batch["original_sizes"][b]], [batch["reshaped_input_sizes"][b]])[0]
+        return m[:, 0].numpy()
+
+
+class Sam2ImageInputs:
+    """``Sam2ImageProcessor``'s image path without torchvision, configured from ``preprocessor_config.json``.
+
+    uint8 image -> bilinear resize to ``size`` with antialiasing (torch's
+    uint8 kernel, which torchvision's ``resize`` uses for uint8 tensors on
+    CPU) -> ``* rescale_factor`` -> ``(x - mean) / std``; ``(B, 3, H, W)`` float32.
+    """
+
+    def __init__(self, config: dict):
+        size = config.get("size", {"height": 1024, "width": 1024})
+        if not (isinstance(size, dict) and "height" in size and "width" in size):
+            raise ValueError(f"SAM-2 preprocessor size must be {{'height', 'width'}}, got {size!r}")
+        if config.get("resample", 2) != 2:
+            raise ValueError(f"only bilinear resampling (2) is reproduced, the checkpoint asks for {config.get('resample')}")
+        self.size = (int(size["height"]), int(size["width"]))
+        self.rescale = float(config.get("rescale_factor", 1 / 255)) if config.get("do_rescale", True) else 1.0
+        self.mean = np.asarray(config.get("image_mean", [0.485, 0.456, 0.406]), np.float32) if config.get("do_normalize", True) else np.zeros(3, np.float32)
+        self.std = np.asarray(config.get("image_std", [0.229, 0.224, 0.225]), np.float32) if config.get("do_normalize", True) else np.ones(3, np.float32)
+
+    def __call__(self, images: Sequence[np.ndarray]):
+        import torch
+        import torch.nn.functional as F
+
         out = []
-        for m in low:
-            full = cv2.resize(m, (s, s), interpolation=cv2.INTER_LINEAR)[:rh, :rw]
-            out.append(cv2.resize(full, (w, h), interpolation=cv2.INTER_LINEAR) > 0)
-        return np.stack(out) if out else np.zeros((0, h, w), bool)
+        for im in images:
+            x = torch.from_numpy(np.ascontiguousarray(im)).permute(2, 0, 1)[None]
+            if tuple(x.shape[-2:]) != self.size:
+                x = F.interpolate(x, size=self.size, mode="bilinear", align_corners=False, antialias=True)
+            out.append(x.float())
+        x = torch.cat(out) * self.rescale
+        return (x - torch.from_numpy(self.mean)[:, None, None]) / torch.from_numpy(self.std)[:, None, None]
+
+
+def sam2_masks(low_res, original_size: tuple[int, int]) -> np.ndarray:
+    """``Sam2ImageProcessor.post_process_masks``: bilinear (align_corners=False) to the image size, logits > 0."""
+    import torch.nn.functional as F
+
+    return (F.interpolate(low_res, tuple(original_size), mode="bilinear", align_corners=False) > 0).cpu().numpy()
 
 
 class Sam2Segmenter(_SamBase):
-    """SAM-2 (``Sam2Model``): resized to the model's square size, ImageNet-normalised."""
+    """SAM-2 (``Sam2Model``); bf16 autocast on CUDA like the official predictor (``sam2`` README, the PAP authors)."""
 
     model_class = "Sam2Model"
+    autocast = "bfloat16"
 
-    def segment(self, image: np.ndarray, prompts, *, multimask: str = "auto") -> np.ndarray:
-        h, w = image.shape[:2]
-        s = self.size
-        x = normalize(cv2.resize(image, (s, s), interpolation=cv2.INTER_LINEAR), IMAGENET_MEAN, IMAGENET_STD)
-        low = self._run(to_tensor(x, self.model), prompts, (s / w, s / h), multimask)
-        return np.stack([cv2.resize(m, (w, h), interpolation=cv2.INTER_LINEAR) > 0 for m in low]) if low else np.zeros((0, h, w), bool)
+    def __init__(self, name_or_path: str, device: str | None = None, dtype: str | None = None):
+        super().__init__(name_or_path, device, dtype)
+        self.image_inputs = Sam2ImageInputs(checkpoint_json(name_or_path, "preprocessor_config.json"))
+
+    def _preprocess(self, images):
+        return dict(pixel_values=self.image_inputs(images), original_sizes=[im.shape[:2] for im in images])
+
+    def _scale(self, batch, b):
+        (h, w), (th, tw) = batch["original_sizes"][b], self.image_inputs.size
+        return tw / w, th / h
+
+    def _embedding(self, embeddings, b):
+        return [e[b : b + 1] for e in embeddings]
+
+    def _postprocess(self, masks, batch, b):
+        return sam2_masks(masks, batch["original_sizes"][b])[:, 0]

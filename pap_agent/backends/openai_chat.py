@@ -2,25 +2,17 @@
 
 from __future__ import annotations
 
-import base64
-import io
 import os
 import threading
 import time
+from typing import Sequence
 
 import httpx
 import numpy as np
-from PIL import Image
 
+from . import rex_omni
 from .base import BackendError, Detections
-from .rex_omni import combine, detect_prompt, parse_rex_omni
-
-
-def image_data_url(image: np.ndarray, quality: int = 90) -> str:
-    """A base64 JPEG data URL of an RGB uint8 image."""
-    buf = io.BytesIO()
-    Image.fromarray(np.ascontiguousarray(image[..., :3])).save(buf, format="JPEG", quality=quality)
-    return "data:image/jpeg;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+from .encoding import image_data_url, parse_image_encoding
 
 
 class OpenAIChatClient:
@@ -87,35 +79,75 @@ class OpenAIChatClient:
         self._client.close()
 
 
-class OpenAIVLM:
-    """A VLM served over the OpenAI chat API (the authors' setup: temperature 0, 1024 tokens)."""
+def image_part(image: np.ndarray, encoding: str) -> dict:
+    """One image of a chat message: a base64 data URL in the given encoding (:mod:`.encoding`)."""
+    return {"type": "image_url", "image_url": {"url": image_data_url(image, encoding)}}
 
-    def __init__(self, client: OpenAIChatClient, *, temperature: float = 0.0, max_tokens: int = 1024, json_schema: dict | None = None):
+
+def user_turn(images: Sequence[np.ndarray], text: str, encoding: str, system: str | None = None) -> list[dict]:
+    """Messages: an optional system turn, then one user turn holding the images in order and then the text."""
+    content = [image_part(im, encoding) for im in images] + [{"type": "text", "text": text}]
+    return ([] if system is None else [{"role": "system", "content": system}]) + [{"role": "user", "content": content}]
+
+
+class OpenAIVLM:
+    """A VLM served over the OpenAI chat API (the authors' setup: temperature 0, 1024 tokens).
+
+    Args:
+      image_encoding: ``"png"`` (lossless, default) or ``"jpeg:Q"`` (the authors send ``"jpeg:75"``).
+      json_schema: constrain the answer (vLLM / SGLang ``response_format``).
+    """
+
+    def __init__(self, client: OpenAIChatClient, *, temperature: float = 0.0, max_tokens: int = 1024, json_schema: dict | None = None, image_encoding: str = "png"):
+        parse_image_encoding(image_encoding)
         self.client = client
+        self.image_encoding = image_encoding
         self.params = dict(temperature=temperature, max_tokens=max_tokens)
         if json_schema is not None:
             self.params["response_format"] = {"type": "json_schema", "json_schema": {"name": "routing", "schema": json_schema}}
 
     def chat(self, image: np.ndarray, prompt: str, *, system: str | None = None) -> str:
-        messages = [] if system is None else [{"role": "system", "content": system}]
-        messages.append({"role": "user", "content": [{"type": "image_url", "image_url": {"url": image_data_url(image)}}, {"type": "text", "text": prompt}]})
-        return self.client.complete(messages, **self.params)
+        """Answer ``prompt`` about one ``(H, W, 3)`` uint8 RGB image."""
+        return self.chat_many([image], prompt, system=system)
+
+    def chat_many(self, images: Sequence[np.ndarray], prompt: str, *, system: str | None = None) -> str:
+        """Answer ``prompt`` about several images sent in order in one user turn (images first, then the text)."""
+        return self.client.complete(user_turn(images, prompt, self.image_encoding, system), **self.params)
 
 
 class RexOmniHTTPDetector:
-    """Rex-Omni served over the OpenAI API: a box query and a point query per call."""
+    """Rex-Omni served by vLLM over the OpenAI API, with the official settings (:mod:`.rex_omni`).
 
-    def __init__(self, client: OpenAIChatClient, *, points: bool = True, max_tokens: int = 1024):
+    Each request carries the official system message, greedy decoding
+    (temperature 0, top-k 1), ``repetition_penalty`` 1.05, ``max_tokens``
+    4096, ``skip_special_tokens=False``, the stop string ``<|im_end|>`` and
+    the pixel budget as ``mm_processor_kwargs`` (vLLM's per-request processor
+    arguments). Serve with ``--max-model-len`` large enough for the image
+    tokens plus ``max_tokens`` (8192 covers the budget). A box question and a
+    point question per detection; ``detect_batch`` is a loop of requests.
+
+    Args:
+      image_encoding: ``"png"`` (lossless, default: the pixels the in-process model gets).
+    """
+
+    def __init__(self, client: OpenAIChatClient, *, points: bool = True, image_encoding: str = "png", system: str = rex_omni.SYSTEM_PROMPT, max_tokens: int = rex_omni.MAX_NEW_TOKENS, repetition_penalty: float = rex_omni.REPETITION_PENALTY, min_pixels: int = rex_omni.MIN_PIXELS, max_pixels: int = rex_omni.MAX_PIXELS):
+        parse_image_encoding(image_encoding)
         self.client = client
         self.points = points
-        self.params = dict(temperature=0.0, max_tokens=max_tokens, skip_special_tokens=False)
+        self.system = system
+        self.image_encoding = image_encoding
+        self.params = dict(
+            temperature=0.0, top_k=1, max_tokens=max_tokens, repetition_penalty=repetition_penalty, skip_special_tokens=False, stop=list(rex_omni.STOP),
+            mm_processor_kwargs=dict(min_pixels=min_pixels, max_pixels=max_pixels),
+        )
 
     def _ask(self, image: np.ndarray, text: str) -> str:
-        content = [{"type": "image_url", "image_url": {"url": image_data_url(image)}}, {"type": "text", "text": text}]
-        return self.client.complete([{"role": "user", "content": content}], **self.params)
+        return self.client.complete(user_turn([image], text, self.image_encoding, self.system), **self.params)
 
     def detect(self, image: np.ndarray, query: str) -> Detections:
-        h, w = image.shape[:2]
-        boxes = parse_rex_omni(self._ask(image, detect_prompt(query, "box")), w, h)
-        pts = parse_rex_omni(self._ask(image, detect_prompt(query, "point")), w, h) if self.points else Detections()
-        return combine(query, boxes, pts)
+        """Boxes and points of ``query``, with the names Rex-Omni gave them (official parser)."""
+        return rex_omni.detect_with(self._ask, image, query, self.points)
+
+    def detect_batch(self, images: Sequence[np.ndarray], query: str) -> list[Detections]:
+        """:meth:`detect` on each image (one request pair per image)."""
+        return [self.detect(im, query) for im in images]

@@ -1,7 +1,8 @@
 """Build backends from short spec strings (used by the CLI and the evaluation runner).
 
 Specs: ``KIND`` or ``KIND:ARG``, where ARG is a local folder or hub id for the
-transformers models.
+transformers models. ``device`` / ``dtype`` follow :mod:`.hf_common` (``device="auto"``
+spreads a model over several GPUs; ``dtype=None`` is the model card's GPU precision).
 
 - VLM: ``qwen:PATH`` (Qwen3-VL or Qwen2.5-VL in process); HTTP servers are built from URL flags.
 - Detector: ``rex-omni:PATH``, ``owlv2:PATH``, ``grounding-dino:PATH``, ``rex-omni-http``, ``color:R,G,B``.
@@ -25,18 +26,21 @@ def _split(spec: str) -> tuple[str, str]:
     return kind.strip().lower(), arg.strip() or DEFAULTS.get(kind.strip().lower(), "")
 
 
-def make_vlm(spec: str, device: str | None = None, dtype: str | None = None):
-    """An in-process VLM from a spec (``qwen:PATH``)."""
+def make_vlm(spec: str, device: str | None = None, dtype: str | None = None, image_encoding: str = "png"):
+    """An in-process VLM from a spec (``qwen:PATH``); ``image_encoding`` is the round trip its images take."""
     kind, arg = _split(spec)
     if kind == "qwen":
         from .hf_qwen import QwenVL
 
-        return QwenVL(arg, device, dtype)
+        return QwenVL(arg, device, dtype, image_encoding=image_encoding)
     raise ValueError(f"unknown VLM spec {spec!r} (use qwen:PATH, or --vlm-base-url for a server)")
 
 
-def make_detector(spec: str, device: str | None = None, dtype: str | None = None, http_client=None):
-    """A detector from a spec; ``rex-omni-http`` needs ``http_client`` (an OpenAIChatClient)."""
+def make_detector(spec: str, device: str | None = None, dtype: str | None = None, http_client=None, image_encoding: str = "png"):
+    """A detector from a spec; ``rex-omni-http`` needs ``http_client`` (an OpenAIChatClient).
+
+    ``image_encoding`` is how Rex-Omni's images travel (HTTP) or the round trip they take (in process).
+    """
     kind, arg = _split(spec)
     if kind == "color":
         from .scripted import ColorDetector
@@ -50,11 +54,11 @@ def make_detector(spec: str, device: str | None = None, dtype: str | None = None
             raise ValueError("rex-omni-http needs a server (--detector-base-url or --vlm-base-url)")
         from .openai_chat import RexOmniHTTPDetector
 
-        return RexOmniHTTPDetector(http_client)
+        return RexOmniHTTPDetector(http_client, image_encoding=image_encoding)
     if kind == "rex-omni":
         from .hf_qwen import RexOmniDetector
 
-        return RexOmniDetector(arg, device, dtype)
+        return RexOmniDetector(arg, device, dtype, image_encoding=image_encoding)
     if kind == "owlv2":
         from .hf_owl import Owlv2Detector
 
