@@ -36,6 +36,15 @@ def photo(fixtures_dir):
 
 
 @pytest.fixture(scope="module")
+def big_photo(fixtures_dir):
+    """A 2400x1800 crop of the same photograph (``(1800, 2400, 3)`` uint8)."""
+    from PIL import Image
+
+    with Image.open(fixture_file(fixtures_dir, "park_5376x2688.jpg")) as im:
+        return np.asarray(im.convert("RGB"))[500:2300, 1000:3400].copy()
+
+
+@pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     """``tiny(name)``: the folder of a tiny model, built once per module."""
     built = {}
@@ -68,12 +77,15 @@ class Capture:
         self.handle.remove()
 
 
-def intensity_mad(a, b, std, channel_axis: int) -> float:
-    """Mean absolute difference of two normalised tensors, in image intensity units (0..1)."""
+def intensity_mad(a, b, std, channel_axis: int, label: str = "") -> float:
+    """Mean absolute difference of two normalised tensors in image intensity units (0..1); prints it and the max."""
     a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    assert a.shape == b.shape
     shape = [1] * a.ndim
     shape[channel_axis] = len(std)
-    return float((np.abs(a - b) * np.asarray(std, np.float64).reshape(shape)).mean())
+    d = np.abs(a - b) * np.asarray(std, np.float64).reshape(shape)
+    print(f"measured {label}: shape {a.shape}, mean |diff| {d.mean() * 255:.4f}/255, max {d.max() * 255:.4f}/255")
+    return float(d.mean())
 
 
 # ----------------------------------------------------------------------------------------------- Qwen-VL
@@ -131,7 +143,7 @@ def check_qwen_call(vlm, kind, folder, monkeypatch, images, prompt, system, refe
     np.testing.assert_array_equal(grid.numpy(), ref["image_grid_thw"].numpy())
     assert pixels.shape == ref["pixel_values"].shape
     c, t, p = 3, QWEN_OFFICIAL[kind]["temporal_patch_size"], QWEN_OFFICIAL[kind]["patch_size"]
-    mad = intensity_mad(pixels.numpy().reshape(len(pixels), c, t * p * p), ref["pixel_values"].numpy().reshape(len(pixels), c, t * p * p), QWEN_OFFICIAL[kind]["image_std"], 1)
+    mad = intensity_mad(pixels.numpy().reshape(len(pixels), c, t * p * p), ref["pixel_values"].numpy().reshape(len(pixels), c, t * p * p), QWEN_OFFICIAL[kind]["image_std"], 1, f"{kind} pixel_values vs {type(proc).__name__}")
     assert mad <= ONE_LEVEL
     rope, _ = vlm.model.model.get_rope_index(input_ids=ref["input_ids"], mm_token_type_ids=ref["mm_token_type_ids"], image_grid_thw=ref["image_grid_thw"], attention_mask=ref["attention_mask"])
     image_tokens = ref["mm_token_type_ids"][0].bool()
@@ -306,7 +318,7 @@ def test_sam_inputs_and_masks_match_the_reference_processor(tiny, photo):
     official = SamImageProcessorPil(size={"longest_edge": 1024}, pad_size={"height": 1024, "width": 1024}, image_mean=list(IMAGENET_MEAN), image_std=list(IMAGENET_STD))
     ref = SamProcessor(image_processor=official)(images=[photo], input_boxes=[[PROMPTS[0].box.tolist()]], input_points=[[[[800, 300], [900, 500]]]], input_labels=[[[1, 0]]], return_tensors="pt")
     assert pixel_values.shape == ref["pixel_values"].shape == (1, 3, 1024, 1024)
-    assert intensity_mad(pixel_values.numpy(), ref["pixel_values"].numpy(), IMAGENET_STD, 1) <= ONE_LEVEL
+    assert intensity_mad(pixel_values.numpy(), ref["pixel_values"].numpy(), IMAGENET_STD, 1, "SAM pixel_values vs SamProcessor(SamImageProcessorPil)") <= ONE_LEVEL
     groups = call_groups(call_kwargs, PROMPTS)
     got = decoded_prompts(call_kwargs, groups)
     np.testing.assert_allclose(got[0][0], ref["input_boxes"][0, 0].numpy(), atol=1e-3)
@@ -339,7 +351,7 @@ def test_sam_multimask_policy(tiny, photo, policy, expected):
         seg.segment(photo, PROMPTS[:1], multimask="many")
 
 
-def test_sam2_inputs_match_the_reference_transforms(tiny, photo):
+def test_sam2_inputs_match_the_reference_transforms(tiny, photo, big_photo):
     import torch.nn.functional as F
     from PIL import Image
     from transformers import SamImageProcessorPil
@@ -348,17 +360,25 @@ def test_sam2_inputs_match_the_reference_transforms(tiny, photo):
     from pap_agent.backends.hf_sam import Sam2Segmenter
 
     seg = Sam2Segmenter(tiny("sam2"))
-    masks, pixel_values, call_kwargs, outputs = sam_capture(seg, lambda: seg.segment(photo, PROMPTS))
     mean, std = torch.tensor(IMAGENET_MEAN)[:, None, None], torch.tensor(IMAGENET_STD)[:, None, None]
-    x = torch.from_numpy(photo).permute(2, 0, 1)[None]
-    # transformers Sam2ImageProcessorFast: torchvision resize of the uint8 image (float path: interpolate, round), then normalise
-    tv = F.interpolate(x.float(), (1024, 1024), mode="bilinear", align_corners=False, antialias=True).round().clamp(0, 255) / 255
-    # facebookresearch/sam2 SAM2Transforms: ToTensor, Resize((1024, 1024)) on the float image, Normalize
-    official = F.interpolate(x.float() / 255, (1024, 1024), mode="bilinear", align_corners=False, antialias=True)
-    pil = torch.from_numpy(np.array(Image.fromarray(photo).resize((1024, 1024), Image.BILINEAR))).permute(2, 0, 1)[None].float() / 255
-    assert pixel_values.shape == (1, 3, 1024, 1024)
-    for reference in (tv, official, pil):
-        assert intensity_mad(pixel_values.numpy(), ((reference - mean) / std).numpy(), IMAGENET_STD, 1) <= ONE_LEVEL
+    for image in (big_photo, photo):  # a 0.43x downscale (antialiasing matters) and the 1200x900 crop
+        masks, pixel_values, call_kwargs, outputs = sam_capture(seg, lambda: seg.segment(image, PROMPTS))
+        x = torch.from_numpy(image).permute(2, 0, 1)[None]
+        references = {
+            # transformers Sam2ImageProcessorFast: torchvision resize_image of the uint8 image, then normalise;
+            # torchvision uses torch's uint8 kernel iff "AVX2" is in the CPU capability, else float32 + round
+            "transformers/torchvision": (F.interpolate(x, (1024, 1024), mode="bilinear", align_corners=False, antialias=True).float() if "AVX2" in torch.backends.cpu.get_cpu_capability()
+                                         else F.interpolate(x.float(), (1024, 1024), mode="bilinear", align_corners=False, antialias=True).round()) / 255,
+            # facebookresearch/sam2 SAM2Transforms: ToTensor, Resize((1024, 1024)) on the float image, Normalize
+            "sam2 SAM2Transforms": F.interpolate(x.float() / 255, (1024, 1024), mode="bilinear", align_corners=False, antialias=True),
+            "PIL bilinear": torch.from_numpy(np.array(Image.fromarray(image).resize((1024, 1024), Image.BILINEAR))).permute(2, 0, 1)[None].float() / 255,
+        }
+        assert pixel_values.shape == (1, 3, 1024, 1024)
+        for label, reference in references.items():
+            assert intensity_mad(pixel_values.numpy(), ((reference - mean) / std).numpy(), IMAGENET_STD, 1, f"SAM-2 pixel_values of {image.shape[1]}x{image.shape[0]} vs {label}") <= ONE_LEVEL
+        if image is big_photo:  # the check has teeth: a resize without antialiasing is more than a level off
+            plain = F.interpolate(x.float(), (1024, 1024), mode="bilinear", align_corners=False) / 255
+            assert intensity_mad(pixel_values.numpy(), ((plain - mean) / std).numpy(), IMAGENET_STD, 1, "SAM-2 pixel_values vs a resize without antialiasing") > ONE_LEVEL
     # prompts: Sam2Processor's scaling and -10 padding, for the group of box prompts with points (2 and 1 points)
     proc = Sam2Processor(image_processor=SamImageProcessorPil(), target_size=1024)
     ref = proc(original_sizes=[[900, 1200]], input_boxes=[[PROMPTS[1].box.tolist(), PROMPTS[2].box.tolist()]], input_points=[[[[800, 300], [900, 500]], [[500, 750]]]], input_labels=[[[1, 0], [1]]], return_tensors="pt")
@@ -413,7 +433,7 @@ def test_owlv2_inputs_and_boxes_match_the_reference(tiny, photo):
     ref = proc(images=[photo], text=[["red chair"]], return_tensors="pt")
     np.testing.assert_array_equal(seen["input_ids"].numpy(), ref["input_ids"].numpy())
     assert seen["pixel_values"].shape == ref["pixel_values"].shape == (1, 3, 960, 960)
-    assert intensity_mad(seen["pixel_values"].numpy(), ref["pixel_values"].numpy(), CLIP_STD, 1) <= ONE_LEVEL
+    assert intensity_mad(seen["pixel_values"].numpy(), ref["pixel_values"].numpy(), CLIP_STD, 1, "OWLv2 pixel_values vs Owlv2Processor(Owlv2ImageProcessorPil)") <= ONE_LEVEL
     black = (-CLIP_MEAN / CLIP_STD)[:, None, None]
     np.testing.assert_allclose(seen["pixel_values"][0, :, 740:].numpy(), np.broadcast_to(black, (3, 220, 960)), atol=1e-4)  # zero padding below the photo
     expected = official.post_process_object_detection(raw, target_sizes=[(900, 1200)])[0]  # its default threshold
@@ -468,7 +488,7 @@ def test_grounding_dino_inputs_and_boxes_match_the_reference(tiny, photo):
         for key in ("input_ids", "attention_mask", "token_type_ids", "pixel_mask"):
             np.testing.assert_array_equal(seen[key].numpy(), ref[key].numpy())
         assert seen["pixel_values"].shape == ref["pixel_values"].shape == (1, 3, 800, 1066)
-        assert intensity_mad(seen["pixel_values"].numpy(), ref["pixel_values"].numpy(), IMAGENET_STD, 1) <= ONE_LEVEL
+        assert intensity_mad(seen["pixel_values"].numpy(), ref["pixel_values"].numpy(), IMAGENET_STD, 1, "Grounding DINO pixel_values vs GroundingDinoProcessor(GroundingDinoImageProcessorPil)") <= ONE_LEVEL
         expected = proc.post_process_grounded_object_detection(raw, input_ids=ref["input_ids"], target_sizes=[(900, 1200)], **thresholds)[0]
         order = np.argsort(-expected["scores"].numpy(), kind="stable")
         assert len(d.boxes) == len(order)

@@ -4,8 +4,8 @@ Inputs are what the reference processors build. SAM: ``SamImageProcessorPil``
 from the checkpoint (longest side to 1024, PIL bilinear, normalised, zero
 padded to 1024²) and its ``post_process_masks``. SAM-2: ``Sam2ImageProcessor``
 needs torchvision, so :class:`Sam2ImageInputs` reproduces it (square resize
-with an antialiased bilinear filter on the uint8 image, as torchvision does on
-CPU, then normalised) and :func:`sam2_masks` its ``post_process_masks``.
+with torchvision's antialiased bilinear filter on the uint8 image, then
+normalised) and :func:`sam2_masks` its ``post_process_masks``.
 Prompt coordinates are scaled to the resized image as ``SamProcessor`` /
 ``Sam2Processor`` scale them; prompts of one image with different numbers of
 points are padded with points labelled -10 (the processors' pad value, which
@@ -139,12 +139,29 @@ class SamSegmenter(_SamBase):
         return m[:, 0].numpy()
 
 
+def torchvision_resize_uint8(image, size: tuple[int, int]):
+    """torchvision's ``resize`` of a uint8 ``(B, C, H, W)`` tensor, bilinear with antialiasing, on CPU.
+
+    torchvision (``transforms.v2.functional.resize_image``) runs torch's native
+    uint8 kernel when the CPU capability string contains "AVX2", and otherwise
+    (AVX512 CPUs, GPUs) interpolates in float32 and rounds back to uint8; the
+    two differ by at most one level. Reproduced branch for branch.
+    """
+    import torch
+    import torch.nn.functional as F
+
+    if "AVX2" in torch.backends.cpu.get_cpu_capability():
+        return F.interpolate(image, size=size, mode="bilinear", align_corners=False, antialias=True)
+    out = F.interpolate(image.float(), size=size, mode="bilinear", align_corners=False, antialias=True)
+    return out.round_().to(torch.uint8)
+
+
 class Sam2ImageInputs:
     """``Sam2ImageProcessor``'s image path without torchvision, configured from ``preprocessor_config.json``.
 
-    uint8 image -> bilinear resize to ``size`` with antialiasing (torch's
-    uint8 kernel, which torchvision's ``resize`` uses for uint8 tensors on
-    CPU) -> ``* rescale_factor`` -> ``(x - mean) / std``; ``(B, 3, H, W)`` float32.
+    uint8 image -> :func:`torchvision_resize_uint8` to ``size`` (bilinear,
+    antialiased, on CPU as the processor runs by default) -> ``*
+    rescale_factor`` -> ``(x - mean) / std``; ``(B, 3, H, W)`` float32.
     """
 
     def __init__(self, config: dict):
@@ -160,15 +177,12 @@ class Sam2ImageInputs:
 
     def __call__(self, images: Sequence[np.ndarray]):
         import torch
-        import torch.nn.functional as F
 
         out = []
         for im in images:
             x = torch.from_numpy(np.ascontiguousarray(im)).permute(2, 0, 1)[None]
-            if tuple(x.shape[-2:]) != self.size:
-                x = F.interpolate(x, size=self.size, mode="bilinear", align_corners=False, antialias=True)
-            out.append(x.float())
-        x = torch.cat(out) * self.rescale
+            out.append(torchvision_resize_uint8(x, self.size) if tuple(x.shape[-2:]) != self.size else x)
+        x = torch.cat(out).float() * self.rescale
         return (x - torch.from_numpy(self.mean)[:, None, None]) / torch.from_numpy(self.std)[:, None, None]
 
 
