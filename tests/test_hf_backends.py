@@ -68,8 +68,8 @@ class Capture:
 
     def __init__(self, module, output: bool = False):
         self.calls = []
-        if output:
-            self.handle = module.register_forward_hook(lambda m, a, k, out: self.calls.append(out), with_kwargs=True)
+        if output:  # a copy: the caller may replace the output's fields afterwards
+            self.handle = module.register_forward_hook(lambda m, a, k, out: self.calls.append(type(out)(**{n: v.clone() if isinstance(v, torch.Tensor) else v for n, v in out.items()})), with_kwargs=True)
         else:
             self.handle = module.register_forward_pre_hook(lambda m, a, k: self.calls.append((a, dict(k))), with_kwargs=True)
 
