@@ -64,14 +64,25 @@ def tiny(tmp_path_factory):
 
 
 class Capture:
-    """Records the positional and keyword arguments (pre-hook) or outputs (hook) of a module's calls."""
+    """Records the arguments (pre-hook) or a copy of the outputs (hook) of a module's calls.
+
+    ``inference_mode`` records, per call, whether ``torch.inference_mode()`` was on.
+    """
 
     def __init__(self, module, output: bool = False):
-        self.calls = []
+        self.calls, self.inference_mode = [], []
         if output:  # a copy: the caller may replace the output's fields afterwards
-            self.handle = module.register_forward_hook(lambda m, a, k, out: self.calls.append(type(out)(**{n: v.clone() if isinstance(v, torch.Tensor) else v for n, v in out.items()})), with_kwargs=True)
+            self.handle = module.register_forward_hook(self._output, with_kwargs=True)
         else:
-            self.handle = module.register_forward_pre_hook(lambda m, a, k: self.calls.append((a, dict(k))), with_kwargs=True)
+            self.handle = module.register_forward_pre_hook(self._input, with_kwargs=True)
+
+    def _input(self, module, args, kwargs):
+        self.inference_mode.append(torch.is_inference_mode_enabled())
+        self.calls.append((args, dict(kwargs)))
+
+    def _output(self, module, args, kwargs, out):
+        self.inference_mode.append(torch.is_inference_mode_enabled())
+        self.calls.append(type(out)(**{n: v.clone() if isinstance(v, torch.Tensor) else v for n, v in out.items()}))
 
     def close(self):
         self.handle.remove()
@@ -126,6 +137,7 @@ def run_captured(vlm, call):
     finally:
         for c in (outer, visual, lm):
             c.close()
+    assert all(outer.inference_mode)
     return answer, outer.calls[0][1], visual.calls[0], lm.calls[0][1]
 
 
@@ -283,6 +295,7 @@ def sam_capture(seg, call):
     finally:
         for c in (enc, calls, outs):
             c.close()
+    assert all(enc.inference_mode + calls.inference_mode)
     pixel_values = enc.calls[0][1].get("pixel_values", enc.calls[0][0][0] if enc.calls[0][0] else None)
     return result, pixel_values, [k for _, k in calls.calls], outs.calls
 
@@ -427,6 +440,7 @@ def test_owlv2_inputs_and_boxes_match_the_reference(tiny, photo):
     finally:
         calls.close(), outs.close()
     seen, raw = calls.calls[0][1], outs.calls[0]
+    assert calls.inference_mode == [True]
     # google/owlv2-base-patch16-ensemble: pad to a square with 0, 960x960, CLIP mean/std; text padded to 16
     official = Owlv2ImageProcessorPil(size={"height": 960, "width": 960}, image_mean=list(CLIP_MEAN), image_std=list(CLIP_STD))
     proc = Owlv2Processor(image_processor=official, tokenizer=AutoTokenizer.from_pretrained(folder))
@@ -485,6 +499,7 @@ def test_grounding_dino_inputs_and_boxes_match_the_reference(tiny, photo):
         finally:
             calls.close(), outs.close()
         seen, raw = calls.calls[0][1], outs.calls[0]
+        assert calls.inference_mode == [True]
         for key in ("input_ids", "attention_mask", "token_type_ids", "pixel_mask"):
             np.testing.assert_array_equal(seen[key].numpy(), ref[key].numpy())
         assert seen["pixel_values"].shape == ref["pixel_values"].shape == (1, 3, 800, 1066)
@@ -511,6 +526,30 @@ def test_dtype_and_device_policy():
     assert resolve_dtype("float32", "cuda", "bfloat16") is torch.float32
     with pytest.raises(ValueError, match="dtype"):
         resolve_dtype("bf17", "cuda")
+
+
+def test_load_model_precision_on_a_gpu(monkeypatch):
+    from pap_agent.backends import hf_common
+
+    class Fake:  # stands in for a transformers model class on a machine without a GPU
+        seen = []
+
+        @classmethod
+        def from_pretrained(cls, path, **kwargs):
+            cls.seen.append(kwargs)
+            return cls()
+
+        def to(self, device):
+            return self
+
+        def eval(self):
+            return self
+
+    hf_common.load_model(Fake, "x", "cuda", gpu_dtype="bfloat16")
+    hf_common.load_model(Fake, "x", "cuda")
+    hf_common.load_model(Fake, "x", "cuda", "float32", gpu_dtype="bfloat16")
+    hf_common.load_model(Fake, "x", "cpu", gpu_dtype="bfloat16")
+    assert [k.get("dtype") for k in Fake.seen] == [torch.bfloat16, None, torch.float32, None]
 
 
 def test_device_auto_loads_with_a_device_map(tiny, photo, monkeypatch):
