@@ -357,7 +357,7 @@ def test_sam_multimask_policy(tiny, photo, policy, expected):
 
     seg = SamSegmenter(tiny("sam"))
     for prompt in PROMPTS:
-        _, _, call_kwargs, _ = sam_capture(seg, lambda: seg.segment(photo, [prompt], multimask=policy))
+        _, _, call_kwargs, _ = sam_capture(seg, lambda p=prompt: seg.segment(photo, [p], multimask=policy))
         key = (True, len(prompt.points) > 0) if prompt.box is not None else (False, True, len(prompt.points))
         assert call_kwargs[0]["multimask_output"] is expected[key]  # SAM's guidance: 3 candidates only for a lone point
     with pytest.raises(ValueError, match="multimask"):
@@ -375,7 +375,7 @@ def test_sam2_inputs_match_the_reference_transforms(tiny, photo, big_photo):
     seg = Sam2Segmenter(tiny("sam2"))
     mean, std = torch.tensor(IMAGENET_MEAN)[:, None, None], torch.tensor(IMAGENET_STD)[:, None, None]
     for image in (big_photo, photo):  # a 0.43x downscale (antialiasing matters) and the 1200x900 crop
-        masks, pixel_values, call_kwargs, outputs = sam_capture(seg, lambda: seg.segment(image, PROMPTS))
+        masks, pixel_values, call_kwargs, outputs = sam_capture(seg, lambda im=image: seg.segment(im, PROMPTS))
         x = torch.from_numpy(image).permute(2, 0, 1)[None]
         references = {
             # transformers Sam2ImageProcessorFast: torchvision resize_image of the uint8 image, then normalise;
@@ -427,20 +427,24 @@ def test_sam_batches_views_and_prompts(tiny, photo, name):
 
 # ----------------------------------------------------------------------------------------------- OWLv2
 
+def run_detector(det, image, query):
+    """``det.detect(image, query)``, the model's keyword inputs and a copy of its raw outputs."""
+    calls, outs = Capture(det.model), Capture(det.model, output=True)
+    try:
+        d = det.detect(image, query)
+    finally:
+        calls.close(), outs.close()
+    assert calls.inference_mode == [True]
+    return d, calls.calls[0][1], outs.calls[0]
+
+
 def test_owlv2_inputs_and_boxes_match_the_reference(tiny, photo):
     from transformers import AutoTokenizer, Owlv2ImageProcessorPil, Owlv2Processor
 
     from pap_agent.backends.hf_owl import Owlv2Detector
 
     folder = tiny("owlv2")
-    det = Owlv2Detector(folder)
-    calls, outs = Capture(det.model), Capture(det.model, output=True)
-    try:
-        d = det.detect(photo, "red chair")
-    finally:
-        calls.close(), outs.close()
-    seen, raw = calls.calls[0][1], outs.calls[0]
-    assert calls.inference_mode == [True]
+    d, seen, raw = run_detector(Owlv2Detector(folder), photo, "red chair")
     # google/owlv2-base-patch16-ensemble: pad to a square with 0, 960x960, CLIP mean/std; text padded to 16
     official = Owlv2ImageProcessorPil(size={"height": 960, "width": 960}, image_mean=list(CLIP_MEAN), image_std=list(CLIP_STD))
     proc = Owlv2Processor(image_processor=official, tokenizer=AutoTokenizer.from_pretrained(folder))
@@ -492,14 +496,7 @@ def test_grounding_dino_inputs_and_boxes_match_the_reference(tiny, photo):
     ref = proc(images=[photo], text=[["Red Chair"]], return_tensors="pt")
     assert proc.tokenizer.decode(ref["input_ids"][0], skip_special_tokens=True) == "red chair."
     for thresholds in (dict(threshold=0.0), {}):  # every box, and the post-processor's defaults (0.25 box, 0.25 text)
-        det = GroundingDinoDetector(folder, **thresholds)
-        calls, outs = Capture(det.model), Capture(det.model, output=True)
-        try:
-            d = det.detect(photo, "Red Chair")
-        finally:
-            calls.close(), outs.close()
-        seen, raw = calls.calls[0][1], outs.calls[0]
-        assert calls.inference_mode == [True]
+        d, seen, raw = run_detector(GroundingDinoDetector(folder, **thresholds), photo, "Red Chair")
         for key in ("input_ids", "attention_mask", "token_type_ids", "pixel_mask"):
             np.testing.assert_array_equal(seen[key].numpy(), ref[key].numpy())
         assert seen["pixel_values"].shape == ref["pixel_values"].shape == (1, 3, 800, 1066)

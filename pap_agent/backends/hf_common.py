@@ -131,11 +131,3 @@ def rgb_images(images) -> list[np.ndarray]:
         out.append(np.ascontiguousarray(a[..., :3]))
     return out
 
-
-def detections_from(result: dict, query: str, keep: int | None = None):
-    """A transformers post-processor result (``scores``, ``boxes`` x0 y0 x1 y1) as Detections, best first (the first ``keep``; all when None)."""
-    from .base import Detections
-
-    scores, boxes = result["scores"].float().cpu().numpy(), result["boxes"].float().cpu().numpy()
-    order = np.argsort(-scores, kind="stable")[:keep]
-    return Detections(boxes=boxes[order], scores=scores[order], query=query)

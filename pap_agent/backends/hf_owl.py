@@ -10,15 +10,11 @@ relative to the padded square, which the post-processor accounts for.
 
 from __future__ import annotations
 
-from typing import Sequence
-
-import numpy as np
-
-from .base import Detections
-from .hf_common import detections_from, inference, load_model, pil_image_processor, rgb_images, to_model
+from .hf_common import load_model, pil_image_processor
+from .hf_detection import ProcessorDetector
 
 
-class Owlv2Detector:
+class Owlv2Detector(ProcessorDetector):
     """Boxes for a text query; ``detect_batch`` runs all images in one forward.
 
     Args:
@@ -33,17 +29,6 @@ class Owlv2Detector:
         self.processor = Owlv2Processor(image_processor=pil_image_processor(Owlv2ImageProcessorPil, name_or_path), tokenizer=AutoTokenizer.from_pretrained(name_or_path))
         self.threshold, self.max_detections = threshold, max_detections
 
-    def detect(self, image: np.ndarray, query: str) -> Detections:
-        """Boxes of ``query`` in ``image`` above the threshold, best first (image coordinates)."""
-        return self.detect_batch([image], query)[0]
-
-    def detect_batch(self, images: Sequence[np.ndarray], query: str) -> list[Detections]:
-        """:meth:`detect` on several images in one forward."""
-        images = rgb_images(images)
-        inputs = self.processor(images=images, text=[[query]] * len(images), return_tensors="pt")
-        with inference(self.model):
-            outputs = self.model(**to_model(inputs, self.model))
-        outputs.logits, outputs.pred_boxes = outputs.logits.float().cpu(), outputs.pred_boxes.float().cpu()
-        results = self.processor.post_process_grounded_object_detection(outputs, threshold=self.threshold, target_sizes=[im.shape[:2] for im in images])
-        return [detections_from(r, query, self.max_detections) for r in results]
-
+    def post_process(self, outputs, inputs, sizes):
+        """``post_process_grounded_object_detection`` (the image processor's ``post_process_object_detection``)."""
+        return self.processor.post_process_grounded_object_detection(outputs, threshold=self.threshold, target_sizes=sizes)
