@@ -521,6 +521,7 @@ def test_dtype_and_device_policy():
     assert resolve_dtype(None, "cuda", "bfloat16") is torch.bfloat16  # the model card's GPU precision
     assert resolve_dtype(None, "cpu", "bfloat16") is None  # float32 off the GPU
     assert resolve_dtype("float32", "cuda", "bfloat16") is torch.float32
+    assert resolve_dtype(None, "auto", "bfloat16") is (torch.bfloat16 if torch.cuda.is_available() else None)
     with pytest.raises(ValueError, match="dtype"):
         resolve_dtype("bf17", "cuda")
 

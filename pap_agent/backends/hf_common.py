@@ -34,10 +34,14 @@ def torch_device(device: str | None) -> str:
 
 
 def resolve_dtype(dtype: str | None, device: str, gpu_dtype: str | None = None):
-    """The torch dtype to load weights in: ``dtype`` by name, else ``gpu_dtype`` on CUDA, else None (float32)."""
+    """The torch dtype to load weights in: ``dtype`` by name, else ``gpu_dtype`` on CUDA, else None (float32).
+
+    ``device="auto"`` counts as CUDA when a CUDA GPU is present.
+    """
     import torch
 
-    name = dtype or (gpu_dtype if device.startswith("cuda") or device == "auto" else None)
+    on_gpu = device.startswith("cuda") or (device == "auto" and torch.cuda.is_available())
+    name = dtype or (gpu_dtype if on_gpu else None)
     if name is None:
         return None
     value = getattr(torch, str(name), None)

@@ -19,7 +19,7 @@ import numpy as np
 
 from . import rex_omni
 from .base import Detections
-from .encoding import roundtrip
+from .encoding import parse_image_encoding, roundtrip
 from .hf_common import checkpoint_file, inference, load_model, pil_image_processor, rgb_images, to_model
 
 
@@ -110,7 +110,7 @@ class QwenVL:
     gpu_dtype = "bfloat16"
 
     def __init__(self, name_or_path: str, device: str | None = None, dtype: str | None = None, *, max_new_tokens: int = 1024, min_pixels: int | None = None, max_pixels: int | None = None, image_encoding: str = "png", skip_special_tokens: bool = True, generation: dict | None = None):
-        roundtrip(np.zeros((1, 1, 3), np.uint8), image_encoding)  # validates the spec
+        parse_image_encoding(image_encoding)
         self.model = load_model(model_class(name_or_path), name_or_path, device, dtype, gpu_dtype=self.gpu_dtype)
         self.inputs = QwenInputs(name_or_path, min_pixels=min_pixels, max_pixels=max_pixels)
         self.tokenizer = self.inputs.tokenizer
