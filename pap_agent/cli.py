@@ -57,7 +57,7 @@ def _add_model_flags(p: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``pap`` argument parser (predict, eval, demo)."""
-    ap = argparse.ArgumentParser(prog="pap", description="Panoramic affordance prediction (PAP) on equirectangular panoramas.")
+    ap = argparse.ArgumentParser(prog="pap", description="Panoramic affordance prediction (PAP) on equirectangular panoramas. Data tools: pap dataset qa | stats, pap annotate (each with --help).")
     sub = ap.add_subparsers(dest="command", required=True)
     p = sub.add_parser("predict", help="predict the affordance mask for one panorama and task", description="Predict the affordance mask of TASK in the ERP panorama IMAGE and write mask.png, overlay.png, trace.json and trace.png into --out.")
     p.add_argument("image", type=Path, help="equirectangular (2:1) panorama")
@@ -135,6 +135,10 @@ def _probe(vlm) -> None:
 def main(argv=None) -> int:
     """Entry point of ``pap``; returns the exit status (0 ok, 1 the query failed, 2 bad input)."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in ("dataset", "annotate"):  # the data tools (pap_agent/datatools)
+        from .datatools.cli import main as datatools_main
+
+        return datatools_main(argv)
     from .eval.commands import SUBCOMMANDS, run_command, run_subcommand
 
     if len(argv) >= 2 and argv[0] == "eval" and argv[1] in SUBCOMMANDS:

@@ -1,0 +1,166 @@
+"""``pap dataset qa``, ``pap dataset stats`` and ``pap annotate``: the data tools' command line."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def _fail(prog: str, message: str) -> int:
+    print(f"{prog}: error: {message}", file=sys.stderr)
+    return 2
+
+
+def qa_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="pap dataset qa",
+        description="Phase 1: propose objects and 2-4 affordance questions each for every panorama under INPUT, with one or more VLMs; "
+        "writes OUT/answers.jsonl (resumable) and the merged review queue OUT/queue.jsonl that 'pap annotate' opens.",
+    )
+    p.add_argument("input", type=Path, help="folder of 2:1 panoramas (scene type = first subfolder, e.g. bedroom/room1.jpg; or a PAP-12K dataset)")
+    p.add_argument("--out", type=Path, required=True, help="run folder (created; rerun to resume or to add models)")
+    p.add_argument("--scene-type", help="scene type of every panorama (default: the first subfolder, else 'others')")
+    m = p.add_argument_group("models (repeat to merge several, as the paper merged two)")
+    m.add_argument("--vlm-base-url", action="append", default=[], help="OpenAI-compatible server; one for all --vlm-model, or one per --vlm-model")
+    m.add_argument("--vlm-model", action="append", default=[], help="model name on that server (repeatable)")
+    m.add_argument("--vlm-api-key-env", default="OPENAI_API_KEY", help="environment variable holding the API key (default: OPENAI_API_KEY)")
+    m.add_argument("--vlm-timeout", type=float, default=300.0, help="seconds per request (seven images: default 300)")
+    m.add_argument("--vlm-retries", type=int, default=3, help="retries after timeouts and server errors")
+    m.add_argument("--max-tokens", type=int, default=4096, help="answer token budget")
+    m.add_argument("--vlm", action="append", default=[], help="in-process VLM qwen:PATH (repeatable)")
+    m.add_argument("--scripted-vlm", action="append", default=[], type=Path, help="replay answers from a file (dry runs; repeatable)")
+    m.add_argument("--device", help="torch device for in-process models")
+    m.add_argument("--dtype", choices=["float32", "bfloat16", "float16"], help="torch dtype for in-process models")
+    p.add_argument("--erp-width", type=int, default=2000, help="width of the panorama image sent (default 2000, the paper's routing size)")
+    p.add_argument("--face-size", type=int, default=1024, help="side of each cube face sent (default 1024)")
+    p.add_argument("--limit", type=int, help="first N panoramas only")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def _qa_models(args) -> dict:
+    """Model label -> multi-image VLM, from the repeatable model flags."""
+    vlms: dict[str, object] = {}
+
+    def add(label: str, vlm) -> None:
+        if label in vlms:
+            raise ValueError(f"model {label!r} given twice")
+        vlms[label] = vlm
+
+    urls, names = args.vlm_base_url, args.vlm_model
+    if names or urls:
+        if not names or not urls or len(urls) not in (1, len(names)):
+            raise ValueError("give --vlm-model with one --vlm-base-url for all of them, or one --vlm-base-url per --vlm-model")
+        from ..backends.openai_chat import OpenAIChatClient, OpenAIVLM
+
+        for i, name in enumerate(names):
+            url = urls[0] if len(urls) == 1 else urls[i]
+            client = OpenAIChatClient(url, name, api_key_env=args.vlm_api_key_env, timeout=args.vlm_timeout, retries=args.vlm_retries)
+            add(name, OpenAIVLM(client, max_tokens=args.max_tokens))
+    if args.vlm:
+        from ..backends.registry import make_vlm
+
+        for spec in args.vlm:
+            add(spec, make_vlm(spec, args.device, args.dtype))
+    for path in args.scripted_vlm:
+        from ..backends import ScriptedVLM
+        from .qa import ReplayMany
+
+        add(f"scripted:{path.name}", ReplayMany(ScriptedVLM.from_file(path)))
+    if not vlms:
+        raise ValueError("name at least one model: --vlm-base-url URL --vlm-model NAME, --vlm qwen:PATH, or --scripted-vlm FILE")
+    return vlms
+
+
+def run_qa_command(argv: list[str]) -> int:
+    from .qa import find_panoramas, run_qa
+
+    args = qa_parser().parse_args(argv)
+    try:
+        panos = find_panoramas(args.input, args.scene_type)
+        if args.limit is not None:
+            panos = panos[: max(0, args.limit)]
+        vlms = _qa_models(args)
+        cands = run_qa(panos, vlms, args.out, erp_width=args.erp_width, face_size=args.face_size, progress=not args.no_progress)
+    except ValueError as e:
+        return _fail("pap dataset qa", str(e))
+    except OSError as e:
+        return _fail("pap dataset qa", f"cannot load a model: {e}")
+    from .files import read_jsonl
+
+    failed = [r for r in read_jsonl(args.out / "answers.jsonl") if r.get("failure")]
+    print(f"{len(panos)} panorama(s), {len(vlms)} model(s): {len(cands)} candidate object(s), {sum(len(c.questions) for c in cands)} question(s) in {args.out / 'queue.jsonl'}")
+    if failed:
+        print(f"{len(failed)} answer(s) failed (see failure in answers.jsonl; backend errors are retried by a rerun)", file=sys.stderr)
+    return 0
+
+
+def stats_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="pap dataset stats", description="The statistics figure (stats.png) and tables (stats.md, stats.json) of a dataset in a PAP-12K layout.")
+    p.add_argument("dataset", type=Path, help="dataset folder (released layout or metadata.jsonl)")
+    p.add_argument("--out", type=Path, help="output folder (default: ./stats_<dataset folder name>)")
+    p.add_argument("--polar-deg", type=float, default=60.0, help="an object is polar when its mask reaches this latitude (default 60)")
+    p.add_argument("--workers", type=int, default=2, help="masks read in parallel")
+    return p
+
+
+def run_stats_command(argv: list[str]) -> int:
+    from .stats import dataset_stats, markdown_table, write_stats
+
+    args = stats_parser().parse_args(argv)
+    try:
+        stats = dataset_stats(args.dataset, polar_deg=args.polar_deg, workers=args.workers)
+    except ValueError as e:
+        return _fail("pap dataset stats", str(e))
+    out = args.out or Path(f"stats_{args.dataset.resolve().name}")
+    paths = write_stats(stats, out)
+    print(markdown_table(stats))
+    for k, v in paths.items():
+        print(f"{k}: {v}")
+    return 0
+
+
+def annotate_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="pap annotate",
+        description="Phase 2 and review: a local web app to segment each queued object on its panorama (clicks and boxes, SAM-2 in a gaze view), "
+        "accept/edit/reject its questions and save into DATASET in the PAP-12K layout; review mode approves or flags finished samples.",
+    )
+    p.add_argument("dataset", type=Path, help="dataset folder to write (created); an existing PAP-12K dataset opens for editing and review")
+    p.add_argument("--queue", type=Path, help="review queue from 'pap dataset qa' (queue.jsonl or its run folder)")
+    p.add_argument("--segmenter", default="sam2", help="sam2[:PATH] (default facebook/sam2.1-hiera-large), sam[:PATH], or fill (a model-free colour fill, for trying the app)")
+    p.add_argument("--device", help="torch device for the segmenter")
+    p.add_argument("--dtype", choices=["float32", "bfloat16", "float16"], help="torch dtype for the segmenter")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; any other address needs a token)")
+    p.add_argument("--port", type=int, default=8765)
+    p.add_argument("--token", help="access token (default: none on 127.0.0.1, a random one printed at start elsewhere)")
+    p.add_argument("--user", help="annotator name recorded in the logs when the browser gives none (default: the OS user)")
+    p.add_argument("--review-round", type=int, default=1, help="review round that review mode records (the paper did two)")
+    p.add_argument("--view-size", type=int, default=1024, help="side of the gaze view the segmenter sees (px)")
+    return p
+
+
+def run_annotate_command(argv: list[str]) -> int:
+    args = annotate_parser().parse_args(argv)
+    from .annotate.server import serve
+
+    try:
+        return serve(args)
+    except ValueError as e:
+        return _fail("pap annotate", str(e))
+    except OSError as e:
+        return _fail("pap annotate", f"cannot load the segmenter or bind the port: {e}")
+
+
+def main(argv: list[str]) -> int:
+    """``argv`` starts with ``dataset`` or ``annotate`` (as dispatched by ``pap``); returns the exit status."""
+    if argv[:1] == ["annotate"]:
+        return run_annotate_command(argv[1:])
+    commands = {"qa": run_qa_command, "stats": run_stats_command}
+    if len(argv) < 2 or argv[1] not in commands:
+        print("usage: pap dataset {qa,stats} ...   (and: pap annotate DATASET)\n"
+              "  qa     propose affordance questions for a folder of panoramas (review queue)\n"
+              "  stats  statistics figure and tables of a dataset", file=sys.stderr if len(argv) < 2 or argv[1] not in ("-h", "--help") else sys.stdout)
+        return 0 if argv[1:2] in (["-h"], ["--help"]) else 2
+    return commands[argv[1]](argv[2:])
