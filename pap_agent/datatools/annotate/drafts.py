@@ -1,0 +1,145 @@
+"""An annotator's working mask for one item: prompts, brush strokes, undo, in memory.
+
+A draft is a stack of states. A state holds the operations so far (points and a
+box: the segmenter's prompts; brush strokes: edits on top), the segmenter's
+mask and the final mask, both stored packed (1 bit per pixel, zlib) so a deep
+undo stack of 12K masks stays small. A new point or box re-segments with all
+prompts and re-applies the strokes; a stroke edits the current mask; undo pops;
+clear pushes an empty state (so it can be undone too).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+import zlib
+
+import cv2
+import numpy as np
+
+from .tiles import MaskPyramid
+
+MAX_UNDO = 50
+
+
+def pack(mask: np.ndarray) -> bytes:
+    """A bool mask as zlib-compressed bits."""
+    return zlib.compress(np.packbits(mask, axis=None).tobytes(), 1)
+
+
+def unpack(data: bytes, shape: tuple[int, int]) -> np.ndarray:
+    """Inverse of :func:`pack`."""
+    bits = np.unpackbits(np.frombuffer(zlib.decompress(data), np.uint8), count=shape[0] * shape[1])
+    return bits.reshape(shape).astype(bool)
+
+
+def apply_stroke(mask: np.ndarray, stroke: dict) -> np.ndarray:
+    """``mask`` with one brush stroke painted (``erase``: cleared); the stroke wraps at the seam.
+
+    A stroke is ``{"points": [[x, y], ...], "radius": r, "erase": bool}`` in ERP image coordinates.
+    """
+    h, w = mask.shape
+    pts = np.asarray(stroke["points"], np.float64).reshape(-1, 2) - 0.5  # image coordinates -> pixel centres
+    r = max(0.5, float(stroke.get("radius", 8)))
+    canvas = np.zeros((h, w), np.uint8)
+    for shift in (-w, 0, w):
+        q = np.round(pts + [shift, 0]).astype(np.int32)
+        if q[:, 0].max() < -r or q[:, 0].min() > w + r:
+            continue
+        if len(q) > 1:
+            cv2.polylines(canvas, [q.reshape(-1, 1, 2)], False, 1, thickness=max(1, int(round(2 * r))))
+        for x, y in q:
+            cv2.circle(canvas, (int(x), int(y)), int(round(r)), 1, -1)
+    out = mask.copy()
+    if stroke.get("erase"):
+        out[canvas > 0] = False
+    else:
+        out[canvas > 0] = True
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class DraftState:
+    ops: tuple[dict, ...]
+    seg: bytes
+    mask: bytes
+    pixels: int
+    views: tuple[dict, ...] = ()
+
+
+class Draft:
+    """The working mask of one item in one browser tab (``start``: the saved mask or None for empty)."""
+
+    def __init__(self, shape: tuple[int, int], start: np.ndarray | None = None):
+        self.shape = shape
+        m = np.zeros(shape, bool) if start is None else np.asarray(start, bool)
+        if m.shape != shape:
+            raise ValueError(f"start mask has shape {m.shape}, expected {shape}")
+        p = pack(m)
+        self.states = [DraftState((), p, p, int(m.sum()))]
+        self.rev = 0
+        self.lock = threading.Lock()
+        self._cache: tuple[int, np.ndarray, MaskPyramid] | None = None
+
+    @property
+    def current(self) -> DraftState:
+        return self.states[-1]
+
+    def mask(self) -> np.ndarray:
+        """The current ``(H, W)`` bool mask."""
+        return self._cached()[1]
+
+    def pyramid(self) -> MaskPyramid:
+        """Tiles of the current mask."""
+        return self._cached()[2]
+
+    def _cached(self):
+        rev = self.rev
+        if self._cache is None or self._cache[0] != rev:
+            m = unpack(self.current.mask, self.shape)
+            self._cache = (rev, m, MaskPyramid(m))
+        return self._cache
+
+    def prompts(self, ops=None) -> tuple[list[list[float]], list[int], list[float] | None]:
+        """``(points, labels, box)`` of the prompt operations (the last box wins)."""
+        points, labels, box = [], [], None
+        for op in self.current.ops if ops is None else ops:
+            if op["type"] == "point":
+                points.append([op["x"], op["y"]])
+                labels.append(int(op["label"]))
+            elif op["type"] == "box":
+                box = list(op["box"])
+        return points, labels, box
+
+    def _push(self, state: DraftState) -> None:
+        self.states.append(state)
+        del self.states[: max(0, len(self.states) - MAX_UNDO)]
+        self.rev += 1
+
+    def push_segmentation(self, op: dict, seg: np.ndarray, views=()) -> None:
+        """Add a prompt ``op`` whose segmentation (all prompts so far) is ``seg``; strokes are re-applied."""
+        ops = self.current.ops + (op,)
+        m = seg
+        for o in ops:
+            if o["type"] == "brush":
+                m = apply_stroke(m, o)
+        self._push(DraftState(ops, pack(seg), pack(m), int(m.sum()), tuple(views)))
+
+    def push_stroke(self, stroke: dict) -> None:
+        """Paint a brush stroke on the current mask."""
+        op = dict(stroke, type="brush")
+        m = apply_stroke(self.mask(), op)
+        self._push(DraftState(self.current.ops + (op,), self.current.seg, pack(m), int(m.sum()), self.current.views))
+
+    def undo(self) -> bool:
+        """Back to the previous state; False when there is none."""
+        if len(self.states) < 2:
+            return False
+        self.states.pop()
+        self.rev += 1
+        return True
+
+    def clear(self) -> None:
+        """An empty mask and no prompts (undoable)."""
+        empty = pack(np.zeros(self.shape, bool))
+        self._push(DraftState((), empty, empty, 0))

@@ -1,0 +1,359 @@
+// pap annotate: the browser side. The server does the geometry and the segmentation;
+// this page shows the panorama (OpenSeadragon over the tile pyramid, wrapping at the seam),
+// sends prompts in ERP image coordinates (pixel corners at integers) and shows the mask tiles.
+"use strict";
+
+const $ = (sel) => document.querySelector(sel);
+const S = {
+  client: sessionStorage.getItem("pap-client") || Math.random().toString(36).slice(2, 12),
+  mode: "annotate", rows: [], progress: {}, scene: null, reviewRound: 1,
+  id: null, item: null, version: 0, draft: null, questions: [],
+  tool: "pos", viewer: null, image: null, mask: null, maskRev: -1,
+  drag: null, busy: false,
+};
+sessionStorage.setItem("pap-client", S.client);
+$("#annotator").value = localStorage.getItem("pap-annotator") || "";
+$("#annotator").addEventListener("change", (e) => localStorage.setItem("pap-annotator", e.target.value.trim()));
+
+// ------------------------------------------------------------------ HTTP
+async function api(method, url, body, extra) {
+  const headers = Object.assign({ "X-Client": S.client, "X-Annotator": $("#annotator").value.trim() }, extra || {});
+  if (body !== undefined) headers["Content-Type"] = "application/json";
+  const r = await fetch(url, { method, headers, body: body === undefined ? undefined : JSON.stringify(body) });
+  const data = r.headers.get("content-type")?.includes("json") ? await r.json() : null;
+  if (!r.ok) { const e = new Error((data && data.detail) || r.statusText); e.status = r.status; e.data = data; throw e; }
+  return { data, etag: r.headers.get("etag") };
+}
+const versionOf = (etag) => parseInt(String(etag).replace(/\D/g, ""), 10);
+
+function message(text, kind, buttons) {
+  const m = $("#message");
+  m.className = kind || "";
+  m.textContent = text || "";
+  for (const [label, fn] of buttons || []) { const b = document.createElement("button"); b.textContent = label; b.onclick = fn; m.appendChild(b); }
+}
+
+// ------------------------------------------------------------------ lists
+async function loadList() {
+  const { data } = await api("GET", "/api/items");
+  S.rows = data.items; S.progress = data.progress; S.reviewRound = data.review_round;
+  $("#round").textContent = `round ${S.reviewRound}`;
+  renderLists();
+}
+
+function visibleRows() {
+  return S.rows.filter((r) => (S.mode === "review" ? r.needs_review : true));
+}
+
+function renderLists() {
+  const scenes = $("#scenes"); scenes.innerHTML = "";
+  let done = 0, total = 0, review = 0;
+  for (const [scene, p] of Object.entries(S.progress)) {
+    done += p.done; total += p.total;
+    const li = document.createElement("li");
+    const pending = S.rows.filter((r) => r.scene === scene && r.needs_review).length;
+    review += pending;
+    li.innerHTML = `<span>${esc(scene)}<div class="bar"><i style="width:${(100 * p.done) / Math.max(1, p.total)}%"></i></div></span><span class="muted">${p.done}/${p.total}${S.mode === "review" ? ` · ${pending} to review` : ""}</span>`;
+    li.title = `to do ${p.todo}, annotated ${p.annotated}, approved ${p.approved}, flagged ${p.flagged}, rejected ${p.rejected}`;
+    li.classList.toggle("on", scene === S.scene);
+    li.onclick = () => { S.scene = scene === S.scene ? null : scene; renderLists(); };
+    scenes.appendChild(li);
+  }
+  $("#overall").textContent = S.mode === "review" ? `${review} to review` : `${done} done / ${total - done} left`;
+  const items = $("#items"); items.innerHTML = "";
+  const rows = visibleRows().filter((r) => !S.scene || r.scene === S.scene);
+  $("#items-title").textContent = `${S.mode === "review" ? "To review" : "Samples"} (${rows.length})`;
+  for (const r of rows) {
+    const li = document.createElement("li");
+    li.dataset.id = r.id;
+    li.innerHTML = `<span>${esc(r.object)}<br><span class="muted small">${esc(r.scene_id)} · ${r.questions} q</span></span><span class="badge ${r.status}">${r.status}</span>`;
+    li.classList.toggle("on", r.id === S.id);
+    li.onclick = () => openItem(r.id);
+    items.appendChild(li);
+  }
+}
+
+const esc = (s) => String(s).replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" })[c]);
+
+// ------------------------------------------------------------------ viewer
+function makeViewer() {
+  S.viewer = OpenSeadragon({
+    element: $("#viewer"), showNavigationControl: false, wrapHorizontal: true, drawer: "canvas",
+    gestureSettingsMouse: { clickToZoom: false, dblClickToZoom: false, flickEnabled: false },
+    zoomPerScroll: 1.25, animationTime: 0.35, maxZoomPixelRatio: 6, visibilityRatio: 0, imageLoaderLimit: 8,
+    immediateRender: false, blendTime: 0.1, preserveImageSizeOnResize: true,
+  });
+  const v = S.viewer;
+  v.addHandler("canvas-click", onClick);
+  v.addHandler("canvas-nonprimary-press", (e) => { if (e.button === 2) addPoint(e.position, 0); });
+  v.addHandler("canvas-press", onPress);
+  v.addHandler("canvas-drag", onDrag);
+  v.addHandler("canvas-release", onRelease);
+  v.addHandler("update-viewport", drawMarks);
+  v.addHandler("animation", drawMarks);
+  $("#viewer").addEventListener("contextmenu", (e) => e.preventDefault());
+}
+
+function pyramidSource(url) {
+  const it = S.item, maxLevel = Math.ceil(Math.log2(Math.max(it.width, it.height)));
+  return {
+    width: it.width, height: it.height, tileSize: it.tile, tileOverlap: 0,
+    minLevel: maxLevel - (it.levels - 1), maxLevel,
+    getTileUrl: (level, x, y) => url(maxLevel - level, x, y),
+  };
+}
+
+function openImage() {
+  const id = S.id;
+  S.mask = null; S.maskRev = -1;
+  S.viewer.open({ tileSource: pyramidSource((k, x, y) => `/api/items/${id}/tiles/${k}/${x}_${y}.jpg`), success: (e) => { S.image = e.item; showMask(); } });
+}
+
+function showMask() {
+  if (!S.image || !S.draft || S.draft.rev === S.maskRev) return;
+  const rev = S.draft.rev, id = S.id, old = S.mask;
+  S.maskRev = rev;
+  S.viewer.addTiledImage({
+    tileSource: pyramidSource((k, x, y) => `/api/items/${id}/draft/${S.client}/${rev}/${k}/${x}_${y}.png`),
+    opacity: $("#opacity").value / 100, x: 0, y: 0, width: 1,
+    success: (e) => {
+      if (S.maskRev !== rev) { S.viewer.world.removeItem(e.item); return; }
+      S.mask = e.item;
+      const drop = () => { if (old) S.viewer.world.removeItem(old); };
+      e.item.getFullyLoaded() ? drop() : e.item.addOnceHandler("fully-loaded-change", drop);
+    },
+  });
+}
+
+// Page position <-> ERP image coordinates (x may leave [0, W) on the wrapped copies).
+const toImage = (pos) => S.image.viewerElementToImageCoordinates(pos);
+const toElement = (x, y) => S.image.imageToViewerElementCoordinates(new OpenSeadragon.Point(x, y));
+
+function screenToImageRadius(r) {
+  const a = toImage(new OpenSeadragon.Point(0, 0)), b = toImage(new OpenSeadragon.Point(r, 0));
+  return Math.abs(b.x - a.x);
+}
+
+function contextDeg() {
+  const b = S.viewer.viewport.getBounds();
+  return Math.max(10, Math.min(120, 0.6 * 360 * b.width));
+}
+
+// ------------------------------------------------------------------ gestures
+function onClick(e) {
+  if (!e.quick || !S.image || S.drag) return;
+  if (S.tool === "pos" || S.tool === "neg") { e.preventDefaultAction = true; addPoint(e.position, S.tool === "pos" ? 1 : 0); }
+  if (S.tool === "brush" || S.tool === "erase") { e.preventDefaultAction = true; stroke([toImage(e.position)]); }
+}
+
+function onPress(e) {
+  if (!S.image) return;
+  const shift = e.originalEvent && e.originalEvent.shiftKey;
+  if (S.tool === "box" || shift) S.drag = { kind: "box", start: toImage(e.position), end: toImage(e.position) };
+  else if (S.tool === "brush" || S.tool === "erase") S.drag = { kind: "stroke", points: [toImage(e.position)] };
+}
+
+function onDrag(e) {
+  if (!S.drag) return;
+  e.preventDefaultAction = true;
+  const p = toImage(e.position);
+  if (S.drag.kind === "box") S.drag.end = p; else S.drag.points.push(p);
+  drawMarks();
+}
+
+function onRelease() {
+  const d = S.drag;
+  if (!d) return;
+  setTimeout(() => { S.drag = null; drawMarks(); }, 0);
+  if (d.kind === "box") {
+    const x0 = Math.min(d.start.x, d.end.x), x1 = Math.max(d.start.x, d.end.x), y0 = Math.min(d.start.y, d.end.y), y1 = Math.max(d.start.y, d.end.y);
+    if (Math.abs(x1 - x0) > 2 && Math.abs(y1 - y0) > 2) run("prompt", { box: [x0, y0, x1, y1] });
+  } else if (d.points.length > 1) stroke(d.points);
+}
+
+function addPoint(pos, label) {
+  if (!S.image) return;
+  const p = toImage(pos);
+  if (p.y < 0 || p.y > S.item.height) return;
+  run("prompt", { point: [p.x, p.y], label, context_deg: contextDeg() });
+}
+
+function stroke(points) {
+  const radius = screenToImageRadius(+$("#brush-size").value);
+  run("brush", { points: points.map((p) => [p.x, p.y]), radius, erase: S.tool === "erase" });
+}
+
+async function run(what, body) {
+  if (!S.id || S.busy) return;
+  S.busy = true; $("#busy").hidden = false;
+  try {
+    const { data } = await api("POST", `/api/items/${S.id}/draft/${what}`, body);
+    setDraft(data);
+  } catch (err) {
+    if (err.status === 404 && String(err.message).includes("working mask")) { await newDraft("saved"); message("the server restarted: your working mask was reset", "err"); }
+    else message(err.message, "err");
+  } finally { S.busy = false; $("#busy").hidden = true; }
+}
+
+function setDraft(d) {
+  S.draft = d;
+  const pct = (100 * d.mask_fraction).toPrecision(3);
+  $("#maskinfo").textContent = d.mask_pixels ? `mask ${d.mask_pixels.toLocaleString()} px (${pct}%)` : "no mask yet";
+  $("#maskinfo").dataset.pixels = d.mask_pixels;
+  $("#undo").disabled = !d.can_undo;
+  showMask(); drawMarks();
+}
+
+async function newDraft(start) { const { data } = await api("POST", `/api/items/${S.id}/draft`, { start }); setDraft(data); }
+
+// Points, the box and the stroke being drawn, in screen space over the viewer (repeated across the seam).
+function drawMarks() {
+  const svg = $("#marks"), v = $("#viewer");
+  svg.setAttribute("viewBox", `0 0 ${v.clientWidth} ${v.clientHeight}`);
+  svg.style.top = v.offsetTop + "px"; svg.style.height = v.clientHeight + "px";
+  if (!S.image || !S.item) { svg.innerHTML = ""; return; }
+  const W = S.item.width, out = [];
+  const copies = (x, y, f) => { for (const k of [-1, 0, 1]) { const p = toElement(x + k * W, y); if (p.x > -50 && p.x < v.clientWidth + 50) f(p); } };
+  const d = S.draft;
+  if (d && d.box) {
+    const [x0, y0, x1, y1] = d.box;
+    for (const k of [-1, 0, 1]) {
+      const a = toElement(x0 + k * W, y0), b = toElement(x1 + k * W, y1);
+      out.push(`<rect x="${a.x}" y="${a.y}" width="${b.x - a.x}" height="${b.y - a.y}" fill="none" stroke="#ffbe00" stroke-width="2" stroke-dasharray="6 4"/>`);
+    }
+  }
+  if (d) d.points.forEach(([x, y], i) => copies(x, y, (p) => {
+    const c = d.labels[i] ? "#35d07f" : "#ff5a5f";
+    out.push(`<circle cx="${p.x}" cy="${p.y}" r="7" fill="${c}" stroke="#000" stroke-width="2"/><text x="${p.x}" y="${p.y + 4}" text-anchor="middle" font-size="11" font-weight="700" fill="#000">${d.labels[i] ? "+" : "−"}</text>`);
+  }));
+  const g = S.drag;
+  if (g && g.kind === "box") {
+    const a = toElement(Math.min(g.start.x, g.end.x), Math.min(g.start.y, g.end.y)), b = toElement(Math.max(g.start.x, g.end.x), Math.max(g.start.y, g.end.y));
+    out.push(`<rect x="${a.x}" y="${a.y}" width="${b.x - a.x}" height="${b.y - a.y}" fill="rgba(255,190,0,.12)" stroke="#ffbe00" stroke-width="2"/>`);
+  }
+  if (g && g.kind === "stroke") {
+    const pts = g.points.map((p) => toElement(p.x, p.y)).map((p) => `${p.x},${p.y}`).join(" ");
+    out.push(`<polyline points="${pts}" fill="none" stroke="${S.tool === "erase" ? "#ff5a5f" : "#ffbe00"}" stroke-opacity=".6" stroke-width="${2 * $("#brush-size").value}" stroke-linecap="round" stroke-linejoin="round"/>`);
+  }
+  svg.innerHTML = out.join("");
+}
+
+// ------------------------------------------------------------------ the sample
+async function openItem(id) {
+  const { data, etag } = await api("GET", `/api/items/${id}`);
+  S.id = id; S.item = data; S.version = versionOf(etag);
+  setQuestions(data.state);
+  renderSample();
+  await newDraft("saved");
+  openImage();
+  renderLists();
+  message("");
+}
+
+function setQuestions(state) {
+  S.questions = state.questions.map((q) => ({ text: q.text, original: q.original, decision: q.decision, models: q.models || [] }));
+  $("#object").value = state.object;
+}
+
+function renderSample() {
+  const it = S.item, st = it.state;
+  $("#empty-note").hidden = true; $("#panel").hidden = false;
+  $("#sample-title").innerHTML = `<b>${esc(st.object)}</b> <span class="badge ${it.status}">${it.status}</span><span class="where">${esc(st.scene_type)} / ${esc(st.scene_id)} · ${it.width}×${it.height} · version ${S.version}${st.models && st.models.length ? " · proposed by " + esc(st.models.join(", ")) : ""}</span>`;
+  const flags = (st.reviews || []).filter((r) => r.verdict === "flag");
+  $("#flagnote").hidden = it.status !== "flagged";
+  if (it.status === "flagged" && flags.length) $("#flagnote").textContent = `Flagged by ${flags.at(-1).who}: ${flags.at(-1).note}`;
+  $("#annotate-actions").hidden = S.mode === "review";
+  $("#review-actions").hidden = S.mode !== "review";
+  renderQuestions();
+  $("#history").innerHTML = (st.history || []).slice().reverse().map((h) => `<li>${esc(h.when)} · ${esc(h.who)} · ${esc(h.action)}${h.note ? " · " + esc(h.note) : ""}${h.prompts ? ` · ${h.prompts.length} prompt(s)` : ""}</li>`).join("") || "<li>nothing yet</li>";
+}
+
+function renderQuestions() {
+  const ol = $("#questions"); ol.innerHTML = "";
+  S.questions.forEach((q, i) => {
+    const li = document.createElement("li");
+    const edited = q.decision !== "rejected" && q.original && q.text.trim() !== q.original;
+    const shown = edited ? "edited" : q.decision;
+    li.className = shown;
+    li.innerHTML = `<textarea rows="2"></textarea><div class="qrow"><button data-d="accepted">Accept</button><button data-d="rejected">Reject</button><span class="muted">${q.models.length ? esc(q.models.join(", ")) : q.original ? "" : "added"}</span><span class="state">${shown}</span></div>`;
+    const ta = li.querySelector("textarea");
+    ta.value = q.text;
+    ta.oninput = () => { q.text = ta.value; if (q.decision === "pending") q.decision = "accepted"; const e = q.original && q.text.trim() !== q.original; li.className = q.decision === "rejected" ? "rejected" : e ? "edited" : q.decision; li.querySelector(".state").textContent = li.className; };
+    li.querySelectorAll("button").forEach((b) => (b.onclick = () => { q.decision = b.dataset.d; renderQuestions(); }));
+    ol.appendChild(li);
+  });
+}
+
+function nextItem() {
+  const rows = visibleRows();
+  const want = (r) => (S.mode === "review" ? r.needs_review : r.status === "todo" || r.status === "flagged");
+  const i = rows.findIndex((r) => r.id === S.id);
+  const next = rows.slice(i + 1).find(want) || rows.find((r) => want(r) && r.id !== S.id);
+  if (next) openItem(next.id); else message(S.mode === "review" ? "nothing left to review" : "nothing left to do", "ok");
+}
+
+async function write(what, body) {
+  try {
+    const { data, etag } = await api("POST", `/api/items/${S.id}/${what}`, body, { "If-Match": `"v${S.version}"` });
+    S.version = versionOf(etag); S.item.state = data.state; S.item.status = data.status;
+    setQuestions(data.state); renderSample();
+    await loadList();
+    message(`${what === "save" ? "saved" : what === "reject" ? "rejected" : "recorded"} (version ${S.version})`, "ok");
+    return true;
+  } catch (err) {
+    if (err.status === 409) {
+      const theirs = err.data.state;
+      message(`${err.message}.`, "err", [
+        ["Load theirs", () => openItem(S.id)],
+        [`Keep mine over v${theirs.version}`, () => { S.version = theirs.version; message("version updated: press the button again to overwrite", "err"); }],
+      ]);
+    } else message(err.message, "err");
+    return false;
+  }
+}
+
+// ------------------------------------------------------------------ controls
+function setTool(t) { S.tool = t; document.querySelectorAll("#tools button").forEach((b) => b.classList.toggle("on", b.dataset.tool === t)); }
+document.querySelectorAll("#tools button").forEach((b) => (b.onclick = () => setTool(b.dataset.tool)));
+document.querySelectorAll("#modes button").forEach((b) => (b.onclick = () => {
+  S.mode = b.dataset.mode;
+  document.querySelectorAll("#modes button").forEach((x) => x.classList.toggle("on", x === b));
+  renderLists(); if (S.item) renderSample();
+}));
+$("#undo").onclick = () => run("undo");
+$("#clear").onclick = () => run("clear");
+$("#home").onclick = () => S.viewer.viewport.goHome();
+$("#opacity").oninput = (e) => { if (S.mask) S.mask.setOpacity(e.target.value / 100); };
+$("#add-q").onclick = () => { S.questions.push({ text: "", original: null, decision: "accepted", models: [] }); renderQuestions(); $("#questions li:last-child textarea").focus(); };
+$("#accept-all").onclick = () => { S.questions.forEach((q) => { if (q.decision === "pending") q.decision = "accepted"; }); renderQuestions(); };
+$("#save").onclick = () => write("save", { questions: S.questions, object: $("#object").value });
+$("#reject").onclick = () => { const reason = prompt("Why is this object rejected? (ambiguous, not visible, ...)"); if (reason !== null) write("reject", { reason }); };
+$("#next").onclick = nextItem;
+$("#next-review").onclick = nextItem;
+$("#approve").onclick = async () => { if (await write("review", { verdict: "approve", note: $("#review-note").value })) { $("#review-note").value = ""; nextItem(); } };
+$("#flag").onclick = async () => { if (await write("review", { verdict: "flag", note: $("#review-note").value })) { $("#review-note").value = ""; nextItem(); } };
+document.addEventListener("keydown", (e) => {
+  if ((e.ctrlKey || e.metaKey) && e.key === "s") { e.preventDefault(); if (S.mode === "annotate") $("#save").click(); return; }
+  if (e.target.matches("input, textarea")) return;
+  const keys = { p: "pos", n: "neg", b: "box", r: "brush", e: "erase", h: "pan" };
+  if (keys[e.key]) setTool(keys[e.key]);
+  else if (e.key === "z" || ((e.ctrlKey || e.metaKey) && e.key === "z")) run("undo");
+  else if (e.key === "0") S.viewer.viewport.goHome();
+});
+
+// For tests and scripts: where an ERP image point is on the page.
+window.app = {
+  S,
+  imageToPage(x, y) { const p = toElement(x, y), r = $("#viewer").getBoundingClientRect(); return { x: r.left + p.x, y: r.top + p.y }; },
+  ready: () => !!(S.image && S.image.getFullyLoaded() && (!S.mask || S.mask.getFullyLoaded()) && !S.busy && S.maskRev === (S.draft && S.draft.rev)),
+};
+
+(async function main() {
+  makeViewer();
+  const { data } = await api("GET", "/api/info");
+  $("#dataset").textContent = data.dataset;
+  if (!$("#annotator").value) $("#annotator").placeholder = data.user;
+  await loadList();
+  const wanted = new URLSearchParams(location.search).get("item");
+  if (wanted) openItem(wanted);
+})();
