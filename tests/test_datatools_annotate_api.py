@@ -79,11 +79,12 @@ def test_click_segments_on_the_sphere_and_save_writes_the_released_layout(tmp_pa
     assert got.headers["etag"] == '"v0"' and got.json()["width"] == 512
     assert c.post(f"/api/items/{row['id']}/draft", json={}, headers=H).json()["mask_pixels"] == 0
     g = gt[(seam["scene_id"], obj)]
+    first = c.post(f"/api/items/{row['id']}/draft", json={}, headers=H).json()
     r = c.post(f"/api/items/{row['id']}/draft/prompt", json={"point": _interior(g), "label": 1, "context_deg": 40}, headers=H).json()
-    assert r["rev"] == 1 and r["mask_pixels"] > 0
+    assert r["rev"] != first["rev"] and r["mask_pixels"] > 0
     mask_tile = c.get(f"/api/items/{row['id']}/draft/tab1/{r['rev']}/0/0_0.png")
     assert mask_tile.status_code == 200 and mask_tile.headers["content-type"] == "image/png"
-    assert c.get(f"/api/items/{row['id']}/draft/tab1/0/0/0_0.png").status_code == 404  # an old revision is gone
+    assert c.get(f"/api/items/{row['id']}/draft/tab1/{first['rev']}/0/0_0.png").status_code == 404  # an old revision is gone
     state = got.json()["state"]
     saved = c.post(f"/api/items/{row['id']}/save", json={"questions": _accept_all(state) + [{"text": "An extra\nquestion?", "decision": "accepted"}], "object": obj}, headers=dict(H, **{"If-Match": '"v0"'}))
     assert saved.status_code == 200, saved.text

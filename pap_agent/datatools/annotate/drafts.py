@@ -11,7 +11,9 @@ clear pushes an empty state (so it can be undone too).
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import threading
+import time
 import zlib
 
 import cv2
@@ -20,6 +22,7 @@ import numpy as np
 from .tiles import MaskPyramid
 
 MAX_UNDO = 50
+_REVISIONS = itertools.count(int(time.time() * 1000))  # never repeats, even across restarts: mask tile URLs stay cacheable
 
 
 def pack(mask: np.ndarray) -> bytes:
@@ -68,7 +71,10 @@ class DraftState:
 
 
 class Draft:
-    """The working mask of one item in one browser tab (``start``: the saved mask or None for empty)."""
+    """The working mask of one item in one browser tab (``start``: the saved mask or None for empty).
+
+    ``rev`` names the current state; it changes with every change and is never reused.
+    """
 
     def __init__(self, shape: tuple[int, int], start: np.ndarray | None = None):
         self.shape = shape
@@ -77,7 +83,7 @@ class Draft:
             raise ValueError(f"start mask has shape {m.shape}, expected {shape}")
         p = pack(m)
         self.states = [DraftState((), p, p, int(m.sum()))]
-        self.rev = 0
+        self.rev = next(_REVISIONS)
         self.lock = threading.Lock()
         self._cache: tuple[int, np.ndarray, MaskPyramid] | None = None
 
@@ -114,7 +120,7 @@ class Draft:
     def _push(self, state: DraftState) -> None:
         self.states.append(state)
         del self.states[: max(0, len(self.states) - MAX_UNDO)]
-        self.rev += 1
+        self.rev = next(_REVISIONS)
 
     def push_segmentation(self, op: dict, seg: np.ndarray, views=()) -> None:
         """Add a prompt ``op`` whose segmentation (all prompts so far) is ``seg``; strokes are re-applied."""
@@ -136,7 +142,7 @@ class Draft:
         if len(self.states) < 2:
             return False
         self.states.pop()
-        self.rev += 1
+        self.rev = next(_REVISIONS)
         return True
 
     def clear(self) -> None:

@@ -1,0 +1,95 @@
+"""The annotation app in a real browser: headless Chromium (Debian's package) driven by Playwright.
+
+Open a sample, click on the object, see the mask appear on the panorama, save,
+and find the mask file on disk with the right pixels. The segmenter is the
+deterministic colour fill (a tiny random SAM-2 would give random masks; the
+API tests run the real SAM-2 path).
+"""
+
+import json
+import shutil
+import time
+
+import cv2
+import numpy as np
+import pytest
+
+pytest.importorskip("fastapi")
+playwright = pytest.importorskip("playwright.sync_api")
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+if CHROMIUM is None:
+    pytest.skip("no chromium on PATH (.ci/run installs Debian's package)", allow_module_level=True)
+
+from pap_agent.datatools.annotate.fill import FillSegmenter  # noqa: E402
+from pap_agent.datatools.annotate.server import BackgroundServer, create_app  # noqa: E402
+from pap_agent.datatools.qa import find_panoramas, read_queue, run_qa  # noqa: E402
+from pap_agent.eval.dataset import load_dataset  # noqa: E402
+from pap_agent.eval.synth import generate  # noqa: E402
+from panogeo.io import read_image  # noqa: E402
+
+
+class Proposer:
+    def __init__(self, objects):
+        self.objects = objects
+
+    def chat_many(self, images, prompt, *, system=None):
+        return "\n".join(json.dumps({"object": o.replace("_", " "), "affordance_question": f"Which object is the {o.replace('_', ' ')}?"}) for o in self.objects)
+
+
+def _region_mean(png: bytes, x: float, y: float, r: int = 3) -> np.ndarray:
+    img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)[..., ::-1]
+    xi, yi = int(round(x)), int(round(y))
+    return img[yi - r : yi + r + 1, xi - r : xi + r + 1].reshape(-1, 3).mean(0)
+
+
+def test_click_see_mask_save_find_file(tmp_path):
+    synth = generate(tmp_path / "synth", n_scenes=1, objects_per_scene=3, erp_hw=(512, 1024), seed=21)
+    info = [json.loads(x) for x in (synth / "synth_info.jsonl").read_text().splitlines()]
+    target = max((r for r in info if not r["hard"]), key=lambda r: r["pixel_fraction"], default=info[0])
+    gt = read_image(synth / target["scene_type"] / target["scene_id"] / target["object"] / "mask.png", "L") > 127
+    run_qa(find_panoramas(synth), {"scripted": Proposer([r["object"] for r in info])}, tmp_path / "qa", erp_width=128, face_size=16, progress=False)
+    queue = read_queue(tmp_path / "qa")
+    item = next(c for c in queue if c.object == target["object"].replace("_", " "))
+    dist = cv2.distanceTransform(np.pad(gt, 1).astype(np.uint8), cv2.DIST_L2, 3)[1:-1, 1:-1]
+    j, i = np.unravel_index(int(dist.argmax()), dist.shape)
+    app = create_app(tmp_path / "dataset", segmenter=FillSegmenter(), candidates=queue, user="browser", view_size=384)
+
+    with BackgroundServer(app) as url, playwright.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        page = browser.new_page(viewport={"width": 1400, "height": 820})
+        errors = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(url + "/")
+        page.fill("#annotator", "Ada")
+        page.dispatch_event("#annotator", "change")
+        page.click(f"#items li[data-id='{item.id}']")
+        page.wait_for_function("window.app && window.app.ready()", timeout=60000)
+        assert page.inner_text("#sample-title").startswith(item.object)
+        assert page.locator("#questions li").count() == 1
+        xy = page.evaluate(f"window.app.imageToPage({i + 0.5}, {j + 0.5})")
+        before = _region_mean(page.screenshot(), xy["x"], xy["y"])
+        page.mouse.click(xy["x"], xy["y"])  # a real click on the panorama
+        page.wait_for_function("Number(document.querySelector('#maskinfo').dataset.pixels || 0) > 0", timeout=60000)
+        page.wait_for_function("window.app.ready()", timeout=60000)
+        time.sleep(0.3)  # the last blend frame
+        shot = page.screenshot(path=str(tmp_path / "after_click.png"))
+        after = _region_mean(shot, xy["x"], xy["y"])
+        # The overlay (amber, alpha 0.45) shows where the click was: the pixels there changed colour.
+        assert np.abs(after - before).max() > 25, (before, after)
+        page.click("#accept-all")
+        page.click("#save")
+        page.wait_for_selector("#message.ok", timeout=30000)
+        assert "saved (version 1)" in page.inner_text("#message")
+        assert "1/3" in page.inner_text("#scenes")
+        browser.close()
+    assert errors == []
+
+    folder = tmp_path / "dataset" / target["scene_type"] / target["scene_id"] / target["object"]
+    mask = read_image(folder / "mask.png", "L") > 127
+    iou = (mask & gt).sum() / (mask | gt).sum()
+    assert iou > 0.9, iou
+    log = json.loads((folder / "annotation.json").read_text())
+    assert log["history"][-1]["who"] == "Ada" and log["history"][-1]["prompts"][0]["label"] == 1
+    px, py = log["history"][-1]["prompts"][0]["x"], log["history"][-1]["prompts"][0]["y"]
+    assert abs(px - (i + 0.5)) < 2 and abs(py - (j + 0.5)) < 2  # the page turned the click into the right ERP point
+    assert [s.question for s in load_dataset(tmp_path / "dataset")] == [f"Which object is the {item.object}?"]
