@@ -42,16 +42,25 @@ def _region_mean(png: bytes, x: float, y: float, r: int = 3) -> np.ndarray:
     return img[yi - r : yi + r + 1, xi - r : xi + r + 1].reshape(-1, 3).mean(0)
 
 
+def _interior(mask, cols=None):
+    """Image coordinates of the pixel deepest inside ``mask`` (optionally within those columns only)."""
+    m = mask if cols is None else np.where(np.isin(np.arange(mask.shape[1]), cols)[None], mask, False)
+    dist = cv2.distanceTransform(np.pad(m, 1).astype(np.uint8), cv2.DIST_L2, 3)[1:-1, 1:-1]
+    j, i = np.unravel_index(int(dist.argmax()), dist.shape)
+    return i + 0.5, j + 0.5
+
+
 def test_click_see_mask_save_find_file(tmp_path):
-    synth = generate(tmp_path / "synth", n_scenes=1, objects_per_scene=3, erp_hw=(512, 1024), seed=21)
+    synth = generate(tmp_path / "synth", n_scenes=1, objects_per_scene=3, erp_hw=(512, 1024), seed=29)  # a seam-split object and two others
     info = [json.loads(x) for x in (synth / "synth_info.jsonl").read_text().splitlines()]
-    target = max((r for r in info if not r["hard"]), key=lambda r: r["pixel_fraction"], default=info[0])
+    target = max((r for r in info if not r["hard"]), key=lambda r: r["pixel_fraction"])
+    seam = next(r for r in info if r["kind"] == "seam")
+    seam_gt = read_image(synth / seam["scene_type"] / seam["scene_id"] / seam["object"] / "mask.png", "L") > 127
     gt = read_image(synth / target["scene_type"] / target["scene_id"] / target["object"] / "mask.png", "L") > 127
     run_qa(find_panoramas(synth), {"scripted": Proposer([r["object"] for r in info])}, tmp_path / "qa", erp_width=128, face_size=16, progress=False)
     queue = read_queue(tmp_path / "qa")
     item = next(c for c in queue if c.object == target["object"].replace("_", " "))
-    dist = cv2.distanceTransform(np.pad(gt, 1).astype(np.uint8), cv2.DIST_L2, 3)[1:-1, 1:-1]
-    j, i = np.unravel_index(int(dist.argmax()), dist.shape)
+    x, y = _interior(gt)
     app = create_app(tmp_path / "dataset", segmenter=FillSegmenter(), candidates=queue, user="browser", view_size=384)
 
     with BackgroundServer(app) as url, playwright.sync_playwright() as p:
@@ -66,7 +75,7 @@ def test_click_see_mask_save_find_file(tmp_path):
         page.wait_for_function("window.app && window.app.ready()", timeout=60000)
         assert page.inner_text("#sample-title").startswith(item.object)
         assert page.locator("#questions li").count() == 1
-        xy = page.evaluate(f"window.app.imageToPage({i + 0.5}, {j + 0.5})")
+        xy = page.evaluate(f"window.app.imageToPage({x}, {y})")
         before = _region_mean(page.screenshot(), xy["x"], xy["y"])
         page.mouse.click(xy["x"], xy["y"])  # a real click on the panorama
         page.wait_for_function("Number(document.querySelector('#maskinfo').dataset.pixels || 0) > 0", timeout=60000)
@@ -81,6 +90,27 @@ def test_click_see_mask_save_find_file(tmp_path):
         page.wait_for_selector("#message.ok", timeout=30000)
         assert "saved (version 1)" in page.inner_text("#message")
         assert "1/3" in page.inner_text("#scenes")
+
+        # The seam-split object: pan the seam to the middle, click its part left of the seam, and the
+        # mask shows on both sides (the part right of the seam is drawn from the panorama's first columns).
+        seam_item = next(c for c in queue if c.object == seam["object"].replace("_", " "))
+        page.click(f"#items li[data-id='{seam_item.id}']")
+        page.wait_for_function(f"window.app.ready() && window.app.S.id === '{seam_item.id}'", timeout=60000)
+        page.evaluate("window.app.S.viewer.viewport.panTo(new OpenSeadragon.Point(1.0, 0.25), true)")
+        page.wait_for_function("window.app.ready()", timeout=60000)
+        W = seam_gt.shape[1]
+        left_x, left_y = _interior(seam_gt, np.arange(W - W // 8, W))
+        right_x, right_y = _interior(seam_gt, np.arange(0, W // 8))
+        pl = page.evaluate(f"window.app.imageToPage({left_x}, {left_y})")
+        pr = page.evaluate(f"window.app.imageToPage({right_x + W}, {right_y})")  # the wrapped copy, right of the seam
+        shot0 = page.screenshot()
+        page.mouse.click(pl["x"], pl["y"])
+        page.wait_for_function("Number(document.querySelector('#maskinfo').dataset.pixels || 0) > 0", timeout=60000)
+        page.wait_for_function("window.app.ready()", timeout=60000)
+        time.sleep(0.3)
+        shot1 = page.screenshot(path=str(tmp_path / "seam_click.png"))
+        for q in (pl, pr):
+            assert np.abs(_region_mean(shot1, q["x"], q["y"]) - _region_mean(shot0, q["x"], q["y"])).max() > 25, q
         browser.close()
     assert errors == []
 
@@ -91,5 +121,5 @@ def test_click_see_mask_save_find_file(tmp_path):
     log = json.loads((folder / "annotation.json").read_text())
     assert log["history"][-1]["who"] == "Ada" and log["history"][-1]["prompts"][0]["label"] == 1
     px, py = log["history"][-1]["prompts"][0]["x"], log["history"][-1]["prompts"][0]["y"]
-    assert abs(px - (i + 0.5)) < 2 and abs(py - (j + 0.5)) < 2  # the page turned the click into the right ERP point
+    assert abs(px - x) < 2 and abs(py - y) < 2  # the page turned the click into the right ERP point
     assert [s.question for s in load_dataset(tmp_path / "dataset")] == [f"Which object is the {item.object}?"]

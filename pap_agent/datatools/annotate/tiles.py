@@ -84,7 +84,14 @@ class ImagePyramid:
         return self._tiles.get((k, tx, ty), make)
 
 
-_EMPTY_PNG = cv2.imencode(".png", np.zeros((1, 1, 4), np.uint8))[1].tobytes()
+_EMPTY = {}
+
+
+def _empty_png(h: int, w: int) -> bytes:
+    """A transparent PNG of the tile's size (drawers crop tiles by their size: a 1x1 stand-in would not do)."""
+    if (h, w) not in _EMPTY:
+        _EMPTY[(h, w)] = cv2.imencode(".png", np.zeros((h, w, 4), np.uint8), [cv2.IMWRITE_PNG_COMPRESSION, 9])[1].tobytes()
+    return _EMPTY[(h, w)]
 
 
 class MaskPyramid:
@@ -105,15 +112,16 @@ class MaskPyramid:
         return self._levels.get(k, lambda: cv2.resize(self.mask.view(np.uint8) * np.uint8(255), (w, h), interpolation=cv2.INTER_AREA) if k else self.mask.view(np.uint8) * np.uint8(255))
 
     def tile_png(self, k: int, tx: int, ty: int) -> bytes:
-        """The RGBA PNG bytes of one tile (a 1x1 transparent PNG where the tile is empty)."""
+        """The RGBA PNG bytes of one tile (transparent where the mask is empty)."""
+        if not 0 <= k < len(self.sizes):
+            raise ValueError(f"level must be in 0..{len(self.sizes) - 1}, got {k}")
+        rows, cols = _tile_slice(self.sizes[k][::-1], tx, ty, self.tile)
+        shape = (rows.stop - rows.start, cols.stop - cols.start)
         if self.empty:
-            _tile_slice(self.sizes[k][::-1], tx, ty, self.tile)
-            return _EMPTY_PNG
-        cov = self.level(k)
-        rows, cols = _tile_slice(cov.shape, tx, ty, self.tile)
-        c = cov[rows, cols]
+            return _empty_png(*shape)
+        c = self.level(k)[rows, cols]
         if not c.any():
-            return _EMPTY_PNG
+            return _empty_png(*shape)
         rgba = np.empty(c.shape + (4,), np.uint8)
         rgba[..., :3] = self.bgr
         rgba[..., 3] = (c.astype(np.float32) * self.alpha).astype(np.uint8)

@@ -78,7 +78,7 @@ const esc = (s) => String(s).replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&
 // ------------------------------------------------------------------ viewer
 function makeViewer() {
   S.viewer = OpenSeadragon({
-    element: $("#viewer"), showNavigationControl: false, wrapHorizontal: true, drawer: "canvas",
+    element: $("#viewer"), showNavigationControl: false, wrapHorizontal: true, drawer: "html", // the canvas drawer drops a second image's wrapped tiles (OSD 6.1.1)
     gestureSettingsMouse: { clickToZoom: false, dblClickToZoom: false, flickEnabled: false },
     zoomPerScroll: 1.25, animationTime: 0.35, maxZoomPixelRatio: 6, visibilityRatio: 0, imageLoaderLimit: 8,
     immediateRender: false, blendTime: 0.1, preserveImageSizeOnResize: true,
@@ -195,8 +195,9 @@ async function run(what, body) {
   } finally { S.busy = false; $("#busy").hidden = true; }
 }
 
-function setDraft(d) {
+function setDraft(d, fresh) {
   S.draft = d;
+  setDirty(!fresh);
   const pct = (100 * d.mask_fraction).toPrecision(3);
   $("#maskinfo").textContent = d.mask_pixels ? `mask ${d.mask_pixels.toLocaleString()} px (${pct}%)` : "no mask yet";
   $("#maskinfo").dataset.pixels = d.mask_pixels;
@@ -204,7 +205,11 @@ function setDraft(d) {
   showMask(); drawMarks();
 }
 
-async function newDraft(start) { const { data } = await api("POST", `/api/items/${S.id}/draft`, { start }); setDraft(data); }
+async function newDraft(start) { const { data } = await api("POST", `/api/items/${S.id}/draft`, { start }); setDraft(data, true); }
+
+// Unsaved changes: the Save button says so, and leaving the page asks first.
+function setDirty(on) { S.dirty = on; $("#save").textContent = on ? "Save *" : "Save"; $("#save").title = on ? "unsaved changes (Ctrl+S)" : "Ctrl+S"; }
+window.addEventListener("beforeunload", (e) => { if (S.dirty) e.preventDefault(); });
 
 // Points, the box and the stroke being drawn, in screen space over the viewer (repeated across the seam).
 function drawMarks() {
@@ -240,6 +245,7 @@ function drawMarks() {
 
 // ------------------------------------------------------------------ the sample
 async function openItem(id) {
+  if (S.dirty && id !== S.id && !confirm("Leave this sample without saving its mask?")) return;
   const { data, etag } = await api("GET", `/api/items/${id}`);
   S.id = id; S.item = data; S.version = versionOf(etag);
   setQuestions(data.state);
@@ -296,6 +302,7 @@ async function write(what, body) {
   try {
     const { data, etag } = await api("POST", `/api/items/${S.id}/${what}`, body, { "If-Match": `"v${S.version}"` });
     S.version = versionOf(etag); S.item.state = data.state; S.item.status = data.status;
+    if (what === "save") setDirty(false);
     setQuestions(data.state); renderSample();
     await loadList();
     message(`${what === "save" ? "saved" : what === "reject" ? "rejected" : "recorded"} (version ${S.version})`, "ok");
