@@ -6,13 +6,13 @@ TORCH ?= torch==2.13.0
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test demo bench clean
+.PHONY: install test demo bench clean chromium
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q $(TORCH)
-	$(PY) -m pip install -q -e ".[agent,test]"
+	$(PY) -m pip install -q -e ".[agent,test,datatools,browser-test]"
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -26,6 +26,13 @@ demo: $(STAMP)
 bench: $(STAMP)
 	$(PY) -m pip install -q -e ".[bench]"
 	$(PY) benchmarks/run.py
+
+# The browser test drives Debian's Chromium with Playwright (never `playwright install`, which downloads a browser).
+chromium:
+	@if command -v chromium >/dev/null 2>&1; then echo "chromium: $$(command -v chromium)"; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null && echo "chromium installed"; \
+	else echo "chromium not found and not root: the browser test will skip (sudo apt-get install chromium)"; fi
 
 clean:
 	rm -rf $(VENV) out

@@ -272,3 +272,30 @@ def test_token_when_bound_elsewhere(tmp_path, world):
     fresh = TestClient(c.app)
     assert fresh.get("/api/items", headers={"X-Token": "s3cret"}).status_code == 200
     assert fresh.get("/api/items", headers={"X-Token": "wrong"}).status_code == 401
+
+
+def test_tiles_are_the_panorama_at_every_level(tmp_path, world):
+    c, app = _client(tmp_path, world)
+    row = c.get("/api/items").json()["items"][0]
+    info = c.get(f"/api/items/{row['id']}").json()
+    assert (info["width"], info["height"], info["levels"]) == (512, 256, 1)  # 512 px wide: one 512 px tile is the whole pyramid
+    store = app.state.store
+    pano = read_image(store.image_path(store.get(row["id"])))
+
+    def tile(k, tx, ty):
+        r = c.get(f"/api/items/{row['id']}/tiles/{k}/{tx}_{ty}.jpg")
+        assert r.status_code == 200 and r.headers["content-type"] == "image/jpeg"
+        return cv2.imdecode(np.frombuffer(r.content, np.uint8), cv2.IMREAD_COLOR)[..., ::-1].astype(int)
+
+    full = tile(0, 0, 0)
+    assert full.shape == (256, 512, 3) and np.abs(full - pano).mean() < 3  # level 0: the full-resolution pixels
+    assert c.get(f"/api/items/{row['id']}/tiles/0/1_0.jpg").status_code == 404
+    assert c.get(f"/api/items/{row['id']}/tiles/1/0_0.jpg").status_code == 404
+    # With 128 px tiles: levels 512, 256, 128 px wide; a tile of level 1 is the panorama halved.
+    from pap_agent.datatools.annotate.tiles import ImagePyramid
+
+    pyr = ImagePyramid(PanoramaSource(store.image_path(store.get(row["id"]))), tile=128)
+    assert pyr.sizes == [(512, 256), (256, 128), (128, 64)]
+    t = cv2.imdecode(np.frombuffer(pyr.tile_jpeg(1, 1, 0), np.uint8), cv2.IMREAD_COLOR)[..., ::-1].astype(int)
+    half = cv2.resize(pano, (256, 128), interpolation=cv2.INTER_AREA)
+    assert t.shape == (128, 128, 3) and np.abs(t - half[:, 128:]).mean() < 3

@@ -51,7 +51,7 @@ def _interior(mask, cols=None):
 
 
 def test_click_see_mask_save_find_file(tmp_path):
-    synth = generate(tmp_path / "synth", n_scenes=1, objects_per_scene=3, erp_hw=(512, 1024), seed=29)  # a seam-split object and two others
+    synth = generate(tmp_path / "synth", n_scenes=1, objects_per_scene=3, erp_hw=(1024, 2048), seed=29)  # a seam-split object and two others
     info = [json.loads(x) for x in (synth / "synth_info.jsonl").read_text().splitlines()]
     target = max((r for r in info if not r["hard"]), key=lambda r: r["pixel_fraction"])
     seam = next(r for r in info if r["kind"] == "seam")
@@ -66,8 +66,9 @@ def test_click_see_mask_save_find_file(tmp_path):
     with BackgroundServer(app) as url, playwright.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
         page = browser.new_page(viewport={"width": 1400, "height": 820})
-        errors = []
+        errors, requested = [], []
         page.on("pageerror", lambda e: errors.append(str(e)))
+        page.on("request", lambda r: requested.append(r.url))
         page.goto(url + "/")
         page.fill("#annotator", "Ada")
         page.dispatch_event("#annotator", "change")
@@ -111,6 +112,11 @@ def test_click_see_mask_save_find_file(tmp_path):
         shot1 = page.screenshot(path=str(tmp_path / "seam_click.png"))
         for q in (pl, pr):
             assert np.abs(_region_mean(shot1, q["x"], q["y"]) - _region_mean(shot0, q["x"], q["y"])).max() > 25, q
+        # Zoomed all the way in, the viewer shows the full-resolution tiles (level 0).
+        assert not any("/tiles/0/" in u for u in requested)
+        page.evaluate("window.app.S.viewer.viewport.zoomTo(window.app.S.viewer.viewport.getMaxZoom(), null, true)")
+        page.wait_for_function("window.app.ready()", timeout=60000)
+        assert any("/tiles/0/" in u for u in requested)
         browser.close()
     assert errors == []
 

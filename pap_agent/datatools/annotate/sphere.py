@@ -154,7 +154,7 @@ def segment_on_sphere(
     context_deg: float = 60.0,
     margin_deg: float = 10.0,
     max_fov_deg: float = 120.0,
-    max_rounds: int = 3,
+    max_rounds: int = 4,
     multimask: str = "auto",
 ) -> SphereSegmentation:
     """Segment the object the prompt marks, in gaze views, back onto the full-resolution ERP.

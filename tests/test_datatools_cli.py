@@ -1,0 +1,86 @@
+"""The three commands from the command line: pap dataset qa, pap annotate (a real server process), pap dataset stats."""
+
+import json
+import os
+import re
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+from pap_agent.cli import main as cli_main
+from pap_agent.datatools.annotate.server import is_loopback
+from pap_agent.datatools.qa import read_queue
+from pap_agent.eval.synth import generate
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def panoramas(tmp_path_factory):
+    return generate(tmp_path_factory.mktemp("cli") / "panos", n_scenes=2, objects_per_scene=2, erp_hw=(128, 256), seed=2)
+
+
+def test_pap_dataset_qa_with_two_scripted_models(panoramas, tmp_path, capsys):
+    a = tmp_path / "a.txt"
+    b = tmp_path / "b.txt"
+    a.write_text('{"object": "sofa", "affordance_question": "Where can I lie down?"}\n{"object": "lamp", "affordance_question": "What lights the room?"}')
+    b.write_text('```json\n{"object": "the sofa", "affordance_question": "Which object lets me nap?"}\n```')
+    out = tmp_path / "qa"
+    assert cli_main(["dataset", "qa", str(panoramas), "--out", str(out), "--scripted-vlm", str(a), "--scripted-vlm", str(b), "--erp-width", "128", "--face-size", "16", "--no-progress"]) == 0
+    assert "4 candidate object(s), 6 question(s)" in capsys.readouterr().out  # 2 scenes x (sofa with 2 questions, lamp)
+    queue = read_queue(out / "queue.jsonl")
+    sofa = next(c for c in queue if c.object == "sofa")
+    assert sofa.models == ["scripted:a.txt", "scripted:b.txt"] and len(sofa.questions) == 2
+    assert cli_main(["dataset", "qa", str(panoramas), "--out", str(out)]) == 2  # no model named
+    assert "at least one model" in capsys.readouterr().err
+    assert cli_main(["dataset", "qa", str(tmp_path / "none"), "--out", str(out), "--scripted-vlm", str(a)]) == 2
+    assert cli_main(["dataset", "qa", str(panoramas), "--out", str(out), "--vlm-model", "m1", "--vlm-model", "m2", "--vlm-base-url", "http://127.0.0.1:9/v1", "--vlm-base-url", "x", "--vlm-base-url", "y"]) == 2
+    assert "one --vlm-base-url per --vlm-model" in capsys.readouterr().err
+
+
+def test_pap_help_names_the_data_tools(capsys):
+    with pytest.raises(SystemExit):
+        cli_main(["--help"])
+    assert "pap dataset qa" in capsys.readouterr().out
+    assert cli_main(["dataset"]) == 2 and cli_main(["dataset", "--help"]) == 0
+    assert cli_main(["annotate", str(Path("/nonexistent/dataset")), "--segmenter", "fill"]) == 2
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_pap_annotate_serves_and_needs_a_token_off_loopback(panoramas, tmp_path):
+    assert is_loopback("127.0.0.1") and is_loopback("::1") and is_loopback("localhost") and not is_loopback("0.0.0.0")
+    a = tmp_path / "a.txt"
+    a.write_text('{"object": "red thing", "affordance_question": "Where is it?"}')
+    assert cli_main(["dataset", "qa", str(panoramas), "--out", str(tmp_path / "qa"), "--scripted-vlm", str(a), "--erp-width", "64", "--face-size", "8", "--no-progress"]) == 0
+    port = _free_port()
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    cmd = [sys.executable, "-m", "pap_agent.cli", "annotate", str(tmp_path / "ds"), "--queue", str(tmp_path / "qa"), "--segmenter", "fill", "--host", "0.0.0.0", "--port", str(port)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    try:
+        line = proc.stdout.readline()
+        m = re.search(r"\?token=(\S+)", line)
+        assert m and "2 sample(s)" in line, line
+        url = f"http://127.0.0.1:{port}"
+        for _ in range(100):
+            try:
+                r = httpx.get(url + "/api/items", timeout=2)
+                break
+            except httpx.TransportError:
+                time.sleep(0.1)
+        assert r.status_code == 401
+        ok = httpx.get(url + "/api/items", headers={"X-Token": m.group(1)}, timeout=5)
+        assert ok.status_code == 200 and len(ok.json()["items"]) == 2
+    finally:
+        proc.terminate()
+        proc.wait(timeout=20)
+    assert json.loads((tmp_path / "qa" / "run.json").read_text())["options"]["erp_width"] == 64
