@@ -91,19 +91,26 @@ def test_click_see_mask_save_find_file(tmp_path):
         page.wait_for_selector("#message.ok", timeout=30000)
         assert "saved (version 1)" in page.inner_text("#message")
         assert "1/3" in page.inner_text("#scenes")
+        assert not any("/tiles/0/" in u for u in requested)  # the whole panorama on screen needs no full-resolution tile
 
         # The seam-split object: pan the seam to the middle, click its part left of the seam, and the
         # mask shows on both sides (the part right of the seam is drawn from the panorama's first columns).
         seam_item = next(c for c in queue if c.object == seam["object"].replace("_", " "))
         page.click(f"#items li[data-id='{seam_item.id}']")
         page.wait_for_function(f"window.app.ready() && window.app.S.id === '{seam_item.id}'", timeout=60000)
-        page.evaluate("window.app.S.viewer.viewport.panTo(new OpenSeadragon.Point(1.0, 0.25), true)")
-        page.wait_for_function("window.app.ready()", timeout=60000)
         W = seam_gt.shape[1]
         left_x, left_y = _interior(seam_gt, np.arange(W - W // 8, W))
         right_x, right_y = _interior(seam_gt, np.arange(0, W // 8))
+        # Frame both parts with the seam in the middle (viewport units: the panorama is 1 wide).
+        x0, x1 = left_x / W - 0.05, (right_x + W) / W + 0.05
+        page.evaluate(f"window.app.S.viewer.viewport.fitBounds(new OpenSeadragon.Rect({x0}, {min(left_y, right_y) / W - 0.05}, {x1 - x0}, 0.1), true)")
+        page.wait_for_timeout(300)
+        page.wait_for_function("window.app.ready()", timeout=60000)
         pl = page.evaluate(f"window.app.imageToPage({left_x}, {left_y})")
         pr = page.evaluate(f"window.app.imageToPage({right_x + W}, {right_y})")  # the wrapped copy, right of the seam
+        box = page.locator("#viewer").bounding_box()
+        for q in (pl, pr):
+            assert box["x"] < q["x"] < box["x"] + box["width"] and box["y"] < q["y"] < box["y"] + box["height"], (q, box)
         shot0 = page.screenshot()
         page.mouse.click(pl["x"], pl["y"])
         page.wait_for_function("Number(document.querySelector('#maskinfo').dataset.pixels || 0) > 0", timeout=60000)
@@ -113,7 +120,6 @@ def test_click_see_mask_save_find_file(tmp_path):
         for q in (pl, pr):
             assert np.abs(_region_mean(shot1, q["x"], q["y"]) - _region_mean(shot0, q["x"], q["y"])).max() > 25, q
         # Zoomed all the way in, the viewer shows the full-resolution tiles (level 0).
-        assert not any("/tiles/0/" in u for u in requested)
         page.evaluate("window.app.S.viewer.viewport.zoomTo(window.app.S.viewer.viewport.getMaxZoom(), null, true)")
         page.wait_for_function("window.app.ready()", timeout=60000)
         assert any("/tiles/0/" in u for u in requested)
