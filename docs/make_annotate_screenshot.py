@@ -17,6 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import httpx
 import numpy as np
 from panogeo.io import read_image
 from playwright.sync_api import sync_playwright
@@ -61,6 +62,15 @@ def main() -> None:
     cx, cy = gt.shape[1] - 60 + cols[k] + 0.5, rows[k] + 0.5
     app = create_app(work / "dataset", segmenter=FillSegmenter(), candidates=queue, user="annotator", view_size=768)
     with BackgroundServer(app) as url, sync_playwright() as p:
+        done = next(c for c in queue if c.id != item.id)  # one sample annotated already, through the same API the page uses
+        name = next(r["object"] for r in scene if r["object"].replace("_", " ") == done.object)
+        other = read_image(synth / seam["scene_type"] / seam["scene_id"] / name / "mask.png", "L") > 127
+        oy, ox = (int(np.median(a)) for a in np.nonzero(other))
+        hdr = {"X-Client": "script", "X-Annotator": "annotator 2"}
+        httpx.post(f"{url}/api/items/{done.id}/draft", json={}, headers=hdr)
+        httpx.post(f"{url}/api/items/{done.id}/draft/prompt", json={"point": [ox + 0.5, oy + 0.5], "label": 1}, headers=hdr, timeout=60)
+        qs = [dict(q, decision="accepted") for q in httpx.get(f"{url}/api/items/{done.id}").json()["state"]["questions"]]
+        httpx.post(f"{url}/api/items/{done.id}/save", json={"questions": qs}, headers=dict(hdr, **{"If-Match": '"v0"'})).raise_for_status()
         browser = p.chromium.launch(executable_path=shutil.which("chromium"), args=["--no-sandbox"])
         page = browser.new_page(viewport={"width": 1440, "height": 820})
         page.goto(url + "/")

@@ -46,7 +46,7 @@ def world(tmp_path_factory):
 
 
 def _client(tmp_path, world, **kw):
-    base, queue, _, _ = world
+    _, queue, _, _ = world
     app = create_app(tmp_path / "dataset", segmenter=kw.pop("segmenter", FillSegmenter()), candidates=queue, user="tester", view_size=256, **kw)
     return TestClient(app), app
 
@@ -70,8 +70,8 @@ def _accept_all(state):
 
 def test_click_segments_on_the_sphere_and_save_writes_the_released_layout(tmp_path, world):
     _, _, gt, info = world
-    c, app = _client(tmp_path, world)
-    seam = next(r for r in info if r["kind"] in ("seam", "pole", "distorted")) if any(r["kind"] in ("seam", "pole", "distorted") for r in info) else info[0]
+    c, _ = _client(tmp_path, world)
+    seam = next((r for r in info if r["kind"] in ("seam", "pole", "distorted")), info[0])
     obj = seam["object"].replace("_", " ")
     row = _find(c.get("/api/items").json()["items"], seam["scene_id"], obj)
     assert row["status"] == "todo"

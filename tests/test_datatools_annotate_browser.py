@@ -119,6 +119,43 @@ def test_click_see_mask_save_find_file(tmp_path):
         shot1 = page.screenshot(path=str(tmp_path / "seam_click.png"))
         for q in (pl, pr):
             assert np.abs(_region_mean(shot1, q["x"], q["y"]) - _region_mean(shot0, q["x"], q["y"])).max() > 25, q
+        # The third object by Shift+drag of a box, then a brush stroke beside it, then undo (the Z key).
+        third = next(r for r in info if r["object"] not in (target["object"], seam["object"]))
+        third_gt = read_image(synth / third["scene_type"] / third["scene_id"] / third["object"] / "mask.png", "L") > 127
+        third_item = next(c for c in queue if c.object == third["object"].replace("_", " "))
+        dialogs = []
+        page.once("dialog", lambda d: (dialogs.append(d.message), d.accept()))
+        page.click(f"#items li[data-id='{third_item.id}']")  # the seam mask is unsaved: the page asks first
+        page.wait_for_function(f"window.app.ready() && window.app.S.id === '{third_item.id}'", timeout=60000)
+        assert dialogs and "without saving" in dialogs[0]
+        ys, xs = np.nonzero(third_gt)
+        if xs.max() - xs.min() < W // 2:  # not split by the seam: one drag on the primary copy
+            bx0, by0, bx1, by1 = xs.min() - 4, ys.min() - 4, xs.max() + 5, ys.max() + 5
+            a = page.evaluate(f"window.app.imageToPage({bx0}, {by0})")
+            b = page.evaluate(f"window.app.imageToPage({bx1}, {by1})")
+            page.keyboard.down("Shift")
+            page.mouse.move(a["x"], a["y"])
+            page.mouse.down()
+            page.mouse.move(b["x"], b["y"], steps=8)
+            page.mouse.up()
+            page.keyboard.up("Shift")
+            page.wait_for_function("Number(document.querySelector('#maskinfo').dataset.pixels || 0) > 0", timeout=60000)
+            page.wait_for_function("window.app.ready()", timeout=60000)
+            box = page.evaluate("window.app.S.draft.box")
+            assert np.allclose(box, [bx0, by0, bx1, by1], atol=3), box
+            boxed = page.evaluate("window.app.S.draft.mask_pixels")
+            assert 0.8 * third_gt.sum() < boxed < 1.2 * third_gt.sum()
+            page.click("#tools button[data-tool=brush]")
+            m = page.evaluate(f"window.app.imageToPage({bx1 + 20}, {(by0 + by1) / 2})")
+            page.mouse.move(m["x"], m["y"])
+            page.mouse.down()
+            page.mouse.move(m["x"] + 40, m["y"], steps=5)
+            page.mouse.up()
+            page.wait_for_function(f"window.app.ready() && window.app.S.draft.mask_pixels > {boxed}", timeout=60000)
+            page.keyboard.press("z")
+            page.wait_for_function(f"window.app.ready() && window.app.S.draft.mask_pixels === {boxed}", timeout=60000)
+            page.click("#tools button[data-tool=pos]")
+
         # Zoomed all the way in, the viewer shows the full-resolution tiles (level 0).
         page.evaluate("window.app.S.viewer.viewport.zoomTo(window.app.S.viewer.viewport.getMaxZoom(), null, true)")
         page.wait_for_function("window.app.ready()", timeout=60000)

@@ -51,7 +51,7 @@ def test_vlm_sees_the_panorama_and_the_six_faces_in_order(synth):
     assert len(imgs) == 7 and imgs[0].shape == (200, 400, 3) and all(f.shape == (64, 64, 3) for f in imgs[1:])
     # Each face is the 90-degree view of its direction: compare with gaze at the yaw/pitch of F R B L U D.
     erp = np.asarray(pg.io.read_image(pano.path))
-    for face, (yaw, pitch) in zip(imgs[1:], [(0, 0), (90, 0), (180, 0), (-90, 0), (0, 90), (0, -90)]):
+    for face, (yaw, pitch) in zip(imgs[1:], [(0, 0), (90, 0), (180, 0), (-90, 0), (0, 90), (0, -90)], strict=True):
         ref = np.asarray(pg.gaze(erp, pg.Camera.from_degrees(yaw, pitch, 0.0, 90.0, width=64, convention="centers")))
         assert np.abs(face.astype(int) - ref.astype(int)).mean() < 6
 

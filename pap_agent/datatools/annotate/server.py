@@ -259,20 +259,14 @@ def create_app(
             d.push_stroke(dict(points=pts.round(2).tolist(), radius=radius, erase=bool(body.get("erase", False))))
             return draft_reply(d)
 
-    @app.post("/api/items/{item_id}/draft/undo")
-    def undo(item_id: str, x_client: str | None = Header(None)):
+    @app.post("/api/items/{item_id}/draft/{action}")
+    def undo_or_clear(item_id: str, action: str, x_client: str | None = Header(None)):
         item_or_404(item_id)
+        if action not in ("undo", "clear"):
+            raise HTTPException(404, f"no draft action {action!r} (prompt, brush, undo, clear)")
         d = draft_of(item_id, client_of(x_client))
         with d.lock:
-            d.undo()
-            return draft_reply(d)
-
-    @app.post("/api/items/{item_id}/draft/clear")
-    def clear(item_id: str, x_client: str | None = Header(None)):
-        item_or_404(item_id)
-        d = draft_of(item_id, client_of(x_client))
-        with d.lock:
-            d.clear()
+            d.undo() if action == "undo" else d.clear()
             return draft_reply(d)
 
     @app.get("/api/items/{item_id}/draft/{client}/{rev}/{level}/{tx}_{ty}.png")

@@ -213,7 +213,6 @@ def segment_on_sphere(
 
 def _coarse(mask: np.ndarray, width: int = 2048) -> np.ndarray:
     """A uint8 copy of an ERP mask at most ``width`` wide (only used to place prompt points)."""
-    h, w = mask.shape
-    if w <= width:
+    if mask.shape[1] <= width:
         return mask.astype(np.uint8)
     return cv2.resize(mask.astype(np.uint8), (width, width // 2), interpolation=cv2.INTER_NEAREST)

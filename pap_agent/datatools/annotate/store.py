@@ -303,7 +303,7 @@ class Store:
             if item.object_dir is None:
                 item.object_dir = self._assign_object_dir(item)
             obj = self.object_path(item)
-            ok, png = cv2.imencode(".png", mask.view(np.uint8) * np.uint8(255), [cv2.IMWRITE_PNG_COMPRESSION, 3])
+            _, png = cv2.imencode(".png", mask.view(np.uint8) * np.uint8(255), [cv2.IMWRITE_PNG_COMPRESSION, 3])
             atomic_write(obj / "mask.png", png.tobytes())
             atomic_write(obj / "affordance_question.txt", "".join(q + "\n" for q in kept))
             new = dict(state, version=int(state["version"]) + 1, object=_one_line(object) if object and _one_line(object) else state["object"], object_dir=item.object_dir, questions=qs, rejected=False)

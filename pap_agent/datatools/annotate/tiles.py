@@ -78,7 +78,7 @@ class ImagePyramid:
         def make() -> bytes:
             img = self.level(k)
             rows, cols = _tile_slice(img.shape[:2], tx, ty, self.tile)
-            ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(img[rows, cols, ::-1]), [cv2.IMWRITE_JPEG_QUALITY, self.quality])
+            _, buf = cv2.imencode(".jpg", np.ascontiguousarray(img[rows, cols, ::-1]), [cv2.IMWRITE_JPEG_QUALITY, self.quality])
             return buf.tobytes()
 
         return self._tiles.get((k, tx, ty), make)
@@ -125,6 +125,9 @@ class MaskPyramid:
         rgba = np.empty(c.shape + (4,), np.uint8)
         rgba[..., :3] = self.bgr
         rgba[..., 3] = (c.astype(np.float32) * self.alpha).astype(np.uint8)
-        edge = (c > 0) & (cv2.erode((c > 127).astype(np.uint8), np.ones((3, 3), np.uint8)) == 0)  # outline: visible at every zoom
-        rgba[edge, 3] = 255
+        # A white line inside the border and a black one outside it: the outline shows on any colour.
+        inside = (c > 127).astype(np.uint8)
+        kernel = np.ones((3, 3), np.uint8)
+        rgba[(inside > 0) & (cv2.erode(inside, kernel) == 0)] = (255, 255, 255, 255)
+        rgba[(inside == 0) & (cv2.dilate(inside, kernel) > 0)] = (0, 0, 0, 200)
         return cv2.imencode(".png", rgba, [cv2.IMWRITE_PNG_COMPRESSION, 1])[1].tobytes()
