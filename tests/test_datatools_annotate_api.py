@@ -299,3 +299,22 @@ def test_tiles_are_the_panorama_at_every_level(tmp_path, world):
     t = cv2.imdecode(np.frombuffer(pyr.tile_jpeg(1, 1, 0), np.uint8), cv2.IMREAD_COLOR)[..., ::-1].astype(int)
     half = cv2.resize(pano, (256, 128), interpolation=cv2.INTER_AREA)
     assert t.shape == (128, 128, 3) and np.abs(t - half[:, 128:]).mean() < 3
+
+
+def test_two_objects_with_the_same_name_get_two_folders(tmp_path, world):
+    from pap_agent.datatools.annotate.store import Store
+    from pap_agent.datatools.qa import Candidate
+
+    _, queue, _, _ = world
+    pano = queue[0].panorama
+    long = "office chair with a high back standing next to the tall window"  # slugs are cut at 48 characters
+    a = Candidate("a", "office", "s1", pano, long + " on the left", [{"text": "Where can I sit?"}], [])
+    b = Candidate("b", "office", "s1", pano, long + " on the right", [{"text": "What can I stand on?"}], [])
+    store = Store(tmp_path / "d", [Candidate.from_dict(a.to_dict()), Candidate.from_dict(b.to_dict())])
+    ids = sorted(store.items)
+    h, w = read_image(pano).shape[:2]
+    mask = np.zeros((h, w), bool)
+    mask[10:20, 10:20] = True
+    dirs = [store.save(i, version=0, mask=mask, questions=[dict(q, decision="accepted") for q in store.state(i)["questions"]], who="t")["object_dir"] for i in ids]
+    assert len(store.items) == 2 and dirs[0] != dirs[1] and dirs[1] == dirs[0] + "_2"
+    assert len(load_dataset(tmp_path / "d")) == 2

@@ -105,6 +105,7 @@ class Store:
         self.root.mkdir(parents=True, exist_ok=True)
         self.review_round = review_round
         self._locks: dict[str, threading.Lock] = defaultdict(threading.Lock)
+        self._names = threading.Lock()  # object folder names are claimed one at a time across items
         self.items: dict[str, Item] = {}
         self.skipped: list[str] = []
         for c in candidates:
@@ -235,14 +236,17 @@ class Store:
 
     # ------------------------------------------------------------------ writes
     def _assign_object_dir(self, item: Item) -> str:
+        """A new object folder for the item (its slug, ``_2``, ``_3``... when taken), created so no other item can take it."""
         base = _slug(item.object, 48)
-        taken = {i.object_dir for i in self.items.values() if i.scene == item.scene and i.id != item.id and i.object_dir}
         scene = self.scene_dir(item)
-        name, k = base, 1
-        while name in taken or (scene / name).exists():
-            k += 1
-            name = f"{base}_{k}"
-        return name
+        with self._names:
+            taken = {i.object_dir for i in self.items.values() if i.scene == item.scene and i.id != item.id and i.object_dir}
+            name, k = base, 1
+            while name in taken or (scene / name).exists():
+                k += 1
+                name = f"{base}_{k}"
+            (scene / name).mkdir(parents=True)
+            return name
 
     def _ensure_panorama(self, item: Item) -> Path:
         target = self.image_path(item)
