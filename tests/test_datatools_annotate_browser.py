@@ -131,6 +131,10 @@ def test_click_see_mask_save_find_file(tmp_path):
         ys, xs = np.nonzero(third_gt)
         if xs.max() - xs.min() < W // 2:  # not split by the seam: one drag on the primary copy
             bx0, by0, bx1, by1 = xs.min() - 4, ys.min() - 4, xs.max() + 5, ys.max() + 5
+            bw, bh = bx1 - bx0, by1 - by0
+            page.evaluate(f"window.app.S.viewer.viewport.fitBounds(new OpenSeadragon.Rect({(bx0 - bw) / W}, {(by0 - bh) / W}, {3 * bw / W}, {3 * bh / W}), true)")
+            page.wait_for_timeout(300)
+            page.wait_for_function("window.app.ready()", timeout=60000)
             a = page.evaluate(f"window.app.imageToPage({bx0}, {by0})")
             b = page.evaluate(f"window.app.imageToPage({bx1}, {by1})")
             page.keyboard.down("Shift")

@@ -352,7 +352,12 @@ document.addEventListener("keydown", (e) => {
 window.app = {
   S,
   imageToPage(x, y) { const p = toElement(x, y), r = $("#viewer").getBoundingClientRect(); return { x: r.left + p.x, y: r.top + p.y }; },
-  ready: () => !!(S.image && S.image.getFullyLoaded() && (!S.mask || S.mask.getFullyLoaded()) && !S.busy && S.maskRev === (S.draft && S.draft.rev)),
+  // Tiles loaded, no request in flight, and the view at rest (not animating towards a new zoom or centre).
+  ready() {
+    const vp = S.viewer.viewport;
+    const still = Math.abs(vp.getZoom(true) - vp.getZoom(false)) < 1e-9 && vp.getCenter(true).distanceTo(vp.getCenter(false)) < 1e-9;
+    return !!(still && S.image && S.image.getFullyLoaded() && (!S.mask || S.mask.getFullyLoaded()) && !S.busy && S.maskRev === (S.draft && S.draft.rev));
+  },
 };
 
 (async function main() {
