@@ -189,7 +189,7 @@ def segment_on_sphere(
         if not todo:
             break
         stacked = pg.Camera.stack([cams[i] for i in todo])
-        images = np.asarray(pg.gaze(jnp.asarray(gaze_source(source, stacked)), stacked, mode="bilinear"))
+        images = np.array(pg.gaze(jnp.asarray(gaze_source(source, stacked)), stacked, mode="bilinear"))  # writable: torch backends wrap it
         masks = segment_views(segmenter, list(images), [[prompts[i]] for i in todo], multimask)
         mask = np.zeros((h, w), bool)
         grow = False
