@@ -1,16 +1,39 @@
 """panogeo: differentiable, batched JAX geometry for equirectangular (ERP) panoramas.
 
-The public API is flat and re-exported here; every convention (angle signs,
-pixel centres, FoV definition) is stated once in :mod:`panogeo.conventions`.
+Three layers, as kornia composes its geometry:
+
+- **primitives** (:mod:`panogeo.conventions`, re-exported by
+  :mod:`panogeo.spherical` and :mod:`panogeo.rotation`): every convention
+  written once as a formula that computes in numpy (float64, host) or in
+  ``jax.numpy`` (jit/vmap/grad) depending on its inputs;
+- **planners** (host code on the primitives): :func:`region_cameras`,
+  :func:`view_shape`, :func:`footprint_window`, :func:`region_window`,
+  :func:`region_erp_width`, :func:`view_erp_width` and the tile plans of
+  :mod:`panogeo.tiles`;
+- **kernels** (jitted, on the same primitives): :func:`gaze`,
+  :func:`gaze_coordinates`, :func:`backproject`, :func:`backproject_window`,
+  :func:`c2e`, :func:`e2c`, :func:`rotate_erp`, :func:`remap`,
+  :func:`sample_erp`, :func:`crop_region`.
+
+The public API is flat and re-exported here; options of public functions are
+keyword-only.
 """
 
-from . import io
-from .backprojection import WindowedValues, backproject, backproject_window, footprint_window
+from . import conventions, io, tiles
+from .backprojection import WindowedValues, backproject, backproject_window
 from .camera import Camera
-from .conventions import DEFAULT_FOV_CONVENTION, FovConvention, focal_from_fov, fov_from_focal
+from .conventions import (
+    DEFAULT_FOV_CONVENTION,
+    FovConvention,
+    erp_pixels_per_radian,
+    focal_from_fov,
+    fov_from_focal,
+    image_center,
+    matching_fov,
+)
 from .cubemap import c2e, e2c, face_cameras, faces_from_format, faces_to_format
 from .erp_rotation import rotate_erp
-from .framing import region_cameras
+from .framing import region_cameras, view_shape
 from .masks import (
     HardCriteria,
     binarize,
@@ -21,6 +44,7 @@ from .masks import (
     touches_both_borders,
 )
 from .regions import Grid, SphericalRegion, crop_region, union_regions
+from .resolution import region_erp_width, view_erp_width
 from .rotation import rotation_from_ypr, rotation_look_at, ypr_from_direction, ypr_from_rotation
 from .sampling import remap, sample_erp
 from .spherical import (
@@ -36,17 +60,18 @@ from .spherical import (
     wrap_lon,
 )
 from .views import gaze, gaze_coordinates
-from .windows import ErpWindow, region_window
+from .windows import ErpWindow, footprint_window, region_window
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "io", "Camera", "DEFAULT_FOV_CONVENTION", "ErpWindow", "FovConvention", "Grid", "HardCriteria", "SphericalRegion",
-    "WindowedValues", "angular_distance", "backproject", "backproject_window", "binarize", "c2e", "crop_region",
-    "e2c", "erp_grid_lonlat", "erp_row_solid_angles", "face_cameras", "faces_from_format", "faces_to_format",
-    "focal_from_fov", "footprint_window", "fov_from_focal", "gaze", "gaze_coordinates", "hard_criteria",
-    "lonlat_to_pixel", "lonlat_to_vec", "mask_region", "pixel_fraction", "pixel_to_lonlat", "pixel_to_vec",
-    "region_cameras", "region_window", "remap", "rotate_erp", "rotation_from_ypr", "rotation_look_at", "sample_erp", "solid_angle_fraction",
-    "touches_both_borders", "union_regions", "vec_to_lonlat", "vec_to_pixel", "wrap_lon", "ypr_from_direction",
-    "ypr_from_rotation",
+    "conventions", "io", "tiles", "Camera", "DEFAULT_FOV_CONVENTION", "ErpWindow", "FovConvention", "Grid", "HardCriteria",
+    "SphericalRegion", "WindowedValues", "angular_distance", "backproject", "backproject_window", "binarize", "c2e",
+    "crop_region", "e2c", "erp_grid_lonlat", "erp_pixels_per_radian", "erp_row_solid_angles", "face_cameras",
+    "faces_from_format", "faces_to_format", "focal_from_fov", "footprint_window", "fov_from_focal", "gaze",
+    "gaze_coordinates", "hard_criteria", "image_center", "lonlat_to_pixel", "lonlat_to_vec", "mask_region",
+    "matching_fov", "pixel_fraction", "pixel_to_lonlat", "pixel_to_vec", "region_cameras", "region_erp_width",
+    "region_window", "remap", "rotate_erp", "rotation_from_ypr", "rotation_look_at", "sample_erp",
+    "solid_angle_fraction", "touches_both_borders", "union_regions", "vec_to_lonlat", "vec_to_pixel", "view_erp_width",
+    "view_shape", "wrap_lon", "ypr_from_direction", "ypr_from_rotation",
 ]

@@ -1,25 +1,42 @@
-"""Numerical helpers: NaN-free gradients and a fast, accurate atan2.
+"""Numerical helpers: the array namespace of inputs, NaN-free gradients and a fast, accurate atan2.
 
-XLA's CPU ``atan2`` is several times slower than a polynomial; this one keeps
-float32 accuracy (max error ~3e-7 rad, about 5e-4 px on a 12K panorama) and
-its gradient is finite everywhere, including ``(0, 0)``.
+Each helper computes in numpy (float64) for host inputs and in ``jax.numpy``
+for jax arrays and tracers (see :func:`namespace`). XLA's CPU ``atan2`` is
+several times slower than a polynomial; the jax path keeps float32 accuracy
+(max error ~3e-7 rad, about 5e-4 px on a 12K panorama) and its gradient is
+finite everywhere, including ``(0, 0)``.
 """
 
 from __future__ import annotations
 
 import math
+from types import ModuleType
+from typing import Any
 
+import jax
 import jax.numpy as jnp
+import numpy as np
 
 _TAN_PI_8 = math.tan(math.pi / 8)
+
+
+def namespace(*xs: Any) -> ModuleType:
+    """The array namespace of the arguments: ``jax.numpy`` if any is a jax array or tracer, else ``numpy``.
+
+    Python numbers and numpy arrays give numpy, so host code computes in
+    float64 without dispatching to a device.
+    """
+    return jnp if any(isinstance(x, jax.Array) for x in xs) else np
 
 
 def atan2(y, x):
     """Elementwise ``atan2(y, x)`` in ``[-pi, pi]``; 0 (with finite gradient) at the origin.
 
-    float64 inputs use XLA's exact ``atan2`` (guarded at the origin); others
-    the fast polynomial.
+    Host inputs use ``numpy.arctan2``; jax float64 XLA's exact ``atan2``
+    (guarded at the origin); other jax inputs the fast polynomial.
     """
+    if namespace(y, x) is np:
+        return np.arctan2(y, x)
     y, x = jnp.asarray(y), jnp.asarray(x)
     if jnp.result_type(y, x) == jnp.float64:
         origin = (x == 0) & (y == 0)
@@ -43,10 +60,13 @@ def atan2(y, x):
 
 def safe_sqrt(x, eps: float = 1e-30):
     """``sqrt(x)`` for ``x >= 0`` whose gradient at 0 is 0 instead of inf."""
+    if namespace(x) is np:
+        return np.sqrt(x)
     pos = x > eps
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, x, 1.0)), 0.0)
 
 
 def safe_norm(v, axis: int = -1, keepdims: bool = False):
     """Euclidean norm with a finite gradient at the zero vector."""
-    return safe_sqrt(jnp.sum(v * v, axis=axis, keepdims=keepdims))
+    xp = namespace(v)
+    return safe_sqrt(xp.sum(v * v, axis=axis, keepdims=keepdims))

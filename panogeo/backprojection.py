@@ -1,19 +1,27 @@
-"""Back-projection of a perspective view (image or mask) onto the ERP panorama.
+"""Back-projection of perspective views (images or masks) onto the ERP panorama.
 
-For each ERP pixel centre the direction is projected into the view
-(:meth:`Camera.project` geometry) and the view is sampled there; pixels whose
-direction falls outside the view's pixel area are invalid.
+For each ERP pixel centre the direction is projected into the view (the
+:func:`panogeo.conventions.project` primitive) and the view is sampled there;
+pixels whose direction falls outside the view's pixel area are invalid.
 
-Cost follows the view's footprint, not the panorama: :func:`footprint_window`
-finds the ERP window the view covers (it may wrap the seam or contain a pole)
-and only that window is computed. :func:`backproject_window` returns this
-compact form; :func:`backproject` pastes it into full ERP-sized arrays.
+Cost follows the views' footprints, not the panorama:
+:func:`~panogeo.footprint_window` (a host planner) finds the ERP window each
+view covers (it may wrap the seam or contain a pole) and only that window is
+computed, on fixed-size tiles (:mod:`panogeo.tiles`) so that the kernel
+compiles a bounded number of times whatever the windows' sizes.
+:func:`backproject_window` returns this compact form; :func:`backproject`
+pastes it into full ERP-sized arrays, per view or merged. Both take one
+camera or a batch ``(N,)`` with ``N`` views.
+
+With concrete inputs the results are host numpy arrays. Under
+``jit``/``vmap``/``grad`` (traced cameras or views) :func:`backproject`
+computes every ERP pixel in one jitted kernel instead and returns jax arrays,
+differentiable w.r.t. the view and the camera (bilinear mode).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 from functools import partial
 
 import jax
@@ -22,219 +30,249 @@ import numpy as np
 from jax import Array, lax
 
 from . import _validation as V
-from .camera import Camera
-from .conventions import lat_to_v, lon_to_u, u_to_lon, v_to_lat
-from .sampling import sample_planar
-from .windows import ErpWindow
+from .camera import Camera, is_concrete, tile_params
+from .conventions import (
+    NORTH,
+    axis_center,
+    focal_from_fov,
+    in_pixel_area,
+    lonlat_to_vec,
+    project_xyz,
+    rotation_from_ypr,
+    u_to_lon,
+    v_to_lat,
+    world_to_camera,
+)
+from .sampling import sample_planar_flat
+from .tiles import TILE, plan_tiles, run_tiles
+from .windows import ErpWindow, footprint_window
+
+MERGES = ("or", "max", "sum")
 
 
 @dataclasses.dataclass(frozen=True)
 class WindowedValues:
-    """Back-projected values on an :class:`ErpWindow`.
+    """Back-projected values on an :class:`ErpWindow` (host arrays).
 
     Attributes:
       window: where the values sit in the panorama.
-      values: ``(window.height, window.width)`` or ``(..., C)``, zero where invalid.
-      valid: ``(window.height, window.width)`` bool, True where the view saw the pixel.
+      values: ``(window.height, window.width)`` or ``(..., C)`` numpy, zero where invalid.
+      valid: ``(window.height, window.width)`` bool numpy, True where the view saw the pixel.
     """
 
     window: ErpWindow
-    values: Array
-    valid: Array
+    values: np.ndarray
+    valid: np.ndarray
 
-    def to_full(self, fill=0) -> tuple[np.ndarray, np.ndarray]:
+    def to_full(self, *, fill=0) -> tuple[np.ndarray, np.ndarray]:
         """Full ERP-sized ``(values, valid)`` numpy arrays."""
         return self.window.paste(self.values, fill=fill), self.window.paste(self.valid, fill=False)
 
 
-def _single(camera: Camera) -> None:
-    if not isinstance(camera, Camera):
-        raise ValueError(f"camera must be a panogeo.Camera, got {type(camera).__name__}")
-    if camera.batch_shape:
-        raise ValueError(f"camera must be a single camera (batch shape ()), got batch shape {camera.batch_shape}")
+def project_window(yaw, pitch, roll, fov_x, fov_y, width, height, convention: str, erp_hw, row0, col0, win_hw):
+    """View coordinates ``(x, y)`` and validity of every pixel of an ERP window, each ``win_hw``.
 
-
-def _boundary_xy(width: int, height: int) -> np.ndarray:
-    """Closed loop of points along the view's outer pixel edges, ``(n, 2)``."""
-    xs = np.linspace(-0.5, width - 0.5, width + 1)
-    ys = np.linspace(-0.5, height - 0.5, height + 1)
-    top = np.stack([xs, np.full_like(xs, -0.5)], -1)
-    right = np.stack([np.full_like(ys, width - 0.5), ys], -1)
-    bottom = np.stack([xs[::-1], np.full_like(xs, height - 0.5)], -1)
-    left = np.stack([np.full_like(ys, -0.5), ys[::-1]], -1)
-    return np.concatenate([top, right, bottom, left])
-
-
-def _round_up(n: int, step: int, cap: int) -> int:
-    return min(cap, -(-n // step) * step) if step > 1 else min(n, cap)
-
-
-def footprint_window(camera: Camera, erp_hw: tuple[int, int], pad: int = 2, bucket: int = 32) -> ErpWindow:
-    """The ERP window that contains every pixel a view can see.
-
-    Computed on the host in float64 from the view's boundary (latitude and
-    longitude have no extremum inside a region that holds no pole). A view
-    containing a pole gets full-width rows up to that pole.
-
-    Args:
-      camera: a single, concrete camera.
-      erp_hw: ``(H, W)`` of the panorama.
-      pad: extra ERP pixels on every side.
-      bucket: window sizes are rounded up to multiples of this, so that jit
-        compiles few distinct shapes.
+    The single formula of back-projection. The window's rows are
+    ``row0 + i`` and its columns ``(col0 + j) % W``; ``row0``, ``col0`` and
+    the view's angles and size may be traced.
     """
-    _single(camera)
-    h, w = V.check_erp_hw("erp_hw", erp_hw)
-    if not V.is_concrete(camera.yaw):
-        raise ValueError("footprint_window needs concrete camera values (it cannot run under jit)")
-    r = np.asarray(camera.rotation(), dtype=np.float64)
-    fx, fy = float(camera.fx), float(camera.fy)
-    cx, cy = camera.cx, camera.cy
-    xy = _boundary_xy(camera.width, camera.height)
-    rays = np.stack([(xy[:, 0] - cx) / fx, -(xy[:, 1] - cy) / fy, np.ones(len(xy))], -1) @ r.T
-    lon = np.arctan2(rays[:, 0], rays[:, 2])
-    lat = np.arctan2(rays[:, 1], np.hypot(rays[:, 0], rays[:, 2]))
-
-    def pole_inside(sign: float) -> bool:
-        c = r.T @ np.array([0.0, sign, 0.0])
-        if c[2] <= 0:
-            return False
-        x = cx + fx * c[0] / c[2]
-        y = cy - fy * c[1] / c[2]
-        return -0.5 <= x <= camera.width - 0.5 and -0.5 <= y <= camera.height - 0.5
-
-    north, south = pole_inside(1.0), pole_inside(-1.0)
-    lat_hi = math.pi / 2 if north else float(lat.max())
-    lat_lo = -math.pi / 2 if south else float(lat.min())
-    row_lo = max(0, math.floor(lat_to_v(lat_hi, h)) - pad)
-    row_hi = min(h - 1, math.ceil(lat_to_v(lat_lo, h)) + pad)
-
-    steps = np.diff(np.concatenate([lon, lon[:1]]))
-    steps = (steps + math.pi) % (2 * math.pi) - math.pi
-    full_width = north or south or np.abs(steps).max() > math.pi / 4
-    if not full_width:
-        unwrapped = lon[0] + np.concatenate([[0.0], np.cumsum(steps[:-1])])
-        col_lo = math.floor(lon_to_u(float(unwrapped.min()), w)) - pad
-        col_hi = math.ceil(lon_to_u(float(unwrapped.max()), w)) + pad
-        n_cols = col_hi - col_lo + 1
-        full_width = n_cols >= w
-    if full_width:
-        col0, n_cols = 0, w
-    else:
-        col0 = col_lo % w
-        n_cols = _round_up(n_cols, bucket, w)
-    n_rows = _round_up(row_hi - row_lo + 1, bucket, h)
-    row0 = min(row_lo, h - n_rows)
-    return ErpWindow(row0=int(row0), col0=int(col0), height=int(n_rows), width=int(n_cols), erp_hw=(h, w))
-
-
-def _project_window(camera: Camera, erp_hw, row0, col0, win_hw):
-    """View coordinates ``(x, y)`` and validity of every pixel of an ERP window."""
     h, w = erp_hw
-    dt = jnp.result_type(camera.fx)
+    fx = focal_from_fov(fov_x, width, convention=convention)
+    fy = focal_from_fov(fov_y, height, convention=convention)
+    dt = jnp.result_type(fx, fy)
     rows = row0 + jnp.arange(win_hw[0], dtype=jnp.int32)
     cols = jnp.mod(col0 + jnp.arange(win_hw[1], dtype=jnp.int32), w)
     lat = v_to_lat(rows.astype(dt), h)
     lon = u_to_lon(cols.astype(dt), w)
-    r = camera.rotation()
-    # Camera coordinates R^T d with d = (cos lat sin lon, sin lat, cos lat cos lon)
-    # are separable: c_k = cos(lat) * A_k(lon) + r[1, k] * sin(lat).
-    per_col = jnp.stack([r[0, k] * jnp.sin(lon) + r[2, k] * jnp.cos(lon) for k in range(3)])
-    per_row = jnp.stack([jnp.cos(lat)] + [r[1, k] * jnp.sin(lat) for k in range(3)])
-    # The barrier keeps XLA from re-computing the 1-D trigonometry per pixel.
+    r = rotation_from_ypr(yaw, pitch, roll)
+    # lonlat_to_vec(lon, lat) = cos(lat) lonlat_to_vec(lon, 0) + sin(lat) NORTH, so camera coordinates
+    # are separable: one 1-D product per column and one per row.
+    col_dirs = world_to_camera(r, lonlat_to_vec(lon, jnp.zeros((), dt)))  # (win_w, 3)
+    per_col = jnp.stack([col_dirs[:, k] for k in range(3)])  # (3, win_w); a stack, not .T, which XLA keeps as a strided layout
+    up = world_to_camera(r, jnp.asarray(NORTH, dt))  # (3,)
+    per_row = jnp.stack([jnp.cos(lat)] + [jnp.sin(lat) * up[k] for k in range(3)])  # (4, win_h)
+    # The barrier keeps XLA from re-computing the 1-D trigonometry per pixel; the component axis
+    # leads so that the per-pixel loop reads contiguous rows.
     per_col, per_row = lax.optimization_barrier((per_col, per_row))
     cam = [per_row[0][:, None] * per_col[k][None, :] + per_row[k + 1][:, None] for k in range(3)]
-    z = cam[2]
-    in_front = z > 0
-    inv_z = 1.0 / jnp.where(in_front, z, 1.0)
-    x = camera.cx + camera.fx * cam[0] * inv_z
-    y = camera.cy - camera.fy * cam[1] * inv_z
-    valid = in_front & (x >= -0.5) & (x < camera.width - 0.5) & (y >= -0.5) & (y < camera.height - 0.5)
-    return x, y, valid
+    x, y, in_front = project_xyz(*cam, fx, fy, axis_center(width), axis_center(height))
+    return x, y, in_front & in_pixel_area(x, width) & in_pixel_area(y, height)
 
 
-@partial(jax.jit, static_argnames=("erp_hw", "win_hw", "mode"))
-def _backproject(view, camera, row0, col0, erp_hw, win_hw, mode):
-    x, y, valid = _project_window(camera, erp_hw, row0, col0, win_hw)
-    values = sample_planar(view, x, y, mode)
-    mask = valid[..., None] if view.ndim == 3 else valid
-    return jnp.where(mask, values, jnp.zeros((), view.dtype)), valid
+def _sampled(flat, offset, width, height, x, y, valid, mode):
+    values = sample_planar_flat(flat, offset, height, width, x, y, mode)
+    mask = valid[..., None] if flat.ndim == 2 else valid
+    return jnp.where(mask, values, jnp.zeros((), flat.dtype)), valid
 
 
-def _check_inputs(view, camera, erp_hw, mode):
-    vh, vw = V.check_image("view", view)
-    _single(camera)
+@partial(jax.jit, static_argnames=("erp_hw", "mode"))
+def _backproject_full(view, camera, erp_hw, mode):
+    """Every ERP pixel of one (traced) camera: the path under jit/vmap/grad."""
+    c = camera
+    x, y, valid = project_window(c.yaw, c.pitch, c.roll, c.fov_x, c.fov_y, c.width, c.height, c.convention, erp_hw, 0, 0, erp_hw)
+    flat = view.reshape((c.height * c.width,) + view.shape[2:])
+    return _sampled(flat, 0, c.width, c.height, x, y, valid, mode)
+
+
+@partial(jax.jit, static_argnames=("erp_hw", "tile", "mode", "convention"))
+def _backproject_tiles(flat, params, offsets, origins, erp_hw, tile, mode, convention):
+    """Tiles ``(K, tile, tile[, C])`` of values and validity; each tile has its view's parameters, buffer offset and ERP origin."""
+
+    def one(p, offset, origin):
+        x, y, valid = project_window(p[0], p[1], p[2], p[3], p[4], p[5], p[6], convention, erp_hw, origin[0], origin[1], (tile, tile))
+        return _sampled(flat, offset, p[5].astype(jnp.int32), p[6].astype(jnp.int32), x, y, valid, mode)
+
+    return jax.vmap(one)(params, offsets, origins)
+
+
+def _flat_views(views: np.ndarray) -> np.ndarray:
+    """Views ``(N, h, w[, C])`` row-major in one buffer padded to a power-of-two length (few distinct kernel shapes)."""
+    flat = views.reshape((-1,) + views.shape[3:])
+    length = 1 << max(0, int(flat.shape[0] - 1).bit_length())
+    pad = np.zeros((length - flat.shape[0],) + flat.shape[1:], flat.dtype)
+    return np.concatenate([flat, pad])
+
+
+def _check_inputs(views, camera, erp_hw, mode) -> tuple[tuple[int, int], int | None]:
+    """Validate; returns ``erp_hw`` and the number of views (None for a single camera)."""
+    if not isinstance(camera, Camera):
+        raise ValueError(f"camera must be a panogeo.Camera, got {type(camera).__name__}")
     hw = V.check_erp_hw("erp_hw", erp_hw)
     V.check_mode(mode)
-    V.check_dtype_for_mode("view", view.dtype, mode)
+    shape = getattr(views, "shape", None)
+    if shape is None:
+        raise ValueError(f"view must be an array, got {type(views).__name__}")
+    V.check_dtype_for_mode("view", views.dtype, mode)
+    batch = camera.batch_shape
+    if len(batch) > 1:
+        raise ValueError(f"camera must be a single camera or a batch of shape (N,), got batch shape {batch}")
+    n = batch[0] if batch else None
+    lead = (n,) if batch else ()
+    if len(shape) not in (len(lead) + 2, len(lead) + 3) or tuple(shape[: len(lead)]) != lead:
+        what = f"(N, h, w) or (N, h, w, C) with N = {n}" if batch else "(h, w) or (h, w, C)"
+        raise ValueError(f"view must have shape {what} for a camera of batch shape {batch}, got shape {tuple(shape)}")
+    vh, vw = shape[len(lead) : len(lead) + 2]
     if (vh, vw) != (camera.height, camera.width):
         raise ValueError(f"view has shape {(vh, vw)} but the camera is {camera.height}x{camera.width}")
-    return hw
+    return hw, n
 
 
-def backproject_window(view, camera: Camera, erp_hw: tuple[int, int], mode: str = "nearest", *, pad: int = 2, bucket: int = 32) -> WindowedValues:
-    """Back-project a view onto the part of the ERP panorama it covers.
+def _windowed(views: np.ndarray, camera: Camera, hw, mode: str, pad: int) -> list[WindowedValues]:
+    """The window path for ``N`` views ``(N, h, w[, C])`` and a camera of batch ``(N,)``."""
+    n = views.shape[0]
+    windows = [footprint_window(camera[i], hw, pad=pad) for i in range(n)]
+    plan = plan_tiles([(win.height, win.width) for win in windows], TILE)
+    params = tile_params(camera)[plan.item]
+    offsets = (plan.item * (camera.height * camera.width)).astype(np.int32)
+    starts = np.array([(win.row0, win.col0) for win in windows], np.int32)
+    origins = starts[plan.item] + plan.origin
+    flat = jnp.asarray(_flat_views(views))
+    kernel = partial(_backproject_tiles, flat, erp_hw=hw, tile=TILE, mode=mode, convention=camera.convention)
+    values, valid = run_tiles(kernel, plan, params, offsets, origins)
+    return [WindowedValues(win, v, m) for win, v, m in zip(windows, values, valid, strict=True)]
+
+
+def backproject_window(view, camera: Camera, erp_hw: tuple[int, int], *, mode: str = "nearest", pad: int = 2):
+    """Back-project views onto the parts of the ERP panorama they cover.
 
     Args:
-      view: ``(h, w)`` or ``(h, w, C)`` view image or mask (bool, integer or float).
-      camera: the single, concrete camera that made the view (``h, w`` must match).
+      view: ``(h, w)`` or ``(h, w, C)`` view image or mask (bool, integer or
+        float); ``(N, h, w[, C])`` for a camera of batch shape ``(N,)``.
+      camera: the concrete camera(s) that made the view(s) (``h, w`` must match).
       erp_hw: ``(H, W)`` of the panorama.
       mode: ``"nearest"`` (default, for masks and labels) or ``"bilinear"``.
-      pad, bucket: see :func:`footprint_window`.
+      pad: extra ERP pixels around each footprint (see :func:`~panogeo.footprint_window`).
 
     Returns:
-      :class:`WindowedValues` with the window, the values (view dtype, zero
-      where invalid) and the validity mask.
+      :class:`WindowedValues` (host arrays: the window, the values in the
+      view dtype, zero where invalid, and the validity mask); a list of
+      ``N`` of them for a batched camera.
     """
-    hw = _check_inputs(view, camera, erp_hw, mode)
-    win = footprint_window(camera, hw, pad=pad, bucket=bucket)
-    values, valid = _backproject(jnp.asarray(view), camera, jnp.int32(win.row0), jnp.int32(win.col0), hw, (win.height, win.width), mode)
-    return WindowedValues(window=win, values=values, valid=valid)
+    hw, n = _check_inputs(view, camera, erp_hw, mode)
+    if not (is_concrete(camera) and V.is_concrete(view)):
+        raise ValueError("backproject_window needs concrete camera values and views (under jit use backproject)")
+    views = np.asarray(view)
+    res = _windowed(views if n is not None else views[None], camera if n is not None else Camera.stack([camera]), hw, mode, pad)
+    return res if n is not None else res[0]
 
 
-@partial(jax.jit, static_argnames=("erp_hw", "wraps"))
-def _paste(values, valid, row0, col0, erp_hw, wraps):
-    h, w = erp_hw
-
-    def place(a):
-        tail = (0,) * (a.ndim - 2)
-        if not wraps:
-            return lax.dynamic_update_slice(jnp.zeros((h, w) + a.shape[2:], a.dtype), a, (row0, col0) + tail)
-        # Drop the window on a two-turn canvas and fold the second turn onto the first;
-        # a window column lands before or after the seam, never both.
-        canvas = lax.dynamic_update_slice(jnp.zeros((h, 2 * w) + a.shape[2:], a.dtype), a, (row0, col0) + tail)
-        first, second = canvas[:, :w], canvas[:, w:]
-        return first | second if a.dtype == jnp.bool_ else first + second
-
-    return place(values), place(valid)
+def _merge_host(results: list[WindowedValues], hw, merge: str, values_shape, dtype) -> tuple[np.ndarray, np.ndarray]:
+    out_dtype = {"or": np.bool_, "max": dtype, "sum": np.int32 if dtype == np.bool_ else dtype}[merge]
+    values = np.zeros(hw + values_shape, out_dtype)
+    valid = np.zeros(hw, bool)
+    op = {"or": np.logical_or, "max": np.maximum, "sum": np.add}[merge]
+    for res in results:
+        win = res.window
+        r = slice(win.row0, win.row0 + win.height)
+        for dst, src in win.runs():
+            # Every window's values are zero where its view saw nothing, the identity of all three merges.
+            op(values[r, dst], res.values[:, src].astype(out_dtype), out=values[r, dst])
+            valid[r, dst] |= res.valid[:, src]
+    return values, valid
 
 
-def backproject(view, camera: Camera, erp_hw: tuple[int, int], mode: str = "nearest", window: str = "auto") -> tuple[Array, Array]:
-    """Back-project a view onto a full ERP-sized array.
+def _merge_traced(values: Array, valid: Array, merge: str | None):
+    if merge is None:
+        return values, valid
+    if merge == "or":
+        merged = jnp.any(values != 0, axis=0)
+    elif merge == "max":
+        merged = jnp.max(values, axis=0)
+    else:
+        merged = jnp.sum(values.astype(jnp.int32) if values.dtype == jnp.bool_ else values, axis=0)
+    return merged, jnp.any(valid, axis=0)
+
+
+def backproject(view, camera: Camera, erp_hw: tuple[int, int], *, mode: str = "nearest", merge: str | None = None,
+                window: str = "auto", pad: int = 2):
+    """Back-project views onto full ERP-sized arrays.
 
     Args:
-      view: ``(h, w)`` or ``(h, w, C)`` view image or mask.
-      camera: the single camera that made the view.
+      view: ``(h, w)`` or ``(h, w, C)`` view image or mask; ``(N, h, w[, C])``
+        for a camera of batch shape ``(N,)``.
+      camera: the camera(s) that made the view(s).
       erp_hw: ``(H, W)`` of the panorama, ``W == 2 H``.
       mode: ``"nearest"`` (default) or ``"bilinear"``.
-      window: ``"auto"`` computes only the view's footprint window when the
-        camera is concrete (fast) and everything under jit; ``"full"``
-        always computes every ERP pixel.
+      merge: for a batch: None (default) keeps one output per view;
+        ``"or"`` (logical OR, bool), ``"max"`` (elementwise maximum) or
+        ``"sum"`` (elementwise sum; bool views count the views) merge the N
+        views into one panorama. Invalid pixels contribute zero.
+      window: ``"auto"`` computes only the views' footprint windows when the
+        inputs are concrete (fast; :func:`backproject_window` + paste) and
+        every pixel under jit/vmap/grad; ``"full"`` always computes every
+        ERP pixel (jax arrays).
+      pad: see :func:`~panogeo.footprint_window`.
 
     Returns:
-      ``(values, valid)``: ``(H, W[, C])`` of the view dtype (zero where
-      invalid) and ``(H, W)`` bool. Differentiable w.r.t. ``view`` and the
-      camera (bilinear mode).
+      ``(values, valid)``: ``([N,] H, W[, C])`` values (zero where invalid)
+      and ``([N,] H, W)`` bool; no ``N`` axis for a single camera or with
+      ``merge``. Host numpy arrays on the window path, jax arrays otherwise.
+      Differentiable w.r.t. ``view`` and the camera (bilinear mode, under
+      jit/vmap/grad).
     """
-    hw = _check_inputs(view, camera, erp_hw, mode)
+    hw, n = _check_inputs(view, camera, erp_hw, mode)
     if window not in ("auto", "full"):
         raise ValueError(f"window must be 'auto' or 'full', got {window!r}")
+    if merge is not None and merge not in MERGES:
+        raise ValueError(f"merge must be None or one of {MERGES}, got {merge!r}")
+    if window == "auto" and is_concrete(camera) and V.is_concrete(view):
+        views = np.asarray(view)
+        if n is None:
+            return backproject_window(views, camera, hw, mode=mode, pad=pad).to_full()
+        results = _windowed(views, camera, hw, mode, pad)
+        if merge is not None:
+            return _merge_host(results, hw, merge, views.shape[3:], views.dtype)
+        values = np.zeros((n,) + hw + views.shape[3:], views.dtype)
+        valid = np.zeros((n,) + hw, bool)
+        for i, res in enumerate(results):
+            res.window.paste(res.values, out=values[i])
+            res.window.paste(res.valid, out=valid[i])
+        return values, valid
     view = jnp.asarray(view)
-    if window == "auto" and V.is_concrete(camera.yaw) and V.is_concrete(camera.fov_x):
-        res = backproject_window(view, camera, hw, mode)
-        win = res.window
-        return _paste(res.values, res.valid, jnp.int32(win.row0), jnp.int32(win.col0), hw, win.wraps)
-    return _backproject(view, camera, jnp.int32(0), jnp.int32(0), hw, hw, mode)
+    if n is None:
+        return _backproject_full(view, camera, hw, mode)
+    values, valid = jax.vmap(lambda v, c: _backproject_full(v, c, hw, mode))(view, camera.broadcast())
+    return _merge_traced(values, valid, merge)
 
 
-__all__ = ["ErpWindow", "WindowedValues", "backproject", "backproject_window", "footprint_window"]
+__all__ = ["ErpWindow", "WindowedValues", "backproject", "backproject_window", "footprint_window", "project_window"]

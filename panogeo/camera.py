@@ -12,8 +12,21 @@ import numpy as np
 from jax import Array
 
 from . import _validation as V
-from .conventions import DEFAULT_FOV_CONVENTION, FOV_CONVENTIONS, FovConvention, focal_from_fov, matching_fov
-from .rotation import rotation_from_ypr
+from ._math import namespace
+from .conventions import (
+    DEFAULT_FOV_CONVENTION,
+    FOV_CONVENTIONS,
+    FovConvention,
+    axis_center,
+    focal_from_fov,
+    in_pixel_area,
+    matching_fov,
+    plane_rays,
+    project,
+    rotation_from_ypr,
+    unproject,
+    world_to_camera,
+)
 
 
 @jax.tree_util.register_dataclass
@@ -29,7 +42,11 @@ class Camera:
 
     The five angle fields broadcast against each other to :attr:`batch_shape`;
     every batch element shares ``width``, ``height`` and ``convention``.
-    Build with :meth:`from_degrees` or :meth:`from_radians`.
+    Build with :meth:`from_degrees` or :meth:`from_radians`: they return the
+    fields broadcast to one shape (so ``jax.vmap`` maps every field), as
+    numpy float64 arrays for host inputs (planning stays on the host) or as
+    jax arrays for jax inputs, and they trace under ``jit``, ``vmap`` and
+    ``grad`` (values are validated only when concrete).
     """
 
     yaw: Array
@@ -70,20 +87,15 @@ class Camera:
         for name, val in (("yaw", yaw), ("pitch", pitch), ("roll", roll)):
             V.check_finite(name, val)
         V.check_fov("fov_x", fov_x)
-        dtype = jnp.result_type(float)
-        fov_x = jnp.asarray(fov_x, dtype)
-        fov_y = matching_fov(fov_x, width, height, convention) if fov_y is None else jnp.asarray(fov_y, dtype)
+        xp = namespace(yaw, pitch, roll, fov_x, fov_y)
+        dtype = np.float64 if xp is np else jnp.result_type(float)
+        fov_x = xp.asarray(fov_x, dtype)
+        fov_y = matching_fov(fov_x, width, height, convention) if fov_y is None else xp.asarray(fov_y, dtype)
         V.check_fov("fov_y", fov_y)
-        return cls(
-            yaw=jnp.asarray(yaw, dtype),
-            pitch=jnp.asarray(pitch, dtype),
-            roll=jnp.asarray(roll, dtype),
-            fov_x=fov_x,
-            fov_y=fov_y,
-            width=width,
-            height=height,
-            convention=convention,
-        )
+        fields = [xp.asarray(a, dtype) for a in (yaw, pitch, roll, fov_x, fov_y)]
+        shape = np.broadcast_shapes(*(f.shape for f in fields))
+        yaw, pitch, roll, fov_x, fov_y = (xp.array(xp.broadcast_to(f, shape)) for f in fields)
+        return cls(yaw=yaw, pitch=pitch, roll=roll, fov_x=fov_x, fov_y=fov_y, width=width, height=height, convention=convention)
 
     @classmethod
     def from_degrees(
@@ -99,7 +111,8 @@ class Camera:
         convention: FovConvention = DEFAULT_FOV_CONVENTION,
     ) -> "Camera":
         """Camera from angles in degrees; see :meth:`from_radians`."""
-        rad = lambda a: None if a is None else np.deg2rad(np.asarray(a, dtype=np.float64))  # noqa: E731
+        xp = namespace(yaw, pitch, roll, fov_x, fov_y)
+        rad = lambda a: None if a is None else xp.deg2rad(xp.asarray(a, np.float64 if xp is np else jnp.result_type(float)))  # noqa: E731
         return cls.from_radians(
             rad(yaw), rad(pitch), rad(roll), rad(fov_x), rad(fov_y), width=width, height=height, convention=convention
         )
@@ -113,18 +126,19 @@ class Camera:
         for c in cameras[1:]:
             if (c.width, c.height, c.convention) != (first.width, first.height, first.convention):
                 raise ValueError("cameras to stack must share width, height and convention")
-        return jax.tree.map(lambda *xs: jnp.stack([jnp.broadcast_to(x, first.batch_shape) for x in xs]), *cameras)
+        xp = namespace(*jax.tree.leaves(cameras))
+        return jax.tree.map(lambda *xs: xp.stack([xp.broadcast_to(x, first.batch_shape) for x in xs]), *cameras)
 
     # -------------------------------------------------------------- queries
     @property
     def batch_shape(self) -> tuple[int, ...]:
         """Broadcast shape of the angle fields."""
-        return jnp.broadcast_shapes(*(jnp.shape(a) for a in (self.yaw, self.pitch, self.roll, self.fov_x, self.fov_y)))
+        return np.broadcast_shapes(*(np.shape(a) for a in (self.yaw, self.pitch, self.roll, self.fov_x, self.fov_y)))
 
     def broadcast(self) -> "Camera":
-        """The same camera with every angle field broadcast to :attr:`batch_shape`."""
+        """The same camera with every angle field broadcast to :attr:`batch_shape` (constructors already do this)."""
         shape = self.batch_shape
-        return jax.tree.map(lambda a: jnp.broadcast_to(a, shape), self)
+        return jax.tree.map(lambda a: namespace(a).broadcast_to(a, shape), self)
 
     def __getitem__(self, index) -> "Camera":
         """Index the batch axes, e.g. ``cams[2]`` or ``cams[1:3]``."""
@@ -139,22 +153,22 @@ class Camera:
     @property
     def fx(self) -> Array:
         """Horizontal focal length in pixels."""
-        return focal_from_fov(self.fov_x, self.width, self.convention)
+        return focal_from_fov(self.fov_x, self.width, convention=self.convention)
 
     @property
     def fy(self) -> Array:
         """Vertical focal length in pixels."""
-        return focal_from_fov(self.fov_y, self.height, self.convention)
+        return focal_from_fov(self.fov_y, self.height, convention=self.convention)
 
     @property
     def cx(self) -> float:
         """Principal point column, ``(width - 1) / 2``."""
-        return (self.width - 1) / 2.0
+        return axis_center(self.width)
 
     @property
     def cy(self) -> float:
         """Principal point row, ``(height - 1) / 2``."""
-        return (self.height - 1) / 2.0
+        return axis_center(self.height)
 
     def rotation(self) -> Array:
         """Camera-to-world rotation matrices, ``(*batch_shape, 3, 3)``."""
@@ -166,31 +180,31 @@ class Camera:
         ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` maps camera coordinates with
         ``y`` *down*; flip ``Y_c`` to use it with panogeo's ``y``-up frame.
         """
-        fx = jnp.broadcast_to(self.fx, self.batch_shape)
-        fy = jnp.broadcast_to(self.fy, self.batch_shape)
-        o, i = jnp.zeros_like(fx), jnp.ones_like(fx)
+        xp = namespace(self.fov_x, self.fov_y)
+        fx = xp.broadcast_to(self.fx, self.batch_shape)
+        fy = xp.broadcast_to(self.fy, self.batch_shape)
+        o, i = xp.zeros_like(fx), xp.ones_like(fx)
         cx, cy = o + self.cx, o + self.cy
-        return jnp.stack([jnp.stack([fx, o, cx], -1), jnp.stack([o, fy, cy], -1), jnp.stack([o, o, i], -1)], -2)
+        return xp.stack([xp.stack([fx, o, cx], -1), xp.stack([o, fy, cy], -1), xp.stack([o, o, i], -1)], -2)
 
-    def pixel_rays(self, normalize: bool = True) -> Array:
+    def pixel_rays(self, *, normalize: bool = True) -> Array:
         """World-frame ray of every view pixel centre, ``(*batch_shape, height, width, 3)``.
 
         With ``normalize=False`` the rays have ``Z_c = 1`` in the camera frame.
         """
-        xs, ys = self._plane_coords()
-        r = self.rotation()[..., None, None, :, :]
-        d = r[..., :, 0] * xs[..., None, :, None] + r[..., :, 1] * ys[..., :, None, None] + r[..., :, 2]
+        xp = namespace(self.yaw, self.pitch, self.roll, self.fov_x, self.fov_y)
+        d = plane_rays(self.rotation(), *self._plane_coords())
         if normalize:
-            d = d / jnp.linalg.norm(d, axis=-1, keepdims=True)
+            d = d / xp.linalg.norm(d, axis=-1, keepdims=True)
         return d
 
     def _plane_coords(self) -> tuple[Array, Array]:
         """Tangent-plane coordinates ``X_c`` (``(..., w)``) and ``Y_c`` (``(..., h)``) of pixel centres."""
-        fx = jnp.asarray(self.fx)[..., None]
-        fy = jnp.asarray(self.fy)[..., None]
-        xs = (jnp.arange(self.width, dtype=fx.dtype) - self.cx) / fx
-        ys = -(jnp.arange(self.height, dtype=fy.dtype) - self.cy) / fy
-        return xs, ys
+        xp = namespace(self.fov_x, self.fov_y)
+        fx = xp.asarray(self.fx)[..., None]
+        fy = xp.asarray(self.fy)[..., None]
+        # X_c depends on the column only and Y_c on the row only: unproject the two axes separately.
+        return unproject(xp.arange(self.width, dtype=fx.dtype), xp.arange(self.height, dtype=fy.dtype), fx, fy, self.cx, self.cy)
 
     def project(self, directions) -> tuple[Array, Array, Array]:
         """Project world directions into the view.
@@ -207,16 +221,11 @@ class Camera:
           True where it is in front and inside the pixel area
           ``[-0.5, w - 0.5) x [-0.5, h - 0.5)``.
         """
-        d = jnp.asarray(directions)
-        r = self.rotation()
-        cam = jnp.einsum("...ji,...j->...i", r, d)  # R^T d
-        z = cam[..., 2]
-        in_front = z > 0
-        safe_z = jnp.where(in_front, z, 1.0)
-        x = self.cx + self.fx * cam[..., 0] / safe_z
-        y = self.cy - self.fy * cam[..., 1] / safe_z
-        in_view = in_front & (x >= -0.5) & (x < self.width - 0.5) & (y >= -0.5) & (y < self.height - 0.5)
-        return jnp.stack([x, y], axis=-1), in_front, in_view
+        xp = namespace(directions, self.yaw, self.pitch, self.roll, self.fov_x, self.fov_y)
+        cam = world_to_camera(self.rotation(), xp.asarray(directions))
+        x, y, in_front = project(cam, self.fx, self.fy, self.cx, self.cy)
+        in_view = in_front & in_pixel_area(x, self.width) & in_pixel_area(y, self.height)
+        return xp.stack([x, y], axis=-1), in_front, in_view
 
     def to_dict(self) -> dict:
         """JSON-friendly description in degrees (single or batched camera)."""
@@ -231,3 +240,21 @@ class Camera:
             height=self.height,
             convention=self.convention,
         )
+
+
+def tile_params(camera: Camera) -> np.ndarray:
+    """Per-view kernel parameters ``(N, 7)`` of a concrete camera (batch flattened, host float64).
+
+    Columns: yaw, pitch, roll, fov_x, fov_y, width, height. Kernels that
+    take cameras as data (not as static shapes) rebuild the geometry from
+    these with the same primitives as :class:`Camera`.
+    """
+    c = camera.broadcast()
+    fields = [np.asarray(a, np.float64).reshape(-1) for a in (c.yaw, c.pitch, c.roll, c.fov_x, c.fov_y)]
+    n = fields[0].shape[0]
+    return np.stack(fields + [np.full(n, camera.width, np.float64), np.full(n, camera.height, np.float64)], -1)
+
+
+def is_concrete(camera: Camera) -> bool:
+    """True when no field of ``camera`` is a tracer (outside jit/vmap/grad)."""
+    return all(V.is_concrete(a) for a in jax.tree.leaves(camera))

@@ -31,10 +31,19 @@ from jax import Array
 
 from . import _validation as V
 from .camera import Camera
-from .conventions import FovConvention, fov_span
-from .rotation import rotation_from_ypr
+from .conventions import (
+    FovConvention,
+    axis_center,
+    camera_to_world,
+    focal_from_fov,
+    lonlat_to_vec,
+    project,
+    rotation_from_ypr,
+    unproject,
+    world_to_camera,
+)
 from .sampling import cast_back, compute_dtype
-from .spherical import erp_grid_lonlat, lonlat_to_vec
+from .spherical import erp_grid_lonlat
 from .views import gaze
 
 FACE_KEYS = "FRBLUD"
@@ -43,13 +52,13 @@ DICE_SLOTS = ((1, 1), (2, 1), (3, 1), (0, 1), (1, 0), (1, 2))  # (column, row) o
 CUBE_FORMATS = ("horizon", "list", "dict", "dice")
 
 
-def face_cameras(face_w: int, convention: FovConvention = "centers") -> Camera:
+def face_cameras(face_w: int, *, convention: FovConvention = "centers") -> Camera:
     """The six face cameras, batch shape ``(6,)``, in ``F R B L U D`` order."""
     yaw, pitch = np.array(FACE_YAW_PITCH_DEG, dtype=np.float64).T
     return Camera.from_degrees(yaw, pitch, 0.0, 90.0, 90.0, width=face_w, height=face_w, convention=convention)
 
 
-def faces_to_format(faces, cube_format: str = "dice"):
+def faces_to_format(faces, *, cube_format: str = "dice"):
     """Arrange ``(6, w, w[, C])`` faces in a layout (see module docstring)."""
     faces = jnp.asarray(faces)
     if faces.ndim not in (3, 4) or faces.shape[0] != 6 or faces.shape[1] != faces.shape[2]:
@@ -69,7 +78,7 @@ def faces_to_format(faces, cube_format: str = "dice"):
     raise ValueError(f"cube_format must be one of {CUBE_FORMATS}, got {cube_format!r}")
 
 
-def faces_from_format(cubemap, cube_format: str = "dice") -> Array:
+def faces_from_format(cubemap, *, cube_format: str = "dice") -> Array:
     """Inverse of :func:`faces_to_format`: returns ``(6, w, w[, C])``."""
     if cube_format == "list":
         if not isinstance(cubemap, (list, tuple)) or len(cubemap) != 6:
@@ -102,7 +111,7 @@ def faces_from_format(cubemap, cube_format: str = "dice") -> Array:
     return faces
 
 
-def e2c(erp, face_w: int = 256, mode: str = "bilinear", cube_format: str = "dice", convention: FovConvention = "centers"):
+def e2c(erp, face_w: int = 256, *, mode: str = "bilinear", cube_format: str = "dice", convention: FovConvention = "centers"):
     """ERP panorama to cubemap (py360convert's ``e2c``).
 
     Args:
@@ -113,19 +122,24 @@ def e2c(erp, face_w: int = 256, mode: str = "bilinear", cube_format: str = "dice
       convention: FoV convention of the 90-degree faces.
     """
     V.check_positive_int("face_w", face_w)
-    return faces_to_format(gaze(erp, face_cameras(face_w, convention), mode), cube_format)
+    return faces_to_format(gaze(erp, face_cameras(face_w, convention=convention), mode=mode), cube_format=cube_format)
+
+
+def _face_geometry(face_w: int, convention: str, dtype):
+    """The six face rotations ``(6, 3, 3)``, the face focal length and the face centre coordinate."""
+    rots = rotation_from_ypr(*np.deg2rad(np.array(FACE_YAW_PITCH_DEG, np.float64)).T, 0.0).astype(dtype)
+    return rots, float(focal_from_fov(np.pi / 2, face_w, convention=convention)), axis_center(face_w)
 
 
 def _face_lookup(d: Array, face_w: int, convention: str):
     """Face index and continuous pixel coordinates ``(x, y)`` of directions ``d`` ``(..., 3)``."""
-    rots = rotation_from_ypr(*np.deg2rad(np.array(FACE_YAW_PITCH_DEG, np.float64)).T, 0.0).astype(d.dtype)
+    rots, f, center = _face_geometry(face_w, convention, d.dtype)
     # Camera-frame coordinates in every face; the face is where the optical axis is closest.
-    cam = jnp.einsum("fji,...j->...fi", rots, d)
+    cam = world_to_camera(jnp.asarray(rots), d[..., None, :])
     face = jnp.argmax(cam[..., 2], axis=-1)
     c = jnp.take_along_axis(cam, face[..., None, None], axis=-2)[..., 0, :]
-    f = fov_span(face_w, convention) / 2.0  # focal for a 90-degree FoV
-    center = (face_w - 1) / 2.0
-    return face, center + f * c[..., 0] / c[..., 2], center - f * c[..., 1] / c[..., 2], rots
+    x, y, _ = project(c, f, f, center, center)
+    return face, x, y
 
 
 @partial(jax.jit, static_argnames=("erp_hw", "mode", "convention"))
@@ -134,16 +148,15 @@ def _c2e(faces: Array, erp_hw, mode: str, convention: str) -> Array:
     flat = faces.reshape((6 * fw * fw,) + faces.shape[3:])
     lon, lat = erp_grid_lonlat(erp_hw)
     d = lonlat_to_vec(lon, lat)
-    face, x, y, rots = _face_lookup(d, fw, convention)
-    f = fov_span(fw, convention) / 2.0
-    center = (fw - 1) / 2.0
+    face, x, y = _face_lookup(d, fw, convention)
+    rots, f, center = _face_geometry(fw, convention, d.dtype)
 
     def texel(face_i, col, row):
         # A tap off the face's edge is re-aimed through the cube at its neighbour face.
         off = (col < 0) | (col > fw - 1) | (row < 0) | (row > fw - 1)
-        r = rots[face_i]
-        ray = r[..., :, 0] * ((col - center) / f)[..., None] - r[..., :, 1] * ((row - center) / f)[..., None] + r[..., :, 2]
-        f2, x2, y2, _ = _face_lookup(ray, fw, convention)
+        tx, ty = unproject(col, row, f, f, center, center)
+        ray = camera_to_world(jnp.asarray(rots)[face_i], jnp.stack([tx, ty, jnp.ones_like(tx)], -1))
+        f2, x2, y2 = _face_lookup(ray, fw, convention)
         face_i = jnp.where(off, f2, face_i)
         col = jnp.where(off, jnp.clip(jnp.round(x2), 0, fw - 1), col)
         row = jnp.where(off, jnp.clip(jnp.round(y2), 0, fw - 1), row)
@@ -162,7 +175,7 @@ def _c2e(faces: Array, erp_hw, mode: str, convention: str) -> Array:
     return cast_back(top * (1 - fy) + bottom * fy, faces.dtype)
 
 
-def c2e(cubemap, erp_hw: tuple[int, int], mode: str = "bilinear", cube_format: str = "dice", convention: FovConvention = "centers") -> Array:
+def c2e(cubemap, erp_hw: tuple[int, int], *, mode: str = "bilinear", cube_format: str = "dice", convention: FovConvention = "centers") -> Array:
     """Cubemap to ERP panorama (py360convert's ``c2e``).
 
     Bilinear taps that fall off a face read the neighbouring face through
@@ -180,7 +193,7 @@ def c2e(cubemap, erp_hw: tuple[int, int], mode: str = "bilinear", cube_format: s
     """
     hw = V.check_erp_hw("erp_hw", erp_hw)
     V.check_mode(mode)
-    faces = faces_from_format(cubemap, cube_format)
+    faces = faces_from_format(cubemap, cube_format=cube_format)
     V.check_dtype_for_mode("cubemap", faces.dtype, mode)
     return _c2e(faces, hw, mode, convention)
 

@@ -9,18 +9,16 @@ import jax.numpy as jnp
 from jax import Array
 
 from . import _validation as V
-from .conventions import lat_to_v, lon_to_u
-from .rotation import rotation_from_ypr
+from .conventions import camera_to_world, lat_to_v, lon_to_u, lonlat_to_vec, rotation_from_ypr, vec_to_lonlat
 from .sampling import sample_erp_uv
-from .spherical import erp_grid_lonlat, lonlat_to_vec, vec_to_lonlat
+from .spherical import erp_grid_lonlat
 
 
 @partial(jax.jit, static_argnames=("mode",))
 def _rotate(erp: Array, rotation: Array, mode: str) -> Array:
     h, w = erp.shape[:2]
     lon, lat = erp_grid_lonlat((h, w))
-    d = lonlat_to_vec(lon.astype(rotation.dtype), lat.astype(rotation.dtype)) @ rotation.T  # R @ d per pixel
-    src_lon, src_lat = vec_to_lonlat(d)
+    src_lon, src_lat = vec_to_lonlat(camera_to_world(rotation, lonlat_to_vec(lon.astype(rotation.dtype), lat.astype(rotation.dtype))))
     return sample_erp_uv(erp, lon_to_u(src_lon, w), lat_to_v(src_lat, h), mode)
 
 

@@ -1,12 +1,17 @@
-"""Framing a spherical region with gaze cameras (the paper's Adaptive Gaze).
+"""Framing a spherical region with gaze cameras (the paper's Adaptive Gaze): host planners.
 
 The camera looks at the region's centre (its mid longitude and mid latitude,
 as the paper aligns the principal point with the grid's centre); a region
 that holds a pole (a full turn of longitude up to +-90 deg) looks at the pole.
 The FoV is the smallest symmetric one whose view encloses the region's
 outline, plus ``margin`` (the paper adds about 10 degrees so that objects
-the VLM placed in one of two cells are not cut). A region too wide for one
-pinhole view is split into overlapping pieces, one camera each.
+the VLM placed in one of two cells are not cut). Views widen up to
+``max_fov``; a region too wide for one view is split into overlapping pieces
+(two halves and a piece straddling the cut, recursively), one camera each.
+When that needs more than ``max_views`` views, the region is instead cut
+into the fewest grid pieces (at most ``max_views``) that each fit one view.
+Everything runs in numpy float64 on the primitives of
+:mod:`panogeo.conventions`.
 """
 
 from __future__ import annotations
@@ -16,36 +21,64 @@ import math
 import numpy as np
 
 from .camera import Camera
-from .conventions import DEFAULT_FOV_CONVENTION, FovConvention, fov_span
-from .regions import SphericalRegion
+from .conventions import DEFAULT_FOV_CONVENTION, FovConvention, lonlat_to_vec, matching_fov, rotation_from_ypr, world_to_camera
+from .regions import Grid, SphericalRegion
 
 DEFAULT_MARGIN = math.radians(10.0)
 DEFAULT_MAX_FOV = math.radians(120.0)
+DEFAULT_MAX_VIEWS = 6
+"""Views per region at most (see ``benchmarks/view_cap.py`` for the measurement behind it)."""
+
+_POLE = math.pi / 2 - 1e-9
 
 
-def _rot(yaw: float, pitch: float) -> np.ndarray:
-    cy, sy, cp, sp = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch)
-    ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
-    rx = np.array([[1, 0, 0], [0, cp, sp], [0, -sp, cp]])
-    return ry @ rx
+def view_shape(fov_x: float, fov_y: float, *, size: int, convention: FovConvention = DEFAULT_FOV_CONVENTION) -> tuple[int, int, float, float]:
+    """The square-pixel view size for two FoVs: ``(width, height, fov_x, fov_y)``.
+
+    The longer side gets ``size`` pixels, the other the fewest pixels (at
+    least 2) that still span its FoV; that side's FoV is then widened to the
+    longer side's focal length, so pixels are square and the view encloses
+    both requested FoVs.
+
+    Args:
+      fov_x, fov_y: the FoVs to enclose, radians in (0, pi).
+      size: pixels along the longer side.
+      convention: FoV convention of the view.
+    """
+    tx, ty = math.tan(fov_x / 2), math.tan(fov_y / 2)
+    if tx >= ty:
+        width, height = size, max(2, math.ceil(size * ty / tx))
+        fov_y = float(matching_fov(fov_x, width, height, convention))
+    else:
+        width, height = max(2, math.ceil(size * tx / ty)), size
+        fov_x = float(matching_fov(fov_y, height, width, convention))
+    return width, height, fov_x, fov_y
 
 
 def _aim(region: SphericalRegion) -> tuple[float, float]:
-    if region.full_turn and region.lat_max >= math.pi / 2 - 1e-9 and region.lat_min > -math.pi / 2 + 1e-9:
+    if region.full_turn and region.lat_max >= _POLE and region.lat_min > -_POLE:
         return region.lon_center, math.pi / 2
-    if region.full_turn and region.lat_min <= -math.pi / 2 + 1e-9 and region.lat_max < math.pi / 2 - 1e-9:
+    if region.full_turn and region.lat_min <= -_POLE and region.lat_max < _POLE:
         return region.lon_center, -math.pi / 2
     return region.lon_center, region.lat_center
 
 
 def _enclosing_half_fovs(region: SphericalRegion, yaw: float, pitch: float) -> tuple[float, float] | None:
     """Half-FoVs (x, y) that enclose the region's outline, or None if it reaches behind the camera."""
-    lon, lat = region.boundary(96)
-    d = np.stack([np.cos(lat) * np.sin(lon), np.sin(lat), np.cos(lat) * np.cos(lon)], -1)
-    cam = d @ _rot(yaw, pitch)  # R^T d, row-wise
+    cam = world_to_camera(rotation_from_ypr(yaw, pitch, 0.0), lonlat_to_vec(*region.boundary(samples_per_edge=96)))
     if np.any(cam[:, 2] <= 1e-6):
         return None
     return float(np.arctan(np.abs(cam[:, 0] / cam[:, 2]).max())), float(np.arctan(np.abs(cam[:, 1] / cam[:, 2]).max()))
+
+
+def _frame(region: SphericalRegion, margin: float, max_fov: float) -> tuple[float, float, float, float] | None:
+    """``(yaw, pitch, fov_x, fov_y)`` of the one view framing ``region``, or None when it needs more than ``max_fov``."""
+    yaw, pitch = _aim(region)
+    half = _enclosing_half_fovs(region, yaw, pitch)
+    if half is None:
+        return None
+    fx, fy = 2 * half[0] + margin, 2 * half[1] + margin
+    return (yaw, pitch, fx, fy) if fx <= max_fov and fy <= max_fov else None
 
 
 def _split(region: SphericalRegion) -> list[SphericalRegion]:
@@ -65,15 +98,43 @@ def _split(region: SphericalRegion) -> list[SphericalRegion]:
 
 
 def _plan(region: SphericalRegion, margin: float, max_fov: float, depth: int = 0) -> list[tuple[float, float, float, float]]:
-    yaw, pitch = _aim(region)
-    half = _enclosing_half_fovs(region, yaw, pitch)
-    if half is not None:
-        fx, fy = 2 * half[0] + margin, 2 * half[1] + margin
-        if fx <= max_fov and fy <= max_fov:
-            return [(yaw, pitch, fx, fy)]
+    framed = _frame(region, margin, max_fov)
+    if framed is not None:
+        return [framed]
     if depth > 8:
         raise ValueError("region could not be split into views within max_fov")
     return [p for piece in _split(region) for p in _plan(piece, margin, max_fov, depth + 1)]
+
+
+def _grid_pieces(region: SphericalRegion, cols: int, rows: int, cap: float | None) -> list[SphericalRegion]:
+    """The region cut into ``rows`` latitude bands of ``cols`` pieces; with ``cap``, a full turn's polar caps
+    (within ``cap`` radians of a pole it holds) are one piece each and the bands share the rest."""
+    a, b = region.lat_min, region.lat_max
+    caps = []
+    if cap is not None and region.full_turn:
+        if b >= _POLE and b - cap > a:
+            caps.append(SphericalRegion(region.lon_min, region.lon_width, b - cap, b))
+            b -= cap
+        if a <= -_POLE and a + cap < b:
+            caps.append(SphericalRegion(region.lon_min, region.lon_width, a, a + cap))
+            a += cap
+    return caps + Grid(SphericalRegion(region.lon_min, region.lon_width, a, b), cols, rows).cells()
+
+
+def _grid_plan(region: SphericalRegion, margin: float, max_fov: float, max_views: int) -> list[tuple[float, float, float, float]] | None:
+    """The fewest views (at most ``max_views``, then the narrowest) framing a grid cut of the region, or None."""
+    best, best_key = None, None
+    cap = (max_fov - margin) / 2 - 1e-6  # the widest polar cap one view frames
+    for rows in range(1, max_views + 1):
+        for cols in range(1, max_views // rows + 1):
+            for c in (None, cap):
+                plans = [_frame(piece, margin, max_fov) for piece in _grid_pieces(region, cols, rows, c)]
+                if len(plans) > max_views or any(p is None for p in plans):
+                    continue
+                key = (len(plans), max(max(p[2], p[3]) for p in plans))
+                if best_key is None or key < best_key:
+                    best, best_key = plans, key
+    return best
 
 
 def region_cameras(
@@ -83,6 +144,7 @@ def region_cameras(
     size: int = 1200,
     max_fov: float = DEFAULT_MAX_FOV,
     min_fov: float = math.radians(1.0),
+    max_views: int | None = DEFAULT_MAX_VIEWS,
     convention: FovConvention = DEFAULT_FOV_CONVENTION,
 ) -> Camera:
     """Gaze camera(s) that enclose a region.
@@ -91,9 +153,13 @@ def region_cameras(
       region: the spherical region to look at.
       margin: angle (radians) added to each FoV, half on every side.
       size: pixels along the view's longer side; the other side keeps pixels
-        square.
+        square (:func:`view_shape`).
       max_fov: widest FoV of one view (radians, < pi); wider regions are split.
       min_fov: narrowest FoV (radians).
+      max_views: the most views for one region (None: no limit). When the
+        overlapping split needs more, the region is cut into the fewest grid
+        pieces that each fit one view within ``max_fov``; if even that needs
+        more than ``max_views``, the overlapping split is kept.
       convention: FoV convention of the returned cameras.
 
     Returns:
@@ -109,21 +175,15 @@ def region_cameras(
         raise ValueError(f"margin must be in [0, max_fov), got {math.degrees(margin)} degrees")
     if size < 2:
         raise ValueError(f"size must be >= 2, got {size}")
+    if max_views is not None and (isinstance(max_views, bool) or not isinstance(max_views, int) or max_views < 1):
+        raise ValueError(f"max_views must be None or a positive integer, got {max_views!r}")
     plans = _plan(region, margin, max_fov)
+    if max_views is not None and len(plans) > max_views:
+        plans = _grid_plan(region, margin, max_fov, max_views) or plans
     fx = min(max(max(p[2] for p in plans), min_fov), max_fov)
     fy = min(max(max(p[3] for p in plans), min_fov), max_fov)
-    tx, ty = math.tan(fx / 2), math.tan(fy / 2)
-    if tx >= ty:
-        width, height = size, max(2, math.ceil(size * ty / tx))
-    else:
-        width, height = max(2, math.ceil(size * tx / ty)), size
-    # Square pixels: the shorter side's FoV follows from the longer side's focal length.
-    if tx >= ty:
-        f = fov_span(width, convention) / (2 * tx)
-        fy = 2 * math.atan(fov_span(height, convention) / (2 * f))
-    else:
-        f = fov_span(height, convention) / (2 * ty)
-        fx = 2 * math.atan(fov_span(width, convention) / (2 * f))
+    width, height, fx, fy = view_shape(fx, fy, size=size, convention=convention)
+    n = len(plans)
     yaw = np.array([p[0] for p in plans])
     pitch = np.array([p[1] for p in plans])
-    return Camera.from_radians(yaw, pitch, 0.0, np.full(len(plans), fx), np.full(len(plans), fy), width=width, height=height, convention=convention)
+    return Camera.from_radians(yaw, pitch, 0.0, np.full(n, fx), np.full(n, fy), width=width, height=height, convention=convention)

@@ -11,14 +11,14 @@ import math
 
 import numpy as np
 
-from .conventions import u_to_lon, v_to_lat
+from .conventions import erp_row_solid_angles, u_to_lon, v_to_lat
 from .regions import SphericalRegion
 
 HARD_LARGE_FRACTION = 0.30
 HARD_TINY_FRACTION = 0.001
 
 
-def binarize(mask, threshold: float = 127) -> np.ndarray:
+def binarize(mask, *, threshold: float = 127) -> np.ndarray:
     """Bool mask ``mask > threshold`` (the protocol binarises 0/255 PNGs at > 127); bools pass through."""
     m = np.asarray(mask)
     if m.ndim == 3:
@@ -45,9 +45,8 @@ def solid_angle_fraction(mask) -> float:
     """Fraction of the sphere (4 pi sr) the ERP mask covers; exact per-row pixel areas."""
     m = _bool(mask)
     h, w = m.shape
-    edges = np.sin(math.pi / 2 - np.arange(h + 1) * math.pi / h)
-    row_area = (edges[:-1] - edges[1:]) / 2  # fraction of the sphere of a full row
-    return float((m.sum(axis=1) / w * row_area).sum())
+    full_row = erp_row_solid_angles(h) * (2 * h) / (4 * math.pi)  # fraction of the sphere in each full row
+    return float((m.sum(axis=1) / w * full_row).sum())
 
 
 def touches_both_borders(mask) -> bool:
@@ -101,7 +100,7 @@ class HardCriteria:
         return self.large or self.tiny or self.seam
 
 
-def hard_criteria(mask, large: float = HARD_LARGE_FRACTION, tiny: float = HARD_TINY_FRACTION) -> HardCriteria:
+def hard_criteria(mask, *, large: float = HARD_LARGE_FRACTION, tiny: float = HARD_TINY_FRACTION) -> HardCriteria:
     """Hard if the mask covers more than ``large`` or less than ``tiny`` of the pixels, or touches both borders."""
     frac = pixel_fraction(mask)
     return HardCriteria(pixel_fraction=frac, large=frac > large, tiny=frac < tiny, seam=touches_both_borders(mask))

@@ -100,7 +100,7 @@ class SphericalRegion:
         in_lon = (rel <= self.lon_width + 1e-12) | self.full_turn
         return in_lon & (lat >= self.lat_min - 1e-12) & (lat <= self.lat_max + 1e-12)
 
-    def boundary(self, samples_per_edge: int = 64) -> tuple[np.ndarray, np.ndarray]:
+    def boundary(self, *, samples_per_edge: int = 64) -> tuple[np.ndarray, np.ndarray]:
         """``(lon, lat)`` float64 points along the region's outline (closed loop)."""
         t = np.linspace(0.0, 1.0, samples_per_edge, endpoint=False)
         lo, w, a, b = self.lon_min, self.lon_width, self.lat_min, self.lat_max
@@ -211,7 +211,7 @@ def union_regions(regions: Sequence[SphericalRegion]) -> SphericalRegion:
     return SphericalRegion(best_start, min(best_len, TWO_PI), lat_min, lat_max)
 
 
-def crop_region(erp, region: SphericalRegion, out_hw: tuple[int, int], mode: str = "bilinear") -> Array:
+def crop_region(erp, region: SphericalRegion, out_hw: tuple[int, int], *, mode: str = "bilinear") -> Array:
     """Resample the ERP pixels of a region to ``out_hw`` (no reprojection: an ERP crop).
 
     Output pixel centres are spread evenly over the region's longitude and

@@ -97,7 +97,7 @@ def sample_erp_uv(erp: Array, u: Array, v: Array, mode: str = "bilinear") -> Arr
     return cast_back(top * (1 - fv) + bottom * fv, erp.dtype)
 
 
-def sample_erp(erp, lon, lat, mode: str = "bilinear") -> Array:
+def sample_erp(erp, lon, lat, *, mode: str = "bilinear") -> Array:
     """Sample an ERP image at spherical coordinates.
 
     Args:
@@ -122,7 +122,7 @@ def sample_erp(erp, lon, lat, mode: str = "bilinear") -> Array:
 _sample_erp_uv_jit = jax.jit(sample_erp_uv, static_argnames=("mode",))
 
 
-def remap(erp, u, v, mode: str = "bilinear") -> Array:
+def remap(erp, u, v, *, mode: str = "bilinear") -> Array:
     """Sample an ERP image with a precomputed map, e.g. from :func:`panogeo.gaze_coordinates`.
 
     ``remap(erp, *gaze_coordinates(camera, erp.shape[:2]))`` equals
@@ -143,7 +143,7 @@ def remap(erp, u, v, mode: str = "bilinear") -> Array:
     u, v = jnp.asarray(u), jnp.asarray(v)
     if u.shape != v.shape:
         raise ValueError(f"u and v must have the same shape, got {u.shape} and {v.shape}")
-    return _sample_erp_uv_jit(jnp.asarray(erp), u, v, mode)
+    return _sample_erp_uv_jit(jnp.asarray(erp), u, v, mode=mode)
 
 
 def sample_planar(img: Array, x: Array, y: Array, mode: str = "bilinear") -> Array:
@@ -159,29 +159,37 @@ def sample_planar(img: Array, x: Array, y: Array, mode: str = "bilinear") -> Arr
       image read the nearest border pixel (mask them with a validity test).
     """
     h, w = img.shape[:2]
-    flat = img.reshape((h * w,) + img.shape[2:])
+    return sample_planar_flat(img.reshape((h * w,) + img.shape[2:]), 0, h, w, x, y, mode)
+
+
+def sample_planar_flat(flat: Array, offset, h, w, x: Array, y: Array, mode: str = "bilinear") -> Array:
+    """:func:`sample_planar` of an ``h x w`` image stored row-major in ``flat[offset : offset + h * w]``.
+
+    ``offset``, ``h`` and ``w`` may be traced (several images of any size in
+    one padded buffer share one compiled kernel); ``flat`` is ``(L,)`` or
+    ``(L, C)``.
+    """
     if mode == "nearest":
         r = jnp.clip(jnp.floor(y + 0.5).astype(jnp.int32), 0, h - 1)
         c = jnp.clip(jnp.floor(x + 0.5).astype(jnp.int32), 0, w - 1)
-        return _gather(flat, r * w + c)
-    cdt = compute_dtype(img.dtype)
+        return _gather(flat, offset + r * w + c)
+    cdt = compute_dtype(flat.dtype)
     x = jnp.clip(x.astype(cdt), 0, w - 1)
     y = jnp.clip(y.astype(cdt), 0, h - 1)
-    x0f = jnp.minimum(jnp.floor(x), max(w - 2, 0))
-    y0f = jnp.minimum(jnp.floor(y), max(h - 2, 0))
+    x0f = jnp.minimum(jnp.floor(x), jnp.maximum(w - 2, 0))
+    y0f = jnp.minimum(jnp.floor(y), jnp.maximum(h - 2, 0))
     fx = x - x0f
     fy = y - y0f
     x0 = x0f.astype(jnp.int32)
     y0 = y0f.astype(jnp.int32)
     x1 = jnp.minimum(x0 + 1, w - 1)
     y1 = jnp.minimum(y0 + 1, h - 1)
-    if img.ndim == 3:
+    if flat.ndim == 2:
         fx, fy = fx[..., None], fy[..., None]
 
     def tap(r, c):
-        return _gather(flat, r * w + c).astype(cdt)
+        return _gather(flat, offset + r * w + c).astype(cdt)
 
     top = tap(y0, x0) * (1 - fx) + tap(y0, x1) * fx
     bottom = tap(y1, x0) * (1 - fx) + tap(y1, x1) * fx
-    return cast_back(top * (1 - fy) + bottom * fy, img.dtype)
-
+    return cast_back(top * (1 - fy) + bottom * fy, flat.dtype)

@@ -3,7 +3,16 @@
 For every view pixel the ray ``R @ (X_c, Y_c, 1)`` is turned into
 ``(lon, lat)`` and then into ERP pixel coordinates, where the panorama is
 sampled (inverse mapping, as in the paper's appendix). One image serves any
-number of cameras: the cameras are vmapped, the image is shared.
+number of cameras: the image is shared, never copied per view.
+
+Two paths compute the same pixels with the same primitives:
+
+- concrete cameras (outside ``jit``/``vmap``/``grad``): views are computed on
+  fixed-size tiles (:mod:`panogeo.tiles`), so the kernel compiles a bounded
+  number of times per panorama size whatever the view sizes; the result is
+  assembled on the host and returned as a numpy array;
+- traced cameras or panoramas: one jitted computation at the camera's size,
+  vmapped over the camera batch, returning a jax array (differentiable).
 """
 
 from __future__ import annotations
@@ -12,22 +21,42 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 
 from . import _validation as V
-from .camera import Camera
-from .conventions import lat_to_v, lon_to_u
+from .camera import Camera, is_concrete, tile_params
+from .conventions import axis_center, focal_from_fov, lat_to_v, lon_to_u, plane_rays, rotation_from_ypr, unproject, vec_to_lonlat
 from .sampling import sample_erp_uv
-from .spherical import vec_to_lonlat
+from .tiles import TILE, plan_tiles, run_tiles
 
 
-def _single_view_uv(camera: Camera, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
-    """ERP coordinates ``(u, v)``, each ``(h, w)``, seen by one unbatched camera."""
-    xs, ys = camera._plane_coords()
-    r = camera.rotation()
-    d = r[:, 0] * xs[None, :, None] + r[:, 1] * ys[:, None, None] + r[:, 2]
-    lon, lat = vec_to_lonlat(d)
+def view_uv(yaw, pitch, roll, fov_x, fov_y, width, height, convention: str, xs, ys, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
+    """ERP coordinates ``(u, v)``, each ``(len(ys), len(xs))``, of view pixels at columns ``xs`` and rows ``ys``.
+
+    The single formula of a view's sampling map; ``width``/``height`` (the
+    view size) may be static ints or traced values.
+    """
+    fx = focal_from_fov(fov_x, width, convention=convention)
+    fy = focal_from_fov(fov_y, height, convention=convention)
+    tx, ty = unproject(xs, ys, fx, fy, axis_center(width), axis_center(height))
+    lon, lat = vec_to_lonlat(plane_rays(rotation_from_ypr(yaw, pitch, roll), tx, ty))
     return lon_to_u(lon, erp_hw[1]), lat_to_v(lat, erp_hw[0])
+
+
+def _camera_uv(c: Camera, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
+    """``(u, v)`` of every pixel of one unbatched (traced) camera, each ``(height, width)``."""
+    dt = jnp.result_type(c.fov_x, c.fov_y)
+    return view_uv(c.yaw, c.pitch, c.roll, c.fov_x, c.fov_y, c.width, c.height, c.convention,
+                   jnp.arange(c.width, dtype=dt), jnp.arange(c.height, dtype=dt), erp_hw)
+
+
+def _tile_uv(p: Array, origin: Array, tile: int, convention: str, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
+    """``(u, v)`` of one ``tile x tile`` tile at ``origin`` (row, column) of a view with parameters ``p`` (see ``tile_params``)."""
+    ar = jnp.arange(tile, dtype=jnp.int32)
+    xs = (origin[1] + ar).astype(p.dtype)
+    ys = (origin[0] + ar).astype(p.dtype)
+    return view_uv(p[0], p[1], p[2], p[3], p[4], p[5], p[6], convention, xs, ys, erp_hw)
 
 
 def _map_cameras(fn, camera: Camera):
@@ -43,13 +72,32 @@ def _map_cameras(fn, camera: Camera):
 
 @partial(jax.jit, static_argnames=("erp_hw",))
 def _gaze_uv(camera: Camera, erp_hw: tuple[int, int]):
-    return _map_cameras(lambda c: _single_view_uv(c, erp_hw), camera)
+    return _map_cameras(lambda c: _camera_uv(c, erp_hw), camera)
 
 
 @partial(jax.jit, static_argnames=("mode",))
 def _gaze(erp: Array, camera: Camera, mode: str) -> Array:
     hw = erp.shape[:2]
-    return _map_cameras(lambda c: sample_erp_uv(erp, *_single_view_uv(c, hw), mode), camera)
+    return _map_cameras(lambda c: sample_erp_uv(erp, *_camera_uv(c, hw), mode), camera)
+
+
+@partial(jax.jit, static_argnames=("erp_hw", "tile", "convention"))
+def _uv_tiles(params, origins, erp_hw, tile, convention):
+    return jax.vmap(lambda p, o: jnp.stack(_tile_uv(p, o, tile, convention, erp_hw), axis=-1))(params, origins)
+
+
+@partial(jax.jit, static_argnames=("tile", "mode", "convention"))
+def _gaze_tiles(erp, params, origins, tile, mode, convention):
+    hw = erp.shape[:2]
+    return jax.vmap(lambda p, o: sample_erp_uv(erp, *_tile_uv(p, o, tile, convention, hw), mode))(params, origins)
+
+
+def _tiled(camera: Camera, kernel) -> np.ndarray:
+    """Run a per-tile view kernel over every view of a concrete camera; ``(*B, h, w, ...)`` numpy."""
+    params = tile_params(camera)
+    plan = plan_tiles([(camera.height, camera.width)] * len(params))
+    (views,) = run_tiles(kernel, plan, params[plan.item], plan.origin)
+    return np.stack(views).reshape(camera.batch_shape + views[0].shape)
 
 
 def _check_camera(camera) -> None:
@@ -67,13 +115,20 @@ def gaze_coordinates(camera: Camera, erp_hw: tuple[int, int]) -> tuple[Array, Ar
     Returns:
       ``(u, v)``, each float ``(*B, height, width)``: ERP column in
       ``[-0.5, W - 0.5]`` and row in ``[-0.5, H - 0.5]`` (pixel centres on
-      integers). Usable with ``cv2.remap`` after wrapping, or for cross-checks.
+      integers). Numpy arrays for a concrete camera, jax arrays under
+      jit/vmap/grad. Usable with :func:`panogeo.remap`, with ``cv2.remap``
+      after wrapping, or for cross-checks.
     """
     _check_camera(camera)
-    return _gaze_uv(camera, V.check_erp_hw("erp_hw", erp_hw))
+    hw = V.check_erp_hw("erp_hw", erp_hw)
+    if is_concrete(camera):
+        kernel = partial(_uv_tiles, erp_hw=hw, tile=TILE, convention=camera.convention)
+        uv = _tiled(camera, kernel)  # (*B, h, w, 2)
+        return uv[..., 0], uv[..., 1]
+    return _gaze_uv(camera, hw)
 
 
-def gaze(erp, camera: Camera, mode: str = "bilinear") -> Array:
+def gaze(erp, camera: Camera, *, mode: str = "bilinear") -> Array:
     """Render perspective views of an ERP panorama.
 
     Args:
@@ -85,8 +140,9 @@ def gaze(erp, camera: Camera, mode: str = "bilinear") -> Array:
 
     Returns:
       ``(*B, height, width)`` or ``(*B, height, width, C)`` array of
-      ``erp.dtype``. Differentiable w.r.t. ``erp`` and every camera angle
-      and FoV (bilinear mode).
+      ``erp.dtype``: numpy when the camera and the image are concrete (tiled
+      kernel, bounded compiles), jax under jit/vmap/grad. Differentiable
+      w.r.t. ``erp`` and every camera angle and FoV (bilinear mode).
 
     Raises:
       ValueError: a non-2:1 image, a bad mode, bilinear on a boolean mask,
@@ -96,7 +152,10 @@ def gaze(erp, camera: Camera, mode: str = "bilinear") -> Array:
     V.check_mode(mode)
     V.check_dtype_for_mode("erp", erp.dtype, mode)
     _check_camera(camera)
+    if is_concrete(camera) and V.is_concrete(erp):
+        e = jnp.asarray(erp)
+        return _tiled(camera, partial(_gaze_tiles, e, tile=TILE, mode=mode, convention=camera.convention))
     return _gaze(jnp.asarray(erp), camera, mode)
 
 
-__all__ = ["gaze", "gaze_coordinates"]
+__all__ = ["gaze", "gaze_coordinates", "view_uv"]

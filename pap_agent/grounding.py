@@ -6,6 +6,7 @@ import dataclasses
 import time
 
 import numpy as np
+import panogeo as pg
 
 from .backends.base import Detections, Detector, Segmenter
 from .config import PapConfig
@@ -71,7 +72,7 @@ def ground(image: np.ndarray, object_name: str, object_part: str, detector: Dete
     if failure is None and not len(found):
         failure = "nothing detected for " + ", ".join(repr(q) for q in tried)
         if config.on_no_detection == "segment_center":
-            found = Detections(points=[[(w - 1) / 2, (h - 1) / 2]], label="(view centre)")
+            found = Detections(points=[pg.image_center((h, w))], label="(view centre)")
         elif config.on_no_detection == "whole_view":
             mask[:] = True
     if len(found):

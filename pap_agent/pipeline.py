@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from pathlib import Path
 
@@ -83,7 +82,7 @@ class Prediction:
 
 def _ground_erp_window(src: PanoramaSource, region, size, routing, detector, segmenter, config) -> tuple[ViewResult, np.ndarray]:
     """Ground on a region's ERP pixel crop (no reprojection); the mask comes back at full resolution."""
-    erp = src.at_width(size * 2 * math.pi / region.lon_width)
+    erp = src.at_width(pg.region_erp_width(region, pixels=size))
     crop = pg.region_window(region, erp.shape[:2]).crop(erp)
     ch, cw = crop.shape[:2]
     scale = size / max(ch, cw)
@@ -103,8 +102,7 @@ def _tell_view(detector, segmenter, camera, window, image_hw, erp_hw) -> None:
 
 def gaze_source(src: PanoramaSource, cameras: pg.Camera) -> np.ndarray:
     """The coarsest decode whose angular resolution matches the views' centres (ERP px/radian >= focal)."""
-    focal = float(np.max(np.maximum(np.asarray(cameras.fx), np.asarray(cameras.fy))))
-    return src.at_width(2 * math.pi * focal * GAZE_DETAIL)
+    return src.at_width(pg.view_erp_width(cameras, detail=GAZE_DETAIL))
 
 
 def predict(image, task: str, config: PapConfig | None = None, *, vlm: VLM, detector: Detector, segmenter: Segmenter) -> Prediction:
@@ -141,7 +139,7 @@ def predict(image, task: str, config: PapConfig | None = None, *, vlm: VLM, dete
     views: list[ViewResult] = []
     if routing.failure is None:
         if plan.cameras is not None:
-            images = np.asarray(pg.gaze(jnp.asarray(gaze_source(src, plan.cameras)), plan.cameras, "bilinear"))
+            images = np.asarray(pg.gaze(jnp.asarray(gaze_source(src, plan.cameras)), plan.cameras, mode="bilinear"))
             timings["gaze"] = time.perf_counter() - t
             t = time.perf_counter()
             for i in range(plan.cameras.batch_shape[0]):

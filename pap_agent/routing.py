@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 
 import numpy as np
@@ -76,7 +75,7 @@ def route_image(src: PanoramaSource, region: pg.SphericalRegion, depth: int, con
     """The image of a routing round: the whole ERP downsampled, or a region's pixel crop resampled."""
     if depth == 0:
         return resize(src.at_width(config.route_width), config.route_width, config.route_width // 2)
-    erp = src.at_width(config.sub_route_width * 2 * math.pi / region.lon_width)
+    erp = src.at_width(pg.region_erp_width(region, pixels=config.sub_route_width))
     window = pg.region_window(region, erp.shape[:2])
     return resize(window.crop(erp), config.sub_route_width, config.sub_route_height)
 

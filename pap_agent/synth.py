@@ -41,9 +41,7 @@ def room_background(erp_hw: tuple[int, int], seed: int = 0) -> np.ndarray:
 def render_object(erp: np.ndarray, obj: SynthObject, view_px: int = 256) -> np.ndarray:
     """Paint ``obj`` into ``erp`` in place; returns its exact ERP mask ``(H, W)`` bool."""
     h, w = erp.shape[:2]
-    tx, ty = math.tan(math.radians(obj.width_deg) / 2), math.tan(math.radians(obj.height_deg) / 2)
-    vw = view_px if tx >= ty else max(2, round(view_px * tx / ty))
-    vh = view_px if ty > tx else max(2, round(view_px * ty / tx))
+    vw, vh, _, _ = pg.view_shape(math.radians(obj.width_deg), math.radians(obj.height_deg), size=view_px)
     cam = pg.Camera.from_degrees(obj.yaw_deg, obj.pitch_deg, obj.roll_deg, obj.width_deg, obj.height_deg, width=vw, height=vh)
     yy, xx = np.mgrid[0:vh, 0:vw]
     stripes = ((xx // max(2, vw // 8) + yy // max(2, vh // 8)) % 2).astype(np.float32)

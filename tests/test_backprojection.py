@@ -18,7 +18,7 @@ def _erp_image():
 def test_gaze_then_backproject_is_identity_inside(yaw, pitch, roll):
     erp = _erp_image()
     cam = pg.Camera.from_degrees(yaw, pitch, roll, 70, width=300, height=240)
-    view = pg.gaze(erp, cam, "nearest")
+    view = pg.gaze(erp, cam, mode="nearest")
     back, valid = pg.backproject(view, cam, ERP_HW, mode="bilinear")
     valid = np.asarray(valid)
     assert valid.sum() > 500
@@ -83,7 +83,8 @@ def test_backproject_bad_arguments():
     cam = pg.Camera.from_degrees(0, 0, width=8)
     with pytest.raises(ValueError, match="camera is 8x8"):
         pg.backproject(np.zeros((4, 4)), cam, ERP_HW)
-    with pytest.raises(ValueError, match="single camera"):
+    # A batch of two cameras needs a batch of two views.
+    with pytest.raises(ValueError, match="N = 2"):
         pg.backproject(np.zeros((8, 8)), pg.Camera.from_degrees(np.zeros(2), 0, width=8), ERP_HW)
     with pytest.raises(ValueError, match="2:1"):
         pg.backproject(np.zeros((8, 8)), cam, (10, 10))

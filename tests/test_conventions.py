@@ -40,10 +40,10 @@ def test_roll_turns_camera_clockwise():
 
 def test_focal_definitions():
     assert float(focal_from_fov(math.pi / 2, 1000)) == pytest.approx(500)
-    assert float(focal_from_fov(math.pi / 2, 1000, "centers")) == pytest.approx(499.5)
+    assert float(focal_from_fov(math.pi / 2, 1000, convention="centers")) == pytest.approx(499.5)
     assert float(fov_from_focal(500, 1000)) == pytest.approx(math.pi / 2)
     with pytest.raises(ValueError, match="convention"):
-        focal_from_fov(1.0, 10, "middle")
+        focal_from_fov(1.0, 10, convention="middle")
 
 
 @settings(max_examples=50, deadline=None)

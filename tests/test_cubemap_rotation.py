@@ -44,8 +44,8 @@ def test_c2e_rgba_dice_and_pytorch360convert_fixture(fixtures_dir):
 @pytest.mark.parametrize("fmt", ["dice", "horizon", "list", "dict"])
 def test_cube_formats_round_trip(fmt):
     faces = np.random.default_rng(0).integers(0, 255, (6, 8, 8, 3)).astype(np.uint8)
-    cube = pg.faces_to_format(faces, fmt)
-    np.testing.assert_array_equal(pg.faces_from_format(cube, fmt), faces)
+    cube = pg.faces_to_format(faces, cube_format=fmt)
+    np.testing.assert_array_equal(pg.faces_from_format(cube, cube_format=fmt), faces)
 
 
 @pytest.mark.parametrize("convention", ["centers", "edges"])
@@ -59,9 +59,9 @@ def test_e2c_c2e_round_trip_smooth(convention):
 
 def test_cube_bad_arguments():
     with pytest.raises(ValueError, match="dice"):
-        pg.faces_from_format(np.zeros((10, 10, 3)), "dice")
+        pg.faces_from_format(np.zeros((10, 10, 3)), cube_format="dice")
     with pytest.raises(ValueError, match="cube_format"):
-        pg.faces_to_format(np.zeros((6, 4, 4)), "sphere")
+        pg.faces_to_format(np.zeros((6, 4, 4)), cube_format="sphere")
 
 
 def test_rotate_erp_round_trip_and_yaw_is_a_roll():

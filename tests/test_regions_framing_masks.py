@@ -38,10 +38,10 @@ def test_sub_grid_for_recursion():
 def test_crop_region_is_pixel_crop():
     erp = np.arange(12 * 24, dtype=np.float32).reshape(12, 24)
     cell = pg.Grid().cell(6)  # columns 6..11, rows 4..7
-    crop = np.asarray(pg.crop_region(erp, cell, (4, 6), "nearest"))
+    crop = np.asarray(pg.crop_region(erp, cell, (4, 6), mode="nearest"))
     np.testing.assert_array_equal(crop, erp[4:8, 6:12])
     seam = pg.SphericalRegion.from_degrees(150, -150, -15, 15)
-    crop2 = np.asarray(pg.crop_region(erp, seam, (2, 4), "nearest"))
+    crop2 = np.asarray(pg.crop_region(erp, seam, (2, 4), mode="nearest"))
     np.testing.assert_array_equal(crop2, erp[5:7][:, [22, 23, 0, 1]])
 
 

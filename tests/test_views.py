@@ -45,7 +45,7 @@ def test_matches_py360convert_map(yaw, pitch, roll, fov, out_hw):
         # The same with an image whose pixels hold their own float64 coordinates.
         rows, cols = np.mgrid[0 : erp_hw[0], 0 : erp_hw[1]].astype(np.float64)
         img = np.stack([np.cos(cols * 2 * np.pi / erp_hw[1]), np.sin(cols * 2 * np.pi / erp_hw[1]), rows], -1)
-        view = np.asarray(pg.gaze(img, cam, "bilinear"))
+        view = np.asarray(pg.gaze(img, cam, mode="bilinear"))
         inner = (ref_v > 0) & (ref_v < erp_hw[0] - 1)  # the pole rows are a different (exact) blend
         np.testing.assert_allclose(view[..., 2][inner], ref_v[inner], atol=1e-4)
         ang = np.arctan2(view[..., 1], view[..., 0]) * erp_hw[1] / (2 * np.pi)
@@ -110,13 +110,13 @@ def test_dtype_preserved(dtype):
     erp = (rng.random((64, 128, 3)) * 200).astype(dtype)
     cam = pg.Camera.from_degrees(40, 0, 0, 90, width=16)
     mode = "nearest" if dtype in (np.int32, np.bool_) else "bilinear"
-    out = pg.gaze(erp, cam, mode)
+    out = pg.gaze(erp, cam, mode=mode)
     assert out.dtype == dtype and out.shape == (16, 16, 3)
 
 
 def test_label_map_nearest_keeps_labels():
     labels = np.random.default_rng(0).integers(0, 7, (64, 128)).astype(np.int32)
-    out = np.asarray(pg.gaze(labels, pg.Camera.from_degrees(-100, -60, 0, 70, width=40), "nearest"))
+    out = np.asarray(pg.gaze(labels, pg.Camera.from_degrees(-100, -60, 0, 70, width=40), mode="nearest"))
     assert set(np.unique(out)) <= set(range(7))
 
 
@@ -186,15 +186,15 @@ def test_fov_gradient_sign():
 )
 def test_gaze_bad_arguments(erp, mode, match):
     with pytest.raises(ValueError, match=match):
-        pg.gaze(erp, pg.Camera.from_degrees(0, 0, width=4), mode)
+        pg.gaze(erp, pg.Camera.from_degrees(0, 0, width=4), mode=mode)
     with pytest.raises(ValueError, match="camera"):
         pg.gaze(np.zeros((10, 20)), "not a camera")
 
 
 def test_sample_erp_wraps_longitude():
     erp = np.arange(8 * 16, dtype=np.float32).reshape(8, 16)
-    a = pg.sample_erp(erp, 0.3, 0.1, "nearest")
-    b = pg.sample_erp(erp, 0.3 + 2 * math.pi, 0.1, "nearest")
+    a = pg.sample_erp(erp, 0.3, 0.1, mode="nearest")
+    b = pg.sample_erp(erp, 0.3 + 2 * math.pi, 0.1, mode="nearest")
     assert float(a) == float(b)
 
 

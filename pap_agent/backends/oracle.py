@@ -78,7 +78,7 @@ class GroundTruthView:
             gt = self.gt
             if gt.shape != tuple(erp_hw):
                 gt = resize(gt, erp_hw[1], erp_hw[0])
-            self.view_mask = np.asarray(pg.gaze(gt, camera, "nearest"))
+            self.view_mask = np.asarray(pg.gaze(gt, camera, mode="nearest"))
         else:
             crop = window.crop(self.gt)
             self.view_mask = resize(crop, image_hw[1], image_hw[0])

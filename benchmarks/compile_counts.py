@@ -1,0 +1,241 @@
+"""How often panogeo compiles over a sequence of distinct queries, and what a compile costs.
+
+Three workloads, each a fresh sequence of distinct inputs (seeded), split into
+``--warmup`` queries and ``--queries`` measured queries:
+
+- ``pipeline``: ``pap_agent.predict`` on a 11904x5952 JPEG with random routing
+  answers (one cell, two or three connected cells, or a small target zoomed
+  into one or two sub-cells), a constant detector and segmenter;
+- ``backproject``: ``backproject_window`` of a 1200 px view mask for random
+  cameras (any yaw, pitch within 80 degrees, FoV 20..120 degrees, aspect
+  0.5..1), onto 11904x5952;
+- ``gaze``: ``gaze`` of those cameras from a 5952x2976 panorama.
+
+Compiles are counted two ways: every XLA backend compile in the process (jax's
+``/jax/core/compile/backend_compile_duration`` event: kernels and eager ops
+alike), and the growth of the jit caches of panogeo's own jitted functions
+(``_cache_size()``). Cold = a query that compiled, warm = one that did not.
+Writes a section of benchmarks/RESULTS.md (``--no-write`` prints only).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.monitoring
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+MARKER = "<!-- compiles -->"
+
+_COMPILES = {"n": 0, "seconds": 0.0}
+
+
+def _on_event(event: str, seconds: float, **_) -> None:
+    if event == "/jax/core/compile/backend_compile_duration":
+        _COMPILES["n"] += 1
+        _COMPILES["seconds"] += seconds
+
+
+jax.monitoring.register_event_duration_secs_listener(_on_event)
+
+
+def kernel_cache_sizes() -> dict[str, int]:
+    """Entries in the jit cache of every jitted function defined in panogeo."""
+    import importlib
+    import pkgutil
+
+    import panogeo
+
+    out = {}
+    for info in pkgutil.iter_modules(panogeo.__path__):
+        mod = importlib.import_module(f"panogeo.{info.name}")
+        for name, obj in vars(mod).items():
+            if hasattr(obj, "_cache_size") and getattr(obj, "__module__", "").startswith("panogeo"):
+                out[f"{info.name}.{name}"] = obj._cache_size()
+    return out
+
+
+def random_answers(rng: np.random.Generator, n: int) -> list[list[dict]]:
+    """Routing answers of ``n`` distinct queries: one cell, two neighbours, or a small target."""
+    import panogeo as pg
+
+    grid = pg.Grid()
+    seen, out = set(), []
+    while len(out) < n:
+        kind = rng.choice(["one", "connected", "small"], p=[0.3, 0.4, 0.3])
+        cell = int(rng.integers(1, 13))
+        if kind == "one":
+            rounds = [dict(grid_boxes=[cell], small=False)]
+        elif kind == "connected":
+            cells = {cell}
+            for _ in range(int(rng.integers(1, 3))):
+                cells.add(int(rng.choice(grid.neighbours(int(rng.choice(sorted(cells)))))))
+            rounds = [dict(grid_boxes=sorted(cells), small=False)]
+        else:
+            sub = int(rng.integers(1, 13))
+            subs = [sub] if rng.random() < 0.5 else sorted([sub, int(rng.choice(grid.neighbours(sub)))])
+            rounds = [dict(grid_boxes=[cell], small=True), dict(grid_boxes=subs, small=False)]
+        key = json.dumps(rounds)
+        if key not in seen:
+            seen.add(key)
+            out.append(rounds)
+    return out
+
+
+def run_sequence(calls) -> list[dict]:
+    """Run each call, recording seconds, backend compiles and kernel-cache growth."""
+    rows = []
+    for call in calls:
+        n0, s0, k0 = _COMPILES["n"], _COMPILES["seconds"], sum(kernel_cache_sizes().values())
+        t = time.perf_counter()
+        extra = call()
+        seconds = time.perf_counter() - t
+        rows.append(dict(seconds=seconds, compiles=_COMPILES["n"] - n0, compile_seconds=_COMPILES["seconds"] - s0,
+                         kernel_compiles=sum(kernel_cache_sizes().values()) - k0, **(extra or {})))
+    return rows
+
+
+def pipeline_calls(jpeg: str, answers: list[list[dict]]):
+    from pap_agent import get_preset, predict
+    from pap_agent.backends import ScriptedVLM
+    from pap_agent.backends.base import Detections
+
+    class Det:
+        def detect(self, image, query):
+            h, w = image.shape[:2]
+            return Detections(boxes=[[w * 0.3, h * 0.3, w * 0.7, h * 0.7]], scores=[1.0], label=query)
+
+    class Seg:
+        def segment(self, image, boxes, points):
+            h, w = image.shape[:2]
+            m = np.zeros((1, h, w), bool)
+            m[0, h // 3 : 2 * h // 3, w // 3 : 2 * w // 3] = True
+            return m
+
+    def make(rounds):
+        texts = [json.dumps(dict(r, object_name="thing", object_part="thing")) for r in rounds]
+
+        def call():
+            pred = predict(jpeg, "find the thing", get_preset("paper"), vlm=ScriptedVLM(texts), detector=Det(), segmenter=Seg())
+            vlm_s = sum(r.seconds for r in pred.routing.rounds)
+            return dict(views=len(pred.views), vlm_seconds=vlm_s, stages={k: round(v, 4) for k, v in pred.timings.items()})
+
+        return call
+
+    return [make(a) for a in answers]
+
+
+def random_cameras(rng: np.random.Generator, n: int) -> list[dict]:
+    """Angles (degrees) and sizes of ``n`` random 1200 px views."""
+    out = []
+    for _ in range(n):
+        fov = float(rng.uniform(20, 120))
+        out.append(dict(yaw=float(rng.uniform(-180, 180)), pitch=float(rng.uniform(-80, 80)), roll=0.0, fov_x=fov,
+                        width=1200, height=int(rng.integers(600, 1201))))
+    return out
+
+
+def geometry_calls(kind: str, cameras: list[dict]):
+    import panogeo as pg
+
+    erp_dev = jax.device_put(np.random.default_rng(0).integers(0, 255, (2976, 5952, 3), dtype=np.uint8))
+
+    def make(c):
+        cam = pg.Camera.from_degrees(c["yaw"], c["pitch"], c["roll"], c["fov_x"], width=c["width"], height=c["height"])
+        yy, xx = np.mgrid[0 : cam.height, 0 : cam.width]
+        mask = (xx - cam.width / 2) ** 2 + (yy - cam.height / 2) ** 2 < (cam.height / 3) ** 2
+
+        def call():
+            if kind == "gaze":
+                jax.block_until_ready(pg.gaze(erp_dev, cam, mode="bilinear"))
+            else:
+                jax.block_until_ready(pg.backproject_window(mask, cam, (5952, 11904)).valid)
+            return dict(views=1)
+
+        return call
+
+    return [make(c) for c in cameras]
+
+
+def summarize(rows: list[dict], warmup: int) -> dict:
+    first, warm_rows, measured = rows[0], rows[:warmup], rows[warmup:]
+    no_compile = [r["seconds"] for r in measured if r["compiles"] == 0]
+    return dict(
+        first_query_s=first["seconds"],
+        first_query_compiles=first["compiles"],
+        warmup_compiles=sum(r["compiles"] for r in warm_rows),
+        warmup_kernel_compiles=sum(r["kernel_compiles"] for r in warm_rows),
+        warmup_s=sum(r["seconds"] for r in warm_rows),
+        measured_compiles=sum(r["compiles"] for r in measured),
+        measured_kernel_compiles=sum(r["kernel_compiles"] for r in measured),
+        measured_compile_s=sum(r["compile_seconds"] for r in measured),
+        measured_queries_that_compiled=sum(r["compiles"] > 0 for r in measured),
+        measured_median_s=statistics.median(r["seconds"] for r in measured),
+        measured_total_s=sum(r["seconds"] for r in measured),
+        warm_median_s=statistics.median(no_compile) if no_compile else float("nan"),
+        views=[r.get("views") for r in rows],
+    )
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--warmup", type=int, default=10)
+    ap.add_argument("--queries", type=int, default=30)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--only", choices=["pipeline", "backproject", "gaze"], action="append")
+    ap.add_argument("--jpeg", type=Path, default=Path("/tmp/panogeo_bench_12k.jpg"))
+    ap.add_argument("--json", type=Path, help="also write the raw rows here")
+    ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "RESULTS.md")
+    args = ap.parse_args(argv)
+    answers = random_answers(np.random.default_rng(args.seed), args.warmup + args.queries)
+    results, raw = {}, {}
+    for kind in args.only or ["pipeline", "backproject", "gaze"]:
+        if kind == "pipeline":
+            if not args.jpeg.is_file():
+                from pipeline_overhead import make_jpeg
+
+                make_jpeg(args.jpeg)
+            calls = pipeline_calls(str(args.jpeg), answers)
+        else:
+            calls = geometry_calls(kind, random_cameras(np.random.default_rng(args.seed + 1), args.warmup + args.queries))
+        rows = run_sequence(calls)
+        raw[kind] = rows
+        results[kind] = summarize(rows, args.warmup)
+        print(kind, json.dumps(results[kind]), flush=True)
+    results["kernel_cache_sizes"] = kernel_cache_sizes()
+    print(json.dumps(results["kernel_cache_sizes"]))
+    if args.json:
+        args.json.write_text(json.dumps(dict(results=results, rows=raw), indent=1))
+    if args.no_write:
+        return
+    lines = [MARKER, f"## Compiles over distinct queries ({args.warmup} warm-up, then {args.queries} measured; seed {args.seed})", "",
+             "Generated by `benchmarks/compile_counts.py`. Compiles: every XLA backend compile in the process "
+             "(kernels and eager ops); kernel compiles: new entries in the jit caches of panogeo's jitted functions. "
+             "Warm median: the measured queries that compiled nothing.", "",
+             "| workload | first query s (compiles) | warm-up compiles (kernel) | measured compiles (kernel) | measured queries that compiled | measured median s | warm median s |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
+    for kind in ("pipeline", "backproject", "gaze"):
+        if kind in results:
+            r = results[kind]
+            lines.append(f"| {kind} | {r['first_query_s']:.2f} ({r['first_query_compiles']}) | {r['warmup_compiles']} ({r['warmup_kernel_compiles']}) | "
+                         f"{r['measured_compiles']} ({r['measured_kernel_compiles']}) | {r['measured_queries_that_compiled']} | "
+                         f"{r['measured_median_s']:.3f} | {r['warm_median_s']:.3f} |")
+    section = "\n".join(lines) + "\n"
+    from _results import replace_section
+
+    replace_section(args.out, MARKER, section)
+    print(section)
+
+
+if __name__ == "__main__":
+    main()
