@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -35,6 +36,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 MARKER = "<!-- compiles -->"
+WORKLOADS = ("pipeline", "backproject", "gaze")
 
 _COMPILES = {"n": 0, "seconds": 0.0}
 
@@ -64,33 +66,6 @@ def kernel_cache_sizes() -> dict[str, int]:
     return out
 
 
-def random_answers(rng: np.random.Generator, n: int) -> list[list[dict]]:
-    """Routing answers of ``n`` distinct queries: one cell, two neighbours, or a small target."""
-    import panogeo as pg
-
-    grid = pg.Grid()
-    seen, out = set(), []
-    while len(out) < n:
-        kind = rng.choice(["one", "connected", "small"], p=[0.3, 0.4, 0.3])
-        cell = int(rng.integers(1, 13))
-        if kind == "one":
-            rounds = [dict(grid_boxes=[cell], small=False)]
-        elif kind == "connected":
-            cells = {cell}
-            for _ in range(int(rng.integers(1, 3))):
-                cells.add(int(rng.choice(grid.neighbours(int(rng.choice(sorted(cells)))))))
-            rounds = [dict(grid_boxes=sorted(cells), small=False)]
-        else:
-            sub = int(rng.integers(1, 13))
-            subs = [sub] if rng.random() < 0.5 else sorted([sub, int(rng.choice(grid.neighbours(sub)))])
-            rounds = [dict(grid_boxes=[cell], small=True), dict(grid_boxes=subs, small=False)]
-        key = json.dumps(rounds)
-        if key not in seen:
-            seen.add(key)
-            out.append(rounds)
-    return out
-
-
 def run_sequence(calls) -> list[dict]:
     """Run each call, recording seconds, backend compiles and kernel-cache growth."""
     rows = []
@@ -105,33 +80,9 @@ def run_sequence(calls) -> list[dict]:
 
 
 def pipeline_calls(jpeg: str, answers: list[list[dict]]):
-    from pap_agent import get_preset, predict
-    from pap_agent.backends import ScriptedVLM
-    from pap_agent.backends.base import Detections
+    from _queries import run_query
 
-    class Det:
-        def detect(self, image, query):
-            h, w = image.shape[:2]
-            return Detections(boxes=[[w * 0.3, h * 0.3, w * 0.7, h * 0.7]], scores=[1.0], label=query)
-
-    class Seg:
-        def segment(self, image, boxes, points):
-            h, w = image.shape[:2]
-            m = np.zeros((1, h, w), bool)
-            m[0, h // 3 : 2 * h // 3, w // 3 : 2 * w // 3] = True
-            return m
-
-    def make(rounds):
-        texts = [json.dumps(dict(r, object_name="thing", object_part="thing")) for r in rounds]
-
-        def call():
-            pred = predict(jpeg, "find the thing", get_preset("paper"), vlm=ScriptedVLM(texts), detector=Det(), segmenter=Seg())
-            vlm_s = sum(r.seconds for r in pred.routing.rounds)
-            return dict(views=len(pred.views), vlm_seconds=vlm_s, stages={k: round(v, 4) for k, v in pred.timings.items()})
-
-        return call
-
-    return [make(a) for a in answers]
+    return [lambda a=a: {k: v for k, v in run_query(jpeg, a).items() if k != "mask"} for a in answers]
 
 
 def random_cameras(rng: np.random.Generator, n: int) -> list[dict]:
@@ -186,47 +137,59 @@ def summarize(rows: list[dict], warmup: int) -> dict:
     )
 
 
+def run_child(kind: str, args) -> dict:
+    """One workload in this (fresh) process."""
+    from _queries import random_answers
+
+    if kind == "pipeline":
+        calls = pipeline_calls(str(args.jpeg), random_answers(np.random.default_rng(args.seed), args.warmup + args.queries))
+    else:
+        calls = geometry_calls(kind, random_cameras(np.random.default_rng(args.seed + 1), args.warmup + args.queries))
+    rows = run_sequence(calls)
+    return dict(summary=summarize(rows, args.warmup), rows=rows, kernel_cache_sizes=kernel_cache_sizes())
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--warmup", type=int, default=10)
     ap.add_argument("--queries", type=int, default=30)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--only", choices=["pipeline", "backproject", "gaze"], action="append")
+    ap.add_argument("--only", choices=WORKLOADS, action="append")
+    ap.add_argument("--child", choices=WORKLOADS, help=argparse.SUPPRESS)
     ap.add_argument("--jpeg", type=Path, default=Path("/tmp/panogeo_bench_12k.jpg"))
     ap.add_argument("--json", type=Path, help="also write the raw rows here")
     ap.add_argument("--no-write", action="store_true")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "RESULTS.md")
     args = ap.parse_args(argv)
-    answers = random_answers(np.random.default_rng(args.seed), args.warmup + args.queries)
-    results, raw = {}, {}
-    for kind in args.only or ["pipeline", "backproject", "gaze"]:
-        if kind == "pipeline":
-            if not args.jpeg.is_file():
-                from pipeline_overhead import make_jpeg
+    if args.child:
+        print(json.dumps(run_child(args.child, args)))
+        return
+    if "pipeline" in (args.only or WORKLOADS) and not args.jpeg.is_file():
+        from _queries import make_jpeg
 
-                make_jpeg(args.jpeg)
-            calls = pipeline_calls(str(args.jpeg), answers)
-        else:
-            calls = geometry_calls(kind, random_cameras(np.random.default_rng(args.seed + 1), args.warmup + args.queries))
-        rows = run_sequence(calls)
-        raw[kind] = rows
-        results[kind] = summarize(rows, args.warmup)
-        print(kind, json.dumps(results[kind]), flush=True)
-    results["kernel_cache_sizes"] = kernel_cache_sizes()
-    print(json.dumps(results["kernel_cache_sizes"]))
+        make_jpeg(args.jpeg)
+    results = {}
+    for kind in args.only or WORKLOADS:
+        # A fresh process per workload: its first query pays every compile it needs.
+        cmd = [sys.executable, __file__, "--child", kind, "--warmup", str(args.warmup), "--queries", str(args.queries),
+               "--seed", str(args.seed), "--jpeg", str(args.jpeg)]
+        out = subprocess.run(cmd, capture_output=True, text=True, check=True)
+        results[kind] = json.loads(out.stdout.strip().splitlines()[-1])
+        print(kind, json.dumps(results[kind]["summary"]), json.dumps(results[kind]["kernel_cache_sizes"]), flush=True)
     if args.json:
-        args.json.write_text(json.dumps(dict(results=results, rows=raw), indent=1))
+        args.json.write_text(json.dumps(results, indent=1))
     if args.no_write:
         return
     lines = [MARKER, f"## Compiles over distinct queries ({args.warmup} warm-up, then {args.queries} measured; seed {args.seed})", "",
-             "Generated by `benchmarks/compile_counts.py`. Compiles: every XLA backend compile in the process "
-             "(kernels and eager ops); kernel compiles: new entries in the jit caches of panogeo's jitted functions. "
-             "Warm median: the measured queries that compiled nothing.", "",
-             "| workload | first query s (compiles) | warm-up compiles (kernel) | measured compiles (kernel) | measured queries that compiled | measured median s | warm median s |",
+             "Generated by `benchmarks/compile_counts.py`, one fresh process per workload. Compiles: every XLA backend "
+             "compile in the process (kernels and eager ops); kernel compiles: new entries in the jit caches of panogeo's "
+             "jitted functions. Cold: the first query (all its compiles included); warm median: the measured queries "
+             "that compiled nothing.", "",
+             "| workload | cold: first query s (compiles) | warm-up compiles (kernel) | measured compiles (kernel) | measured queries that compiled | measured median s | warm median s |",
              "|---|---:|---:|---:|---:|---:|---:|"]
-    for kind in ("pipeline", "backproject", "gaze"):
+    for kind in WORKLOADS:
         if kind in results:
-            r = results[kind]
+            r = results[kind]["summary"]
             lines.append(f"| {kind} | {r['first_query_s']:.2f} ({r['first_query_compiles']}) | {r['warmup_compiles']} ({r['warmup_kernel_compiles']}) | "
                          f"{r['measured_compiles']} ({r['measured_kernel_compiles']}) | {r['measured_queries_that_compiled']} | "
                          f"{r['measured_median_s']:.3f} | {r['warm_median_s']:.3f} |")

@@ -125,10 +125,14 @@ def _backproject_tiles(flat, params, offsets, origins, erp_hw, tile, mode, conve
     return jax.vmap(one)(params, offsets, origins)
 
 
+MIN_VIEW_BUFFER = 1 << 16
+
+
 def _flat_views(views: np.ndarray) -> np.ndarray:
-    """Views ``(N, h, w[, C])`` row-major in one buffer padded to a power-of-two length (few distinct kernel shapes)."""
+    """Views ``(N, h, w[, C])`` row-major in one buffer padded to a power-of-two length, at least
+    :data:`MIN_VIEW_BUFFER` (so that views of any size share a few compiled kernel shapes)."""
     flat = views.reshape((-1,) + views.shape[3:])
-    length = 1 << max(0, int(flat.shape[0] - 1).bit_length())
+    length = max(MIN_VIEW_BUFFER, 1 << max(0, int(flat.shape[0] - 1).bit_length()))
     pad = np.zeros((length - flat.shape[0],) + flat.shape[1:], flat.dtype)
     return np.concatenate([flat, pad])
 

@@ -90,7 +90,7 @@ class Camera:
         xp = namespace(yaw, pitch, roll, fov_x, fov_y)
         dtype = np.float64 if xp is np else jnp.result_type(float)
         fov_x = xp.asarray(fov_x, dtype)
-        fov_y = matching_fov(fov_x, width, height, convention) if fov_y is None else xp.asarray(fov_y, dtype)
+        fov_y = matching_fov(fov_x, width, height, convention=convention) if fov_y is None else xp.asarray(fov_y, dtype)
         V.check_fov("fov_y", fov_y)
         fields = [xp.asarray(a, dtype) for a in (yaw, pitch, roll, fov_x, fov_y)]
         shape = np.broadcast_shapes(*(f.shape for f in fields))

@@ -268,7 +268,7 @@ def fov_from_focal(focal, size, *, convention: FovConvention = DEFAULT_FOV_CONVE
     return 2.0 * xp.arctan(fov_span(size, convention) / (2.0 * _asarray(focal, xp)))
 
 
-def matching_fov(fov, size_from, size_to, convention: FovConvention = DEFAULT_FOV_CONVENTION):
+def matching_fov(fov, size_from, size_to, *, convention: FovConvention = DEFAULT_FOV_CONVENTION):
     """The square-pixel rule: FoV along an axis of ``size_to`` pixels sharing the focal length of ``fov`` across ``size_from``."""
     return fov_from_focal(focal_from_fov(fov, size_from, convention=convention), size_to, convention=convention)
 

@@ -48,10 +48,10 @@ def view_shape(fov_x: float, fov_y: float, *, size: int, convention: FovConventi
     tx, ty = math.tan(fov_x / 2), math.tan(fov_y / 2)
     if tx >= ty:
         width, height = size, max(2, math.ceil(size * ty / tx))
-        fov_y = float(matching_fov(fov_x, width, height, convention))
+        fov_y = float(matching_fov(fov_x, width, height, convention=convention))
     else:
         width, height = max(2, math.ceil(size * tx / ty)), size
-        fov_x = float(matching_fov(fov_y, height, width, convention))
+        fov_x = float(matching_fov(fov_y, height, width, convention=convention))
     return width, height, fov_x, fov_y
 
 

@@ -115,3 +115,66 @@ def test_erp_window_paste_where_and_scaling():
     assert out[0, 15] and out[0, 0] and out.sum() == 2
     small = pg.ErpWindow(row0=4, col0=8, height=4, width=6, erp_hw=(16, 32)).scaled_to((8, 16))
     assert (small.row0, small.col0, small.height, small.width) == (2, 4, 2, 3)
+
+
+def _batch(n=3, hw=(40, 56)):
+    rng = np.random.default_rng(11)
+    cams = pg.Camera.from_degrees(np.array([-175.0, -140.0, 100.0])[:n], np.array([5.0, 60.0, -30.0])[:n], 10.0, 75.0, width=hw[1], height=hw[0])
+    views = rng.random((n,) + hw) > 0.4
+    return cams, views
+
+
+def test_batched_backprojection_per_view_equals_a_loop():
+    cams, views = _batch()
+    vals, valid = pg.backproject(views, cams, ERP_HW)
+    assert vals.shape == (3,) + ERP_HW and valid.shape == (3,) + ERP_HW
+    for i in range(3):
+        v1, m1 = pg.backproject(views[i], cams[i], ERP_HW)
+        np.testing.assert_array_equal(vals[i], v1)
+        np.testing.assert_array_equal(valid[i], m1)
+    windows = pg.backproject_window(views, cams, ERP_HW)
+    assert len(windows) == 3 and windows[1].window == pg.footprint_window(cams[1], ERP_HW)
+
+
+@pytest.mark.parametrize("merge", ["or", "max", "sum"])
+def test_batched_backprojection_merges(merge):
+    cams, views = _batch()
+    per_vals, per_valid = pg.backproject(views, cams, ERP_HW)
+    vals, valid = pg.backproject(views, cams, ERP_HW, merge=merge)
+    expect = {"or": per_vals.any(0), "max": per_vals.max(0), "sum": per_vals.sum(0, dtype=np.int32)}[merge]
+    np.testing.assert_array_equal(vals, expect)
+    np.testing.assert_array_equal(valid, per_valid.any(0))
+    if merge == "sum":
+        assert (vals > 1).any()  # the first two views overlap
+    # Float views: max and sum of values.
+    fviews = views * np.arange(1, 4, dtype=np.float32)[:, None, None]
+    fv, _ = pg.backproject(fviews, cams, ERP_HW, merge="max" if merge == "or" else merge)
+    per = pg.backproject(fviews, cams, ERP_HW)[0]
+    np.testing.assert_allclose(fv, per.max(0) if merge != "sum" else per.sum(0))
+
+
+def test_batched_backprojection_under_jit_equals_the_window_path():
+    cams, views = _batch()
+    host = pg.backproject(views, cams, ERP_HW, merge="or")
+    traced = jax.jit(lambda v, y: pg.backproject(v, pg.Camera.from_degrees(y, cams.pitch * 180 / np.pi, 10.0, 75.0, width=56, height=40), ERP_HW, merge="or"))(
+        views, np.rad2deg(cams.yaw))
+    np.testing.assert_array_equal(np.asarray(traced[0]), host[0])
+    np.testing.assert_array_equal(np.asarray(traced[1]), host[1])
+
+
+def test_vmap_mask_reprojection_over_constructed_cameras():
+    # The README's example: vmap over the cameras from_degrees returns (scalar roll and FoV included).
+    cams, views = _batch()
+    masks, valid = jax.vmap(lambda m, c: pg.backproject(m, c, ERP_HW))(views, cams)
+    per_vals, per_valid = pg.backproject(views, cams, ERP_HW)
+    np.testing.assert_array_equal(np.asarray(masks), per_vals)
+    np.testing.assert_array_equal(np.asarray(valid), per_valid)
+
+
+def test_seam_crossing_backprojection_pastes_across_the_seam():
+    cam = pg.Camera.from_degrees(180.0, 0.0, 0.0, 60.0, width=32, height=32)
+    vals, valid = pg.backproject(np.ones((32, 32), bool), cam, ERP_HW)
+    assert valid[:, 0].any() and valid[:, -1].any() and not valid[:, ERP_HW[1] // 2].any()
+    np.testing.assert_array_equal(valid, np.asarray(pg.backproject(np.ones((32, 32), bool), cam, ERP_HW, window="full")[1]))
+    with pytest.raises(ValueError, match="merge"):
+        pg.backproject(np.ones((32, 32), bool), cam, ERP_HW, merge="mean")
