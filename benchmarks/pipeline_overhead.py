@@ -1,10 +1,13 @@
-"""The pipeline's own cost for one query on a 11904x5952 JPEG, model calls excluded.
+"""The pipeline's own cost per query on a 11904x5952 JPEG, model calls excluded.
 
 Measures decode, downsample, grid drawing, the cell crop of a second round,
-gaze and back-projection (scripted VLM, constant detector and segmenter), next
-to the authors' geometry path (rotate the whole panorama, cut the view, remap
-the mask back over the whole panorama) implemented with numpy + OpenCV.
-Appends a section to benchmarks/RESULTS.md.
+gaze and back-projection (scripted VLM, constant detector and segmenter) over
+a sequence of distinct queries in one fresh process (``benchmarks/_queries.py``):
+the first query is cold (every compile it needs included), the others warm
+but each different (other cells, other view sizes). Next to it the authors'
+geometry path (rotate the whole panorama, cut the view, remap the mask back
+over the whole panorama) implemented with numpy + OpenCV. Writes a section of
+benchmarks/RESULTS.md.
 """
 
 from __future__ import annotations
@@ -27,45 +30,12 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 MARKER = "<!-- pipeline -->"
 
 
-def make_jpeg(path: Path) -> Path:
-    import cv2
+def run_ours(path: str, n: int, seed: int) -> dict:
+    """``n`` distinct queries in this process; per-query seconds, stages, views, and the peak RSS."""
+    from _queries import random_answers, run_query
 
-    fixture = ROOT.parent / "shared" / "fixtures" / "street_6656x3328.jpg"
-    if fixture.is_file():
-        img = cv2.resize(cv2.imread(str(fixture)), (11904, 5952), interpolation=cv2.INTER_LINEAR)
-    else:
-        rng = np.random.default_rng(0)
-        img = cv2.resize(rng.integers(0, 255, (372, 744, 3)).astype(np.uint8), (11904, 5952), interpolation=cv2.INTER_CUBIC)
-    cv2.imwrite(str(path), img, [cv2.IMWRITE_JPEG_QUALITY, 90])
-    return path
-
-
-def run_ours(path: str, cells: list[int], small: bool) -> dict:
-    """One query in this process; returns seconds per stage and peak RSS."""
-    from pap_agent import get_preset, predict
-    from pap_agent.backends import ScriptedVLM
-    from pap_agent.backends.base import Detections
-
-    class Det:
-        def detect(self, image, query):
-            h, w = image.shape[:2]
-            return Detections(boxes=[[w * 0.3, h * 0.3, w * 0.7, h * 0.7]], scores=[1.0], label=query)
-
-    class Seg:
-        def segment(self, image, boxes, points):
-            h, w = image.shape[:2]
-            m = np.zeros((1, h, w), bool)
-            m[0, h // 3 : 2 * h // 3, w // 3 : 2 * w // 3] = True
-            return m
-
-    answers = [json.dumps(dict(grid_boxes=cells, object_name="thing", object_part="thing", small=small))]
-    if small:
-        answers.append(json.dumps(dict(grid_boxes=[6, 7], object_name="thing", object_part="thing", small=False)))
-    t = time.perf_counter()
-    pred = predict(path, "find the thing", get_preset("paper"), vlm=ScriptedVLM(answers), detector=Det(), segmenter=Seg())
-    total = time.perf_counter() - t
-    vlm_s = sum(r.seconds for r in pred.routing.rounds)
-    return dict(total=total - vlm_s, stages=pred.timings, views=len(pred.views), mask=int(pred.mask.sum()), peak_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+    rows = [run_query(path, a) for a in random_answers(np.random.default_rng(seed), n)]
+    return dict(rows=rows, peak_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
 
 
 def run_authors(path: str) -> dict:
@@ -108,43 +78,64 @@ def run_authors(path: str) -> dict:
     return dict(total=t5 - t0, stages=dict(decode=t1 - t0, rotate=t2 - t1, view=t3 - t2, restore_view=t4 - t3, unrotate=t5 - t4), peak_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
 
 
+def _median_stages(rows) -> dict:
+    keys = sorted({k for r in rows for k in r["stages"]}, key=lambda k: list(rows[0]["stages"]).index(k) if k in rows[0]["stages"] else 99)
+    return {k: statistics.median(r["stages"].get(k, 0.0) for r in rows) for k in keys}
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--child", choices=["ours-wide", "ours-small", "authors"])
+    ap.add_argument("--queries", type=int, default=12, help="distinct queries in the sequence (the first one is cold)")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--child", choices=["ours", "authors"])
     ap.add_argument("--jpeg", type=Path, default=Path("/tmp/panogeo_bench_12k.jpg"))
+    ap.add_argument("--no-authors", action="store_true", help="skip the (slow) authors' path")
+    ap.add_argument("--json", type=Path, help="also write the raw rows here")
+    ap.add_argument("--no-write", action="store_true")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "RESULTS.md")
     args = ap.parse_args(argv)
     if args.child:
-        if args.child == "authors":
-            res = run_authors(str(args.jpeg))
-        else:
-            small = args.child == "ours-small"
-            run_ours(str(args.jpeg), [6] if small else [6, 7], small)  # warm-up: jit compilation is once per process
-            runs = [run_ours(str(args.jpeg), [6] if small else [6, 7], small) for _ in range(args.repeat)]
-            res = min(runs, key=lambda r: r["total"])
-            res["median_total"] = statistics.median(r["total"] for r in runs)
+        res = run_authors(str(args.jpeg)) if args.child == "authors" else run_ours(str(args.jpeg), args.queries, args.seed)
         print(json.dumps(res))
         return
     if not args.jpeg.is_file():
+        from _queries import make_jpeg
+
         make_jpeg(args.jpeg)
     results = {}
-    for child in ("ours-wide", "ours-small", "authors"):
-        # A fresh process each, so peak memory is the query's own.
-        out = subprocess.run([sys.executable, __file__, "--child", child, "--jpeg", str(args.jpeg), "--repeat", str(args.repeat)], capture_output=True, text=True, check=True)
+    for child in ("ours",) + (() if args.no_authors else ("authors",)):
+        # A fresh process each: the first query pays its compiles, and peak memory is the run's own.
+        cmd = [sys.executable, __file__, "--child", child, "--jpeg", str(args.jpeg), "--queries", str(args.queries), "--seed", str(args.seed)]
+        out = subprocess.run(cmd, capture_output=True, text=True, check=True)
         results[child] = json.loads(out.stdout.strip().splitlines()[-1])
-    lines = [MARKER, "## Pipeline overhead, one query on a 11904x5952 JPEG (models excluded)", "",
-             "| path | seconds | peak RSS (MB) | stages (s) |", "|---|---:|---:|---|"]
-    names = {"ours-wide": "pap_agent, target in cells 6+7 ({views} views)", "ours-small": "pap_agent, small target: zoom into cell 6, then sub-cells 6+7 ({views} view(s))", "authors": "authors' geometry path (numpy + OpenCV re-implementation)"}
-    for k, r in results.items():
-        names[k] = names[k].format(views=r.get("views", "?"))
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=1))
+    rows = results["ours"]["rows"]
+    warm = rows[1:]
+    lines = [MARKER, f"## Pipeline overhead per query on a 11904x5952 JPEG (models excluded), {len(rows)} distinct queries", "",
+             "Generated by `benchmarks/pipeline_overhead.py`: one fresh process runs a seeded sequence of distinct queries "
+             "(`benchmarks/_queries.py`: one cell, two or three connected cells, or a small target zoomed into sub-cells). "
+             "Cold: the first query, every compile included. Warm: the median over the other queries, each different "
+             "from the ones before (other cells, other view sizes), so compiles a new query triggers are included.", "",
+             "| path | cold: first query s (views) | warm: median s | warm: max s | peak RSS (MB) | warm stage medians (s) |", "|---|---:|---:|---:|---:|---|"]
+    st = ", ".join(f"{a} {b:.3f}" for a, b in _median_stages(warm).items())
+    lines.append(f"| pap_agent | {rows[0]['seconds']:.3f} ({rows[0]['views']}) | {statistics.median(r['seconds'] for r in warm):.3f} | "
+                 f"{max(r['seconds'] for r in warm):.3f} | {results['ours']['peak_mb']:.0f} | {st} |")
+    if "authors" in results:
+        r = results["authors"]
         st = ", ".join(f"{a} {b:.3f}" for a, b in r["stages"].items())
-        lines.append(f"| {names[k]} | {r.get('median_total', r['total']):.3f} | {r['peak_mb']:.0f} | {st} |")
+        lines.append(f"| authors' geometry path (numpy + OpenCV re-implementation), one query | {r['total']:.3f} (1) | - | - | {r['peak_mb']:.0f} | {st} |")
+    lines += ["", "| query kind | queries | views per query | warm median s |", "|---|---:|---:|---:|"]
+    for kind in ("one cell", "connected cells", "small target"):
+        ks = [r for r in warm if r["kind"] == kind]
+        if ks:
+            lines.append(f"| {kind} | {len(ks)} | {statistics.mean(r['views'] for r in ks):.1f} | {statistics.median(r['seconds'] for r in ks):.3f} |")
     lines += ["", "Peak RSS includes the Python, JAX and OpenCV runtimes (about 300-400 MB before any image).", ""]
     section = "\n".join(lines)
-    from _results import replace_section
+    if not args.no_write:
+        from _results import replace_section
 
-    replace_section(args.out, MARKER, section)
+        replace_section(args.out, MARKER, section)
     print(section)
 
 

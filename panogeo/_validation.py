@@ -76,6 +76,12 @@ def check_erp_image(name: str, erp: Any) -> tuple[int, int]:
     return check_erp_hw(f"{name}.shape", check_image(name, erp))
 
 
+def check_instance(name: str, value: Any, cls: type, what: str) -> None:
+    """Raise ValueError naming ``name`` when ``value`` is not a ``cls`` (``what`` names the type for the message)."""
+    if not isinstance(value, cls):
+        raise ValueError(f"{name} must be a {what}, got {type(value).__name__}")
+
+
 def check_mode(mode: str, allowed: tuple[str, ...] = ("bilinear", "nearest")) -> str:
     """Validate an interpolation mode string."""
     if mode not in allowed:

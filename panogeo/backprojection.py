@@ -139,8 +139,7 @@ def _flat_views(views: np.ndarray) -> np.ndarray:
 
 def _check_inputs(views, camera, erp_hw, mode) -> tuple[tuple[int, int], int | None]:
     """Validate; returns ``erp_hw`` and the number of views (None for a single camera)."""
-    if not isinstance(camera, Camera):
-        raise ValueError(f"camera must be a panogeo.Camera, got {type(camera).__name__}")
+    V.check_instance("camera", camera, Camera, "panogeo.Camera")
     hw = V.check_erp_hw("erp_hw", erp_hw)
     V.check_mode(mode)
     shape = getattr(views, "shape", None)

@@ -9,7 +9,8 @@ the VLM placed in one of two cells are not cut). Views widen up to
 ``max_fov``; a region too wide for one view is split into overlapping pieces
 (two halves and a piece straddling the cut, recursively), one camera each.
 When that needs more than ``max_views`` views, the region is instead cut
-into the fewest grid pieces (at most ``max_views``) that each fit one view.
+into a grid of pieces that each fit one view: with a piece straddling every
+cut if that stays within ``max_views``, else the fewest plain pieces.
 Everything runs in numpy float64 on the primitives of
 :mod:`panogeo.conventions`.
 """
@@ -20,9 +21,10 @@ import math
 
 import numpy as np
 
+from . import _validation as V
 from .camera import Camera
 from .conventions import DEFAULT_FOV_CONVENTION, FovConvention, lonlat_to_vec, matching_fov, rotation_from_ypr, world_to_camera
-from .regions import Grid, SphericalRegion
+from .regions import SphericalRegion
 
 DEFAULT_MARGIN = math.radians(10.0)
 DEFAULT_MAX_FOV = math.radians(120.0)
@@ -106,30 +108,45 @@ def _plan(region: SphericalRegion, margin: float, max_fov: float, depth: int = 0
     return [p for piece in _split(region) for p in _plan(piece, margin, max_fov, depth + 1)]
 
 
-def _grid_pieces(region: SphericalRegion, cols: int, rows: int, cap: float | None) -> list[SphericalRegion]:
-    """The region cut into ``rows`` latitude bands of ``cols`` pieces; with ``cap``, a full turn's polar caps
-    (within ``cap`` radians of a pole it holds) are one piece each and the bands share the rest."""
+def _grid_pieces(region: SphericalRegion, cols: int, rows: int, cap: float | None, straddle: bool) -> list[SphericalRegion]:
+    """The region cut into ``rows`` latitude bands of ``cols`` pieces.
+
+    With ``cap``, a full turn's polar caps (within ``cap`` radians of a pole
+    it holds) are one piece each and the bands share the rest. With
+    ``straddle``, every cut between two pieces of a band also gets a piece
+    of the same size centred on it (as :func:`_split` does), so an object
+    lying across a cut is seen whole in one view.
+    """
     a, b = region.lat_min, region.lat_max
-    caps = []
+    pieces = []
     if cap is not None and region.full_turn:
         if b >= _POLE and b - cap > a:
-            caps.append(SphericalRegion(region.lon_min, region.lon_width, b - cap, b))
+            pieces.append(SphericalRegion(region.lon_min, region.lon_width, b - cap, b))
             b -= cap
         if a <= -_POLE and a + cap < b:
-            caps.append(SphericalRegion(region.lon_min, region.lon_width, a, a + cap))
+            pieces.append(SphericalRegion(region.lon_min, region.lon_width, a, a + cap))
             a += cap
-    return caps + Grid(SphericalRegion(region.lon_min, region.lon_width, a, b), cols, rows).cells()
+    w, dlat = region.lon_width / cols, (b - a) / rows
+    cuts = range(0 if region.full_turn else 1, cols) if straddle and cols > 1 else range(0)
+    for r in range(rows):
+        top = b - r * dlat
+        pieces += [SphericalRegion(region.lon_min + c * w, w, top - dlat, top) for c in range(cols)]
+        pieces += [SphericalRegion(region.lon_min + c * w - w / 2, w, top - dlat, top) for c in cuts]
+    return pieces
 
 
-def _grid_plan(region: SphericalRegion, margin: float, max_fov: float, max_views: int) -> list[tuple[float, float, float, float]] | None:
-    """The fewest views (at most ``max_views``, then the narrowest) framing a grid cut of the region, or None."""
+def _grid_plan(region: SphericalRegion, margin: float, max_fov: float, limit: int, straddle: bool) -> list[tuple[float, float, float, float]] | None:
+    """The fewest views (fewer than ``limit``; then the narrowest) framing a grid cut of the region, or None."""
     best, best_key = None, None
     cap = (max_fov - margin) / 2 - 1e-6  # the widest polar cap one view frames
-    for rows in range(1, max_views + 1):
-        for cols in range(1, max_views // rows + 1):
+    for rows in range(1, limit):
+        for cols in range(1, (limit - 1) // rows + 1):
             for c in (None, cap):
-                plans = [_frame(piece, margin, max_fov) for piece in _grid_pieces(region, cols, rows, c)]
-                if len(plans) > max_views or any(p is None for p in plans):
+                pieces = _grid_pieces(region, cols, rows, c, straddle)
+                if len(pieces) >= limit:
+                    continue
+                plans = [_frame(piece, margin, max_fov) for piece in pieces]
+                if any(p is None for p in plans):
                     continue
                 key = (len(plans), max(max(p[2], p[3]) for p in plans))
                 if best_key is None or key < best_key:
@@ -167,8 +184,7 @@ def region_cameras(
       needed splitting. All views share one size (the largest FoV over the
       pieces, so every piece is still enclosed).
     """
-    if not isinstance(region, SphericalRegion):
-        raise ValueError(f"region must be a SphericalRegion, got {type(region).__name__}")
+    V.check_instance("region", region, SphericalRegion, "SphericalRegion")
     if not 0 < max_fov < math.pi:
         raise ValueError(f"max_fov must lie strictly between 0 and 180 degrees, got {math.degrees(max_fov)}")
     if not 0 <= margin < max_fov:
@@ -179,7 +195,9 @@ def region_cameras(
         raise ValueError(f"max_views must be None or a positive integer, got {max_views!r}")
     plans = _plan(region, margin, max_fov)
     if max_views is not None and len(plans) > max_views:
-        plans = _grid_plan(region, margin, max_fov, max_views) or plans
+        # Fewer views: a grid cut with a piece straddling every cut if that fits the cap, else the plain cut.
+        straddled = _grid_plan(region, margin, max_fov, max_views + 1, straddle=True)
+        plans = straddled or _grid_plan(region, margin, max_fov, len(plans), straddle=False) or plans
     fx = min(max(max(p[2] for p in plans), min_fov), max_fov)
     fy = min(max(max(p[3] for p in plans), min_fov), max_fov)
     width, height, fx, fy = view_shape(fx, fy, size=size, convention=convention)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import _validation as V
 from .camera import Camera
 from .conventions import erp_width_for_pixels_per_radian
 from .regions import SphericalRegion
@@ -19,8 +20,7 @@ def region_erp_width(region: SphericalRegion, *, pixels: float) -> float:
 
     E.g. the decode width whose pixel crop of a grid cell is ``pixels`` wide.
     """
-    if not isinstance(region, SphericalRegion):
-        raise ValueError(f"region must be a SphericalRegion, got {type(region).__name__}")
+    V.check_instance("region", region, SphericalRegion, "SphericalRegion")
     if not pixels > 0:
         raise ValueError(f"pixels must be positive, got {pixels!r}")
     return float(erp_width_for_pixels_per_radian(pixels / region.lon_width))
@@ -35,8 +35,7 @@ def view_erp_width(camera: Camera, *, detail: float = 1.0) -> float:
     samples than view pixels (the view's edges are magnified, so they stay
     sharp too).
     """
-    if not isinstance(camera, Camera):
-        raise ValueError(f"camera must be a panogeo.Camera, got {type(camera).__name__}")
+    V.check_instance("camera", camera, Camera, "panogeo.Camera")
     if not detail > 0:
         raise ValueError(f"detail must be positive, got {detail!r}")
     focal = float(np.max(np.maximum(np.asarray(camera.fx, np.float64), np.asarray(camera.fy, np.float64))))

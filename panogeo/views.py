@@ -100,11 +100,6 @@ def _tiled(camera: Camera, kernel) -> np.ndarray:
     return np.stack(views).reshape(camera.batch_shape + views[0].shape)
 
 
-def _check_camera(camera) -> None:
-    if not isinstance(camera, Camera):
-        raise ValueError(f"camera must be a panogeo.Camera, got {type(camera).__name__}")
-
-
 def gaze_coordinates(camera: Camera, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
     """The sampling map of a view: ERP pixel coordinates of every view pixel.
 
@@ -119,7 +114,7 @@ def gaze_coordinates(camera: Camera, erp_hw: tuple[int, int]) -> tuple[Array, Ar
       jit/vmap/grad. Usable with :func:`panogeo.remap`, with ``cv2.remap``
       after wrapping, or for cross-checks.
     """
-    _check_camera(camera)
+    V.check_instance("camera", camera, Camera, "panogeo.Camera")
     hw = V.check_erp_hw("erp_hw", erp_hw)
     if is_concrete(camera):
         kernel = partial(_uv_tiles, erp_hw=hw, tile=TILE, convention=camera.convention)
@@ -151,7 +146,7 @@ def gaze(erp, camera: Camera, *, mode: str = "bilinear") -> Array:
     V.check_erp_image("erp", erp)
     V.check_mode(mode)
     V.check_dtype_for_mode("erp", erp.dtype, mode)
-    _check_camera(camera)
+    V.check_instance("camera", camera, Camera, "panogeo.Camera")
     if is_concrete(camera) and V.is_concrete(erp):
         e = jnp.asarray(erp)
         return _tiled(camera, partial(_gaze_tiles, e, tile=TILE, mode=mode, convention=camera.convention))

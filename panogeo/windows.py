@@ -143,8 +143,7 @@ def footprint_window(camera, erp_hw: tuple[int, int], *, pad: int = 2) -> ErpWin
     """
     from .camera import Camera, is_concrete
 
-    if not isinstance(camera, Camera):
-        raise ValueError(f"camera must be a panogeo.Camera, got {type(camera).__name__}")
+    V.check_instance("camera", camera, Camera, "panogeo.Camera")
     if camera.batch_shape:
         raise ValueError(f"camera must be a single camera (batch shape ()), got batch shape {camera.batch_shape}")
     if not is_concrete(camera):

@@ -1,6 +1,5 @@
 """Host planners: ERP detail for regions and views, view shapes, the view cap, tile plans."""
 
-import itertools
 import math
 
 import numpy as np
@@ -63,27 +62,11 @@ def _covered(cams, region, n=40):
     return inside
 
 
-def _connected_unions(max_cells):
-    g = pg.Grid()
-    out = set()
-    for k in range(1, max_cells + 1):
-        for cells in itertools.combinations(range(1, 13), k):
-            s = set(cells)
-            seen, todo = set(), [cells[0]]
-            while todo:
-                c = todo.pop()
-                if c not in seen:
-                    seen.add(c)
-                    todo += [n for n in g.neighbours(c) if n in s]
-            if seen == s:
-                out.add(cells)
-    return sorted(out)
+# Connected cell sets: single cells, pairs (one across the seam), rows, columns, L and square shapes, a band, all.
+UNIONS = [(6,), (1,), (4, 1), (5, 6), (2, 6), (5, 6, 7), (1, 5, 9), (1, 2, 5), (6, 7, 10, 11), (8, 5, 12, 9), (5, 6, 7, 8), tuple(range(1, 13))]
 
 
-UNIONS = _connected_unions(3) + [tuple(range(5, 9)), tuple(range(1, 13))]
-
-
-@pytest.mark.parametrize("cells", UNIONS[::7] + [tuple(range(5, 9)), tuple(range(1, 13))])
+@pytest.mark.parametrize("cells", UNIONS)
 def test_view_cap_bounds_views_and_keeps_coverage(cells):
     region = pg.Grid().union(list(cells))
     capped = pg.region_cameras(region, max_views=6)
