@@ -74,8 +74,10 @@ def run_sequence(calls) -> list[dict]:
         t = time.perf_counter()
         extra = call()
         seconds = time.perf_counter() - t
-        rows.append(dict(seconds=seconds, compiles=_COMPILES["n"] - n0, compile_seconds=_COMPILES["seconds"] - s0,
-                         kernel_compiles=sum(kernel_cache_sizes().values()) - k0, **(extra or {})))
+        row = dict(seconds=seconds, compiles=_COMPILES["n"] - n0, compile_seconds=_COMPILES["seconds"] - s0,
+                   kernel_compiles=sum(kernel_cache_sizes().values()) - k0)
+        row.update(extra or {})  # a pipeline query reports its own seconds, the scripted VLM's excluded
+        rows.append(row)
     return rows
 
 

@@ -205,13 +205,12 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--out", type=Path, default=ROOT / "RESULTS.md")
+    ap.add_argument("--only", choices=["views", "cubemap", "backprojection"], action="append", help="run only these sections")
     args = ap.parse_args(argv)
     P = peers()
-    sections = [
-        ("Perspective views (e2p)", bench_views(P, args.repeat)),
-        ("Cubemap (e2c)", bench_cubemap(P, args.repeat)),
-        ("Mask back-projection", bench_backprojection(P, args.repeat)),
-    ]
+    benches = {"views": ("Perspective views (e2p)", bench_views), "cubemap": ("Cubemap (e2c)", bench_cubemap),
+               "backprojection": ("Mask back-projection", bench_backprojection)}
+    sections = [(title, fn(P, args.repeat)) for key, (title, fn) in benches.items() if not args.only or key in args.only]
     md = to_markdown(sections)
     replace_section(args.out, "<!-- peers -->", md)
     print(md)

@@ -125,14 +125,16 @@ def _backproject_tiles(flat, params, offsets, origins, erp_hw, tile, mode, conve
     return jax.vmap(one)(params, offsets, origins)
 
 
-MIN_VIEW_BUFFER = 1 << 16
-
-
 def _flat_views(views: np.ndarray) -> np.ndarray:
-    """Views ``(N, h, w[, C])`` row-major in one buffer padded to a power-of-two length, at least
-    :data:`MIN_VIEW_BUFFER` (so that views of any size share a few compiled kernel shapes)."""
+    """Views ``(N, h, w[, C])`` row-major in one buffer padded to ``2**17``, ``2**19``, ``2**21``, ... pixels.
+
+    Views of any size then share a few compiled kernel shapes (every 1200 px
+    view: ``2**21``).
+    """
     flat = views.reshape((-1,) + views.shape[3:])
-    length = max(MIN_VIEW_BUFFER, 1 << max(0, int(flat.shape[0] - 1).bit_length()))
+    length = 1 << 17
+    while length < flat.shape[0]:
+        length <<= 2
     pad = np.zeros((length - flat.shape[0],) + flat.shape[1:], flat.dtype)
     return np.concatenate([flat, pad])
 

@@ -23,8 +23,11 @@ import numpy as np
 TILE = 128
 """Tile side in pixels."""
 
-TILES_PER_CALL = (64, 8)
-"""Tiles computed per kernel call: full calls of the largest size, then the rest in calls of the next sizes."""
+TILES_PER_CALL = (32,)
+"""Tiles computed per kernel call: full calls of the largest size, then the rest in calls of the next sizes.
+
+One size (the last call of a job padded) means one compile per panorama size, dtype and mode: every
+compile costs about as much as a query (``benchmarks/compile_counts.py``), padding at most 31 tiles."""
 
 
 @dataclasses.dataclass(frozen=True)

@@ -53,6 +53,6 @@ def test_compiles_are_bounded_by_the_call_sizes():
         pg.gaze(erp, cam)
         pg.backproject_window(np.ones((height, width), bool), cam, hw)
     # The kernels are keyed on the panorama, dtype, mode and the number of tiles per call only; back-projection
-    # also on its view buffer, padded to a power of two of at least 2**16 pixels (here 2**16 or 2**17).
+    # also on its view buffer, padded to 2**17, 2**19, ... pixels (here all 2**17).
     assert views._gaze_tiles._cache_size() - before_g <= len(tiles.TILES_PER_CALL)
-    assert backprojection._backproject_tiles._cache_size() - before_b <= 2 * len(tiles.TILES_PER_CALL)
+    assert backprojection._backproject_tiles._cache_size() - before_b <= len(tiles.TILES_PER_CALL)
