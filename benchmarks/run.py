@@ -92,7 +92,7 @@ def bench_views(P, repeat):
             res = {}
             e_j = jax.device_put(erp)
             res["panogeo"] = median_ms(lambda: pg.gaze(e_j, cams), repeat)
-            map_u, map_v = pg.gaze_coordinates(cams, erp.shape[:2])
+            map_u, map_v = (jax.device_put(m) for m in pg.gaze_coordinates(cams, erp.shape[:2]))  # the map stays on the device
             res["panogeo (precomputed map)"] = median_ms(lambda: pg.remap(e_j, map_u, map_v), repeat)
             if "py360convert" in P:
                 m = P["py360convert"]

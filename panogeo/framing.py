@@ -29,7 +29,8 @@ from .regions import SphericalRegion
 DEFAULT_MARGIN = math.radians(10.0)
 DEFAULT_MAX_FOV = math.radians(120.0)
 DEFAULT_MAX_VIEWS = 6
-"""Views per region at most (see ``benchmarks/view_cap.py`` for the measurement behind it)."""
+"""Views per region at most. Measured in ``benchmarks/view_cap.py``: unions of 1-3 grid cells keep
+overlapping views (objects of 29 degrees and more seen whole), the worst case drops from 36 views to 6."""
 
 _POLE = math.pi / 2 - 1e-9
 
