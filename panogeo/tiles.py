@@ -95,7 +95,7 @@ def split_calls(n: int) -> list[tuple[np.ndarray, int]]:
     return out
 
 
-def run_tiles(kernel, plan: TilePlan, *per_tile: np.ndarray) -> list[list[np.ndarray]]:
+def run_tiles(kernel, plan: TilePlan, *per_tile: np.ndarray, stacked: bool = False) -> list:
     """Run ``kernel`` over every call of ``plan`` and assemble each item's pixels on the host.
 
     Args:
@@ -103,20 +103,27 @@ def run_tiles(kernel, plan: TilePlan, *per_tile: np.ndarray) -> list[list[np.nda
         returns an array or a tuple of arrays ``(K, tile, tile, ...)``.
       plan: the tile plan.
       per_tile: arrays with a leading axis of ``plan.size`` (tile parameters).
+      stacked: all items have one shape: return one array per output,
+        ``(items, height, width, ...)``, instead of a list per output.
 
     Returns:
       For each kernel output, one numpy array ``(height, width, ...)`` per
-      item (a crop of its tile grid; padding tiles and pixels dropped).
+      item (a crop of its tile grid, written once from the kernel's output;
+      padding tiles and pixels dropped), or the stacked array.
     """
     calls = plan.calls()
     # Dispatch every call before reading any result back, so the device never waits for the host.
     results = [kernel(*(a[idx] for a in per_tile)) for idx, _ in calls]
     t = plan.tile
-    blocks = None
+    grids = None  # per output: one (items, rows * t, cols * t, ...) array when stacked, else a list per item
     for res, (idx, count) in zip(results, calls, strict=True):
         outs = [np.asarray(r) for r in (res if isinstance(res, tuple) else (res,))]
-        if blocks is None:
-            blocks = [[np.empty((ny * t, nx * t) + o.shape[3:], o.dtype) for ny, nx in plan.grid] for o in outs]
+        if grids is None:
+            if stacked:
+                (ny, nx), n = plan.grid[0], len(plan.grid)
+                grids = [np.empty((n, ny * t, nx * t) + o.shape[3:], o.dtype) for o in outs]
+            else:
+                grids = [[np.empty((ny * t, nx * t) + o.shape[3:], o.dtype) for ny, nx in plan.grid] for o in outs]
         sel = idx[:count]
         items = plan.item[sel]
         # Tiles are ordered by item: copy each item's run of tiles straight into its grid.
@@ -124,7 +131,10 @@ def run_tiles(kernel, plan: TilePlan, *per_tile: np.ndarray) -> list[list[np.nda
         for a, b in zip(starts, list(starts[1:]) + [count], strict=True):
             item = int(items[a])
             (ny, nx), rows, cols = plan.grid[item], plan.origin[sel[a:b], 0] // t, plan.origin[sel[a:b], 1] // t
-            for o, blk in zip(outs, blocks, strict=True):
-                grid = blk[item].reshape((ny, t, nx, t) + o.shape[3:])
+            for o, g in zip(outs, grids, strict=True):
+                grid = g[item].reshape((ny, t, nx, t) + o.shape[3:])
                 grid[rows, :, cols, :] = o[a:b]
-    return [[blk[i][:h, :w] for i, (h, w) in enumerate(plan.shapes)] for blk in blocks]
+    if stacked:
+        h, w = plan.shapes[0]
+        return [g[:, :h, :w] for g in grids]
+    return [[g[i][:h, :w] for i, (h, w) in enumerate(plan.shapes)] for g in grids]

@@ -96,8 +96,8 @@ def _tiled(camera: Camera, kernel) -> np.ndarray:
     """Run a per-tile view kernel over every view of a concrete camera; ``(*B, h, w, ...)`` numpy."""
     params = tile_params(camera)
     plan = plan_tiles([(camera.height, camera.width)] * len(params))
-    (views,) = run_tiles(kernel, plan, params[plan.item], plan.origin)
-    return np.stack(views).reshape(camera.batch_shape + views[0].shape)
+    (views,) = run_tiles(kernel, plan, params[plan.item], plan.origin, stacked=True)
+    return views.reshape(camera.batch_shape + views.shape[1:])
 
 
 def gaze_coordinates(camera: Camera, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
