@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from pathlib import Path
 
@@ -111,7 +110,7 @@ def _announcer(detector, segmenter, sources: list[tuple], erp_hw: tuple[int, int
 
 def _ground_erp_window(src: PanoramaSource, region, size, routing, detector, segmenter, config) -> tuple[ViewResult, np.ndarray]:
     """Ground on a region's ERP pixel crop (no reprojection); the mask comes back at the window's full resolution."""
-    erp = src.at_width(size * 2 * math.pi / region.lon_width)
+    erp = src.at_width(pg.region_erp_width(region, pixels=size))
     crop = pg.region_window(region, erp.shape[:2]).crop(erp)
     ch, cw = crop.shape[:2]
     scale = size / max(ch, cw)
@@ -133,8 +132,7 @@ def _ground_routing_image(routing: RoutingResult, erp_hw: tuple[int, int], detec
 
 def gaze_source(src: PanoramaSource, cameras: pg.Camera) -> np.ndarray:
     """The coarsest decode whose angular resolution matches the views' centres (ERP px/radian >= focal)."""
-    focal = float(np.max(np.maximum(np.asarray(cameras.fx), np.asarray(cameras.fy))))
-    return src.at_width(2 * math.pi * focal * GAZE_DETAIL)
+    return src.at_width(pg.view_erp_width(cameras, detail=GAZE_DETAIL))
 
 
 def _final_failure(routing: RoutingResult, views: list[ViewResult], mask: np.ndarray) -> tuple[Failure | None, tuple[Failure, ...]]:
@@ -184,7 +182,7 @@ def predict(image, task: str, config: PapConfig | None = None, *, vlm: VLM, dete
     if routing.failure is None:
         if plan.cameras is not None:
             source = src.full() if config.gaze_source == "full" else gaze_source(src, plan.cameras)
-            images = np.asarray(pg.gaze(jnp.asarray(source), plan.cameras, "bilinear"))
+            images = np.asarray(pg.gaze(jnp.asarray(source), plan.cameras, mode="bilinear"))
             timings["gaze"] = time.perf_counter() - t
             t = time.perf_counter()
             n = plan.cameras.batch_shape[0]

@@ -80,7 +80,7 @@ class GroundTruthView:
             gt = self.gt
             if gt.shape != tuple(erp_hw):
                 gt = resize(gt, erp_hw[1], erp_hw[0])
-            view = np.asarray(pg.gaze(gt, camera, "nearest"))
+            view = np.asarray(pg.gaze(gt, camera, mode="nearest"))
         else:
             view = resize(window.crop(self.gt), image_hw[1], image_hw[0])
         self.view_mask = view if crop is None else view[crop[1] : crop[3], crop[0] : crop[2]]
