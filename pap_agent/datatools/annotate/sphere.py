@@ -31,7 +31,6 @@ from ...backends.base import Prompt, Segmenter, segment_views, to_pixel_centers
 from ...imaging import PanoramaSource
 from ...pipeline import gaze_source
 
-BACKPROJECT_BUCKET = 128  # window sizes rounded to this: few distinct shapes, few compiles while clicking
 
 
 @dataclasses.dataclass
@@ -197,7 +196,7 @@ def segment_on_sphere(
             vm = m[0]
             if not vm.any():
                 continue
-            res = pg.backproject_window(vm, cams[i], (h, w), mode="nearest", bucket=BACKPROJECT_BUCKET)
+            res = pg.backproject_window(vm, cams[i], (h, w), mode="nearest")  # tiled: compiles stay bounded
             values = np.asarray(res.values)
             res.window.paste(values, out=mask, where=values)
             grow |= _touches_border(vm)
