@@ -1,7 +1,15 @@
-"""The ``pap`` command line: ``pap predict`` and ``pap demo``.
+"""The ``pap`` command line: ``pap predict``, ``pap eval`` (and merge / score / report / synth) and ``pap demo``.
 
 Every :class:`~pap_agent.config.PapConfig` option has a flag of the same name
-(``--grid-cols 5``); ``--preset`` picks the starting point.
+(``--grid-cols 5``); ``--preset`` picks the starting point. Every argument
+and input is checked before any model loads (:mod:`pap_agent.preflight`); a
+bad one ends the command with the single line ``pap: error: ...``.
+
+Exit status: 0 done; 1 ``pap predict`` ran but found nothing (a failure of
+the method: the typed reason is printed); 2 a bad argument or input
+(nothing ran); 3 backend errors (``pap predict``: the mask may be
+incomplete; ``pap eval``: errored samples, redone by the same command);
+130 interrupted (``pap eval`` resumes with the same command).
 """
 
 from __future__ import annotations
@@ -13,6 +21,39 @@ import typing
 from pathlib import Path
 
 from .config import PRESETS, PapConfig, get_preset
+from .preflight import ArgError
+
+EXIT_FAILED, EXIT_USAGE, EXIT_ERRORED, EXIT_INTERRUPTED = 1, 2, 3, 130
+AGENT_MODULES = {"cv2": "opencv-python-headless", "PIL": "pillow", "torch": "torch", "transformers": "transformers", "httpx": "httpx", "tqdm": "tqdm", "markdown": "markdown", "simplejpeg": "simplejpeg", "tokenizers": "tokenizers", "safetensors": "safetensors"}
+"""Modules of the ``agent`` extra (module -> distribution), named when ``pap`` runs without them."""
+
+
+class Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line naming the argument (raised as :class:`ArgError`)."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        raise ArgError(f"{message} (see '{self.prog} --help')")
+
+
+def _number(kind, test, what: str):
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a{'n integer' if kind is int else ' number'}: {text!r}") from None
+        if not test(value):
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text}")
+        return value
+
+    parse.__name__ = kind.__name__  # argparse names the type in some messages
+    return parse
+
+
+positive_int = _number(int, lambda v: v >= 1, ">= 1")
+nonnegative_int = _number(int, lambda v: v >= 0, ">= 0")
+positive_float = _number(float, lambda v: v > 0, "> 0")
+unit_fraction = _number(float, lambda v: 0 < v <= 1, "in (0, 1]")
+
 
 def _add_config_flags(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("pipeline options (default: the preset's value)")
@@ -41,138 +82,137 @@ def _add_model_flags(p: argparse.ArgumentParser) -> None:
     m = p.add_argument_group("models")
     m.add_argument("--vlm-base-url", help="OpenAI-compatible server for the VLM, e.g. http://localhost:8000/v1")
     m.add_argument("--vlm-model", help="model name on that server")
-    m.add_argument("--vlm-api-key-env", default="OPENAI_API_KEY", help="environment variable holding the API key (default: OPENAI_API_KEY)")
-    m.add_argument("--vlm-timeout", type=float, default=120.0, help="seconds per VLM request")
-    m.add_argument("--vlm-retries", type=int, default=3, help="retries after timeouts and server errors")
+    m.add_argument("--vlm-api-key-env", default="OPENAI_API_KEY", help="environment variable holding the API key (default: OPENAI_API_KEY; the key is never recorded)")
+    m.add_argument("--vlm-timeout", type=positive_float, default=120.0, help="seconds per request to a server, the reachability probe included (default: 120)")
+    m.add_argument("--vlm-retries", type=nonnegative_int, default=3, help="retries after timeouts and server errors (default: 3)")
     m.add_argument("--vlm-json-schema", action="store_true", help="ask the server for schema-constrained JSON")
     m.add_argument("--scripted-vlm", type=Path, help="replay answers from a file (JSON list, or answers separated by '---' lines)")
     m.add_argument("--vlm", help="in-process VLM: qwen:PATH (Qwen3-VL / Qwen2.5-VL folder or hub id)")
-    m.add_argument("--detector", default="rex-omni-http", help="rex-omni-http (served like the VLM), rex-omni:PATH, owlv2:PATH, grounding-dino:PATH, or color:R,G,B (a stand-in)")
+    m.add_argument("--detector", help="rex-omni-http (default: served like the VLM), rex-omni:PATH, owlv2:PATH, grounding-dino:PATH, or color:R,G,B (a stand-in)")
     m.add_argument("--detector-base-url", help="server for rex-omni-http (default: --vlm-base-url)")
     m.add_argument("--detector-model", default="IDEA-Research/Rex-Omni", help="model name for rex-omni-http")
-    m.add_argument("--segmenter", default="sam2", help="sam2[:PATH], sam[:PATH], or box (fills detector boxes; a stand-in)")
-    m.add_argument("--device", help="torch device for in-process models (default: cuda, mps, then cpu)")
+    m.add_argument("--segmenter", help="sam2[:PATH] (default), sam[:PATH], or box (fills detector boxes; a stand-in)")
+    m.add_argument("--device", help="torch device for in-process models: cpu, cuda, cuda:N, mps (default: cuda, mps, then cpu)")
     m.add_argument("--dtype", choices=["float32", "bfloat16", "float16"], help="torch dtype for in-process models")
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``pap`` argument parser (predict, eval, demo)."""
-    ap = argparse.ArgumentParser(prog="pap", description="Panoramic affordance prediction (PAP) on equirectangular panoramas.")
-    sub = ap.add_subparsers(dest="command", required=True)
+    ap = Parser(prog="pap", description="Panoramic affordance prediction (PAP) on equirectangular panoramas.", epilog=__doc__.split("\n\n", 2)[2], formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="command", required=True, parser_class=Parser)
     p = sub.add_parser("predict", help="predict the affordance mask for one panorama and task", description="Predict the affordance mask of TASK in the ERP panorama IMAGE and write mask.png, overlay.png, trace.json and trace.png into --out.")
     p.add_argument("image", type=Path, help="equirectangular (2:1) panorama")
     p.add_argument("--task", required=True, help='the task, e.g. "I want to sit down"')
-    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--out", type=Path, required=True, help="output folder (created; files in it are replaced)")
     p.add_argument("--preset", choices=sorted(PRESETS), default="paper", help="option preset (default: paper)")
     _add_model_flags(p)
     _add_config_flags(p)
-    e = sub.add_parser("eval", help="evaluate on a dataset (also: pap eval merge | score | report | synth)", description="Run the pipeline on every sample of DATASET (PAP-12K layout or metadata.jsonl), appending results to --out; a rerun resumes. Subcommands: 'pap eval merge SHARDS... --out DIR', 'pap eval score RUN_DIR', 'pap eval report RUN_DIR', 'pap eval synth OUT'.")
+    e = sub.add_parser("eval", help="evaluate on a dataset (also: pap eval merge | score | report | synth)", description="Run the pipeline on every sample of DATASET (PAP-12K layout or metadata.jsonl), appending results to --out; the same command again resumes and redoes errored samples. Subcommands: 'pap eval merge SHARDS... --out DIR', 'pap eval score RUN_DIR', 'pap eval report RUN_DIR', 'pap eval synth OUT'.")
     e.add_argument("dataset", type=Path, help="dataset folder")
-    e.add_argument("--out", type=Path, required=True, help="run folder (created; rerun to resume)")
+    e.add_argument("--out", type=Path, required=True, help="run folder (created; the same command again resumes)")
     e.add_argument("--preset", choices=sorted(PRESETS), default="paper", help="option preset (default: paper)")
     e.add_argument("--shard", default="0/1", help="run shard i of n (i/n); join shards with 'pap eval merge'")
-    e.add_argument("--workers", type=int, default=1, help="samples in flight (use > 1 with HTTP backends)")
-    e.add_argument("--limit", type=int, help="first N samples only")
+    e.add_argument("--workers", type=positive_int, default=1, help="samples in flight (use > 1 with HTTP backends)")
+    e.add_argument("--limit", type=positive_int, help="first N samples only")
     e.add_argument("--scene-types", nargs="+", help="only these scene types")
-    e.add_argument("--fraction", type=float, help="seeded random fraction of the samples (paper's ablations: 0.1)")
+    e.add_argument("--fraction", type=unit_fraction, help="seeded random fraction of the samples (paper's ablations: 0.1)")
     e.add_argument("--seed", type=int, default=0, help="seed of --fraction")
-    e.add_argument("--oracle", choices=["none", "vlm", "all"], default="none", help="answer from the GT: the VLM only, or VLM + detector + segmenter (geometry ceilings)")
+    e.add_argument("--oracle", choices=["none", "vlm", "all"], default="none", help="answer from the GT: the VLM only, or VLM + detector + segmenter (geometry ceilings; reports say so in large letters)")
     e.add_argument("--oracle-error", default="0,0", help="oracle VLM error model DROP_FRACTION,RATE: a cell with less than DROP_FRACTION of the object is left out with probability RATE")
+    e.add_argument("--max-errors", type=nonnegative_int, default=20, help="stop after this many samples in a row hit a backend error (default: 20; 0: never stop)")
+    e.add_argument("--allow-mismatch", action="store_true", help="continue a run folder made with other options, backends, dataset, versions or code (recorded in run.json; reports flag the run as mixed)")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_model_flags(e)
     _add_config_flags(e)
     d = sub.add_parser("demo", help="run the pipeline on a generated panorama with oracle/stand-in models")
-    d.add_argument("--out", type=Path, default=Path("out/demo"))
+    d.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (default: out/demo)")
     d.add_argument("--preset", choices=sorted(PRESETS), default="paper")
     return ap
 
 
-def _fail(message: str) -> int:
-    print(f"pap: error: {message}", file=sys.stderr)
-    return 2
-
-
-def _backends(args, need_vlm: bool = True):
-    from .backends import ScriptedVLM
-    from .backends.openai_chat import OpenAIChatClient, OpenAIVLM
-    from .backends.registry import make_detector, make_segmenter, make_vlm
-    from .prompts import ROUTING_JSON_SCHEMA
-
-    def client(url, model):
-        return OpenAIChatClient(url, model, api_key_env=args.vlm_api_key_env, timeout=args.vlm_timeout, retries=args.vlm_retries)
-
-    if not need_vlm:
-        vlm = None
-    elif args.scripted_vlm:
-        vlm = ScriptedVLM.from_file(args.scripted_vlm)
-    elif args.vlm:
-        vlm = make_vlm(args.vlm, args.device, args.dtype)
-    elif args.vlm_base_url and args.vlm_model:
-        vlm = OpenAIVLM(client(args.vlm_base_url, args.vlm_model), json_schema=ROUTING_JSON_SCHEMA if args.vlm_json_schema else None)
-    else:
-        raise ValueError("give --vlm-base-url and --vlm-model, --vlm qwen:PATH, or --scripted-vlm FILE")
-    if vlm is not None:
-        _probe(vlm)  # before loading any weights
-    det_url = args.detector_base_url or args.vlm_base_url
-    http = client(det_url, args.detector_model) if det_url and args.detector == "rex-omni-http" else None
-    detector = make_detector(args.detector, args.device, args.dtype, http_client=http)
-    return vlm, detector, make_segmenter(args.segmenter, args.device, args.dtype)
-
-
-def _probe(vlm) -> None:
-    """Fail fast with a clear message when an HTTP VLM cannot be reached."""
-    client = getattr(vlm, "client", None)
-    if client is None:
-        return
-    import httpx
-
-    try:
-        client._client.get(f"{client.base_url}/models", timeout=10.0)
-    except httpx.TransportError as e:
-        raise ValueError(f"cannot reach the VLM server at {client.base_url}: {e}") from None
-
-
-def main(argv=None) -> int:
-    """Entry point of ``pap``; returns the exit status (0 ok, 1 the query failed, 2 bad input)."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    from .eval.commands import SUBCOMMANDS, run_command, run_subcommand
-
-    if len(argv) >= 2 and argv[0] == "eval" and argv[1] in SUBCOMMANDS:
-        return run_subcommand(argv[1], argv[2:])
-    args = build_parser().parse_args(argv)
-    if args.command == "eval":
-        try:
-            config = config_from_args(args)
-        except ValueError as e:
-            return _fail(str(e))
-        return run_command(args, config, _backends)
-    if args.command == "demo":
-        from .demo import main as demo_main
-
-        return demo_main(["--out", str(args.out), "--preset", args.preset])
+def _predict(args) -> int:
+    from . import preflight
     from .imaging import PanoramaSource
+
+    if not args.task.strip():
+        raise ArgError("--task must not be empty")
+    try:
+        config = config_from_args(args)
+    except ValueError as e:
+        raise ArgError(str(e)) from None
+    preflight.check_output_folder(args.out, "--out")
+    try:
+        erp = PanoramaSource(args.image)
+        erp.check()  # a truncated or corrupt file fails here, before any model loads
+    except ValueError as e:
+        raise ArgError(f"IMAGE {e}") from None
+    preflight.check_model_args(args)
+    vlm, detector, segmenter = preflight.build_backends(args, config.vlm_image_encoding)
+
     from .pipeline import predict
     from .trace import write_outputs
 
     try:
-        if not args.task.strip():
-            raise ValueError("--task must not be empty")
-        config = config_from_args(args)
-        erp = PanoramaSource(args.image)
-        vlm, detector, segmenter = _backends(args)
-    except ValueError as e:
-        return _fail(str(e))
-    except OSError as e:  # from_pretrained: no such folder, no network, no weights
-        return _fail(f"cannot load a model: {e}")
-    pred = predict(erp, args.task, config, vlm=vlm, detector=detector, segmenter=segmenter)
-    paths = write_outputs(pred, erp, args.out)
-    print(f"object: {pred.object_name or '-'}  cells: {list(pred.routing.cells)}  mask pixels: {int(pred.mask.sum())}")
+        pred = predict(erp, args.task, config, vlm=vlm, detector=detector, segmenter=segmenter)
+    except ValueError as e:  # the image failed to decode at another scale
+        raise ArgError(f"IMAGE {e}") from None
+    try:
+        paths = write_outputs(pred, erp, args.out)
+    except OSError as e:
+        raise ArgError(f"--out {args.out}: cannot write the outputs ({e})") from None
+    print(f"object: {pred.object_name or '-'}  cells: {list(pred.routing.cells)}  views: {len(pred.views)}  mask pixels: {int(pred.mask.sum())}")
     for k, v in paths.items():
         print(f"{k}: {v}")
-    if pred.failure:
-        print(f"pap: warning: {pred.failure}", file=sys.stderr)
-        return 1
+    if pred.errors:
+        print(f"pap: error: {len(pred.errors)} backend error(s), the mask may be incomplete; first: {pred.errors[0]}", file=sys.stderr)
+        return EXIT_ERRORED
+    if pred.failure is not None:
+        print(f"pap: no mask: {pred.failure}", file=sys.stderr)
+        return EXIT_FAILED
     return 0
+
+
+def _dispatch(argv: list[str]) -> int:
+    if len(argv) >= 2 and argv[0] == "eval" and argv[1] in ("merge", "score", "report", "synth"):
+        from .eval.commands import run_subcommand
+
+        return run_subcommand(argv[1], argv[2:], Parser)
+    args = build_parser().parse_args(argv)
+    if args.command == "eval":
+        from . import preflight
+        from .eval.commands import run_command
+
+        try:
+            config = config_from_args(args)
+        except ValueError as e:
+            raise ArgError(str(e)) from None
+        return run_command(args, config, preflight.build_backends)
+    if args.command == "demo":
+        from . import preflight
+        from .demo import main as demo_main
+
+        preflight.check_output_folder(args.out, "--out")
+        return demo_main(["--out", str(args.out), "--preset", args.preset])
+    return _predict(args)
+
+
+def main(argv=None) -> int:
+    """Entry point of ``pap``; returns the exit status (module docstring)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        return _dispatch(argv)
+    except ArgError as e:
+        print(f"pap: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("pap: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except ModuleNotFoundError as e:
+        root = (e.name or "").split(".")[0]
+        if root not in AGENT_MODULES:
+            raise
+        print(f"pap: error: this command needs the 'agent' extra (module {root!r} from {AGENT_MODULES[root]} is missing): pip install 'panogeo[agent]'", file=sys.stderr)
+        return EXIT_USAGE
 
 
 if __name__ == "__main__":

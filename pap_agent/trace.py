@@ -1,4 +1,12 @@
-"""Writing a prediction's outputs: mask, overlay, trace.json and the trace figure."""
+"""Writing a prediction's outputs: mask, overlay, trace.json and the trace figure.
+
+The trace figure reads top to bottom: the task and the outcome, a legend,
+each routing round as the VLM saw it (chosen cells outlined), the panorama
+with each view's footprint (numbered) and the predicted mask, then one
+captioned tile per view (camera yaw / pitch / FoV, what the detector found).
+The mask colour is picked per figure to stand out on the object it covers
+and is always drawn with a dark halo (:func:`~pap_agent.imaging.draw_mask`).
+"""
 
 from __future__ import annotations
 
@@ -8,39 +16,158 @@ from pathlib import Path
 import numpy as np
 import panogeo as pg
 from panogeo.io import write_image
-from PIL import Image, ImageDraw
+from PIL import Image, ImageDraw, ImageFont
 
-from .grid_prompt import draw_grid
-from .imaging import as_source, overlay_mask, resize
+from .grid_prompt import _font, draw_grid
+from .imaging import as_source, contrast_color, draw_mask, overlay_mask, resize
 
 FIG_WIDTH = 1600
+GUTTER = 16  # white space between view tiles and around panels
+BACKGROUND = (255, 255, 255)
+TEXT = (20, 20, 20)
+FAIL_TEXT = (190, 0, 0)
+FOOTPRINT = (255, 200, 0)
+CELL_OUTLINE = (255, 230, 0)
+BOX = (40, 235, 40)
+POINT = (40, 120, 255)
+
+
+def _figure_font(size: int, bold: bool = False) -> ImageFont.ImageFont:
+    """DejaVu Sans when the system has it (wide Unicode coverage for task texts), else Pillow's bundled font."""
+    try:
+        return ImageFont.truetype("DejaVuSans-Bold.ttf" if bold else "DejaVuSans.ttf", size)
+    except OSError:
+        return _font(size)
+
+
+def _wrap(text: str, font, width: int) -> list[str]:
+    """Greedy word wrap of ``text`` to ``width`` pixels (a word longer than the line is cut)."""
+    lines: list[str] = []
+    for para in text.splitlines() or [""]:
+        line = ""
+        for word in para.split(" "):
+            cand = f"{line} {word}" if line else word
+            if font.getlength(cand) <= width:
+                line = cand
+                continue
+            if line:
+                lines.append(line)
+            while font.getlength(word) > width and len(word) > 1:  # cut an overlong word
+                k = max(1, int(len(word) * width / font.getlength(word)))
+                lines.append(word[:k])
+                word = word[k:]
+            line = word
+        lines.append(line)
+    return lines
+
+
+def text_band(items: list[tuple[str, tuple[int, int, int], int, bool]], width: int = FIG_WIDTH) -> np.ndarray:
+    """A white band holding wrapped lines; ``items`` are ``(text, colour, font size, bold)``."""
+    pad = 8
+    rendered = []
+    for text, color, size, bold in items:
+        font = _figure_font(size, bold)
+        for line in _wrap(text, font, width - 2 * pad):
+            rendered.append((line, color, font, round(size * 1.3)))
+    h = pad * 2 + sum(r[3] for r in rendered)
+    band = Image.new("RGB", (width, h), BACKGROUND)
+    d = ImageDraw.Draw(band)
+    y = pad
+    for line, color, font, lh in rendered:
+        d.text((pad, y), line, fill=color, font=font)
+        y += lh
+    return np.asarray(band)
+
+
+def _legend(mask_color) -> np.ndarray:
+    """Swatches for every mark the figure uses, in their real colours."""
+    font = _figure_font(20)
+    entries = [("cells the VLM chose", "cell"), ("what each gaze view covers (numbered)", "footprint"), ("predicted mask", "mask"), ("detector box", "box"), ("detector point", "point")]
+    band = Image.new("RGB", (FIG_WIDTH, 44), BACKGROUND)
+    d = ImageDraw.Draw(band)
+    x = 10
+    d.text((x, 12), "Legend:", fill=TEXT, font=_figure_font(20, True))
+    x += 100
+    for label, kind in entries:
+        box = [x, 10, x + 36, 34]
+        if kind == "cell":
+            d.rectangle(box, outline=CELL_OUTLINE, width=4, fill=(200, 200, 200))
+        elif kind == "footprint":
+            d.rectangle(box, fill=(255, 230, 150), outline=FOOTPRINT, width=2)
+        elif kind == "mask":
+            tint = tuple(int(0.45 * c + 0.55 * 200) for c in mask_color)
+            d.rectangle(box, fill=tint, outline=(20, 20, 20), width=4)
+            d.rectangle([box[0] + 1, box[1] + 1, box[2] - 1, box[3] - 1], outline=tuple(mask_color), width=2)
+        elif kind == "box":
+            d.rectangle(box, outline=(20, 20, 20), width=4)
+            d.rectangle([box[0] + 1, box[1] + 1, box[2] - 1, box[3] - 1], outline=BOX, width=2)
+        else:
+            d.ellipse([x + 10, 14, x + 26, 30], fill=POINT, outline=(255, 255, 255), width=2)
+        d.text((x + 44, 12), label, fill=TEXT, font=font)
+        x += 44 + int(font.getlength(label)) + 28
+    return np.asarray(band)
 
 
 def footprint_overlay(erp_small: np.ndarray, cameras: pg.Camera | None, windows=()) -> np.ndarray:
     """Tint in yellow the part of a (small) ERP each gaze view or ERP crop covers (the paper's coverage figure)."""
+    return _footprints(erp_small, cameras, list(windows))[0]
+
+
+def _footprints(erp_small: np.ndarray, cameras: pg.Camera | None, windows: list) -> tuple[np.ndarray, list[tuple[float, float]]]:
+    """The ERP with each footprint tinted and outlined, and each footprint's label position ``(x, y)``."""
     h, w = erp_small.shape[:2]
-    cover = np.zeros((h, w), bool)
+    masks, anchors = [], []
     if cameras is not None:
         for i in range(cameras.batch_shape[0]):
             cam = cameras[i]
             res = pg.backproject_window(np.ones((cam.height, cam.width), bool), cam, (h, w))
-            res.window.paste(res.valid, out=cover, where=res.valid)
+            masks.append(res.window.paste(res.valid, fill=False))
+            u, _ = pg.lonlat_to_pixel(float(np.asarray(cam.yaw)), float(np.asarray(cam.pitch)), (h, w))
+            anchors.append(float(u))
     for win in windows:
         scaled = win.scaled_to((h, w))
-        scaled.paste(np.ones((scaled.height, scaled.width), bool), out=cover)
-    return overlay_mask(erp_small, cover, color=(255, 220, 0), alpha=0.35)
+        masks.append(scaled.paste(np.ones((scaled.height, scaled.width), bool), fill=False))
+        anchors.append(float((scaled.col0 + scaled.width / 2) % w))
+    cover = np.zeros((h, w), bool)
+    for m in masks:
+        cover |= m
+    out = overlay_mask(erp_small, cover, color=FOOTPRINT, alpha=0.3)
+    for m in masks:
+        out = draw_mask(out, m, FOOTPRINT, alpha=0.0, thickness=2)
+    # Each label sits just inside the top edge of its footprint, above the view's centre (not on the object).
+    labels = []
+    for m, u in zip(masks, anchors, strict=True):
+        col = min(w - 1, max(0, int(round(u))))
+        rows = np.flatnonzero(m[:, col])
+        labels.append((u, (rows[0] if rows.size else h // 2) + 20))
+    return out, labels
 
 
-def _draw_detections(img: np.ndarray, grounding) -> np.ndarray:
-    out = overlay_mask(img, grounding.mask, color=(255, 40, 40), alpha=0.45)
+def _label_points(img: np.ndarray, anchors: list[tuple[float, float]]) -> np.ndarray:
+    """Numbered discs (1, 2, ...) at the anchors, matching the view tiles."""
+    pil = Image.fromarray(img)
+    d = ImageDraw.Draw(pil)
+    font = _figure_font(22, True)
+    h, w = img.shape[:2]
+    for i, (x, y) in enumerate(anchors, 1):
+        r = 15
+        x, y = min(max(x, r + 2), w - r - 3), min(max(y, r + 2), h - r - 3)  # a disc on the seam stays whole
+        d.ellipse([x - r, y - r, x + r, y + r], fill=(20, 20, 20), outline=FOOTPRINT, width=3)
+        d.text((x, y), str(i), fill=(255, 255, 255), font=font, anchor="mm")
+    return np.asarray(pil)
+
+
+def _draw_detections(img: np.ndarray, grounding, mask_color) -> np.ndarray:
+    out = draw_mask(img, grounding.mask, mask_color, alpha=0.5, thickness=max(2, img.shape[1] // 400))
     pil = Image.fromarray(out)
     d = ImageDraw.Draw(pil)
     lw = max(2, img.shape[1] // 300)
     for x0, y0, x1, y1 in grounding.detections.boxes:
-        d.rectangle([x0, y0, x1, y1], outline=(40, 255, 40), width=lw)
-    r = max(4, img.shape[1] // 150)
+        d.rectangle([x0 - 1, y0 - 1, x1 + 1, y1 + 1], outline=(20, 20, 20), width=lw + 2)
+        d.rectangle([x0, y0, x1, y1], outline=BOX, width=lw)
+    r = max(5, img.shape[1] // 120)
     for x, y in grounding.detections.points:
-        d.ellipse([x - r, y - r, x + r, y + r], fill=(40, 120, 255), outline=(255, 255, 255))
+        d.ellipse([x - r, y - r, x + r, y + r], fill=POINT, outline=(255, 255, 255), width=max(1, r // 3))
     return np.asarray(pil)
 
 
@@ -49,41 +176,86 @@ def _fit(img: np.ndarray, width: int) -> np.ndarray:
     return resize(img, width, max(1, round(h * width / w)))
 
 
-def _label(text: str) -> np.ndarray:
-    """A white band with a caption, as wide as the figure."""
-    from .grid_prompt import _font
+def _view_caption(i: int, n: int, v) -> list[tuple[str, tuple[int, int, int], int, bool]]:
+    if v.camera is not None:
+        c = v.camera.to_dict()
+        where = f"View {i}/{n} · yaw {c['yaw_deg']:.1f}° · pitch {c['pitch_deg']:.1f}° · FoV {c['fov_x_deg']:.0f}°x{c['fov_y_deg']:.0f}°"
+    else:
+        win = v.window
+        lon0 = -180 + 360 * win.col0 / win.erp_hw[1]
+        lat0 = 90 - 180 * win.row0 / win.erp_hw[0]
+        where = f"View {i}/{n} · ERP crop, lon {lon0:.0f}° + {360 * win.width / win.erp_hw[1]:.0f}°, lat {lat0:.0f}° - {180 * win.height / win.erp_hw[0]:.0f}°"
+    g = v.grounding
+    det = g.detections
+    found = f"{len(det.boxes)} box(es), {len(det.points)} point(s) for '{det.query}'; mask {int(g.mask.sum()):,} px"
+    lines = [(where, TEXT, 18, True), (found, TEXT, 16, False)]
+    if g.failure is not None:
+        lines.append((f"{g.failure.kind.value}: {g.failure.message}", FAIL_TEXT, 16, False))
+    return lines
 
-    band = Image.new("RGB", (FIG_WIDTH, 34), (255, 255, 255))
-    ImageDraw.Draw(band).text((8, 6), text, fill=(20, 20, 20), font=_font(20))
-    return np.asarray(band)
+
+def _view_rows(pred, mask_color) -> list[np.ndarray]:
+    """Rows of captioned view tiles separated by gutters."""
+    n = len(pred.views)
+    cols = 3 if n >= 3 else 2  # a lone view takes half the width, not a full-width square
+    tile_w = (FIG_WIDTH - (cols + 1) * GUTTER) // cols
+    tiles = []
+    for i, v in enumerate(pred.views, 1):
+        img = np.array(_fit(_draw_detections(v.image, v.grounding, mask_color), tile_w))
+        img[[0, -1], :] = img[:, [0, -1]] = 150  # a thin grey frame keeps neighbouring views apart
+        tiles.append((text_band(_view_caption(i, n, v), tile_w), img))
+    rows = []
+    for start in range(0, n, cols):
+        group = tiles[start : start + cols]
+        cap_h = max(c.shape[0] for c, _ in group)  # captions padded to one height: the images line up
+        th = cap_h + max(im.shape[0] for _, im in group)
+        row = np.full((th, FIG_WIDTH, 3), 255, np.uint8)
+        for j, (cap, im) in enumerate(group):
+            x = GUTTER + j * (tile_w + GUTTER)
+            row[: cap.shape[0], x : x + tile_w] = cap
+            row[cap_h : cap_h + im.shape[0], x : x + tile_w] = im
+        rows.append(row)
+    return rows
+
+
+def _outcome_line(pred) -> tuple[str, tuple[int, int, int]]:
+    frac = 100 * float(pred.mask.mean())
+    cells = list(pred.routing.cells)
+    head = f"Object '{pred.object_name or '-'}', cells {cells}, {len(pred.views)} view(s); mask {int(pred.mask.sum()):,} px ({frac:.2f}% of the panorama)"
+    if pred.failure is not None:
+        return f"{head}. FAILED: {pred.failure}", FAIL_TEXT
+    if pred.errors:
+        return f"{head}. Backend error(s), the mask may be incomplete: {pred.errors[0]}", FAIL_TEXT
+    return head, TEXT
 
 
 def trace_figure(pred, erp: np.ndarray) -> np.ndarray:
-    """One picture of the whole query: grid prompts with the chosen cells, footprints on the ERP, each view with boxes, points and mask."""
-    panels: list[np.ndarray] = []
+    """One picture of the whole query (module docstring): ``(H, FIG_WIDTH, 3)`` uint8."""
     cfg = pred.config
-    for rnd in pred.routing.rounds:
-        chosen = rnd.decision.cells if rnd.decision else ()
-        said = f"cells {list(chosen)}, object '{rnd.decision.object_name}', small={rnd.decision.small}" if rnd.decision else f"failed: {rnd.failure}"
-        panels.append(_label(f"Routing round {rnd.depth + 1} ({rnd.image.shape[1]}x{rnd.image.shape[0]}): {said}"[:140]))
-        # Outline the chosen cells on the image the VLM saw.
-        panels.append(_fit(draw_grid(rnd.image, cfg, highlight=chosen), FIG_WIDTH))
     small = resize(erp, FIG_WIDTH, FIG_WIDTH // 2)
-    cov = footprint_overlay(small, pred.gaze.cameras, [v.window for v in pred.views if v.window is not None])
-    panels.append(_label(f"Gaze: {pred.gaze.reason}. Yellow: what the views cover; red: the predicted mask"[:140]))
-    panels.append(overlay_mask(cov, pred.mask, color=(255, 40, 40), alpha=0.55))
-    views = [_draw_detections(v.image, v.grounding) for v in pred.views]
-    if views:
-        panels.append(_label("Views: detector boxes (green), points (blue), segmentation (red)"))
-        tile_w = FIG_WIDTH // max(1, min(len(views), 4))
-        tiles = [_fit(v, tile_w) for v in views]
-        th = max(t.shape[0] for t in tiles)
-        for start in range(0, len(tiles), 4):
-            row = np.zeros((th, FIG_WIDTH, 3), np.uint8)
-            for j, t in enumerate(tiles[start : start + 4]):
-                row[: t.shape[0], j * tile_w : j * tile_w + t.shape[1]] = t
-            panels.append(row)
-    gap = np.full((8, FIG_WIDTH, 3), 255, np.uint8)
+    mask_small = resize(pred.mask, FIG_WIDTH, FIG_WIDTH // 2)
+    lit = next((v for v in pred.views if v.grounding.mask.any()), None)
+    mask_color = contrast_color(small, mask_small) if mask_small.any() else (contrast_color(lit.image, lit.grounding.mask) if lit else (255, 0, 255))
+    outcome, outcome_color = _outcome_line(pred)
+    panels: list[np.ndarray] = [text_band([(f"Task: “{pred.task}”", TEXT, 28, True), (outcome, outcome_color, 20, False), (f"preset {cfg.preset}, grid {cfg.grid_cols}x{cfg.grid_rows}", (90, 90, 90), 16, False)]), _legend(mask_color)]
+    for rnd in pred.routing.rounds:
+        if rnd.decision:
+            d = rnd.decision
+            said = f"answered cells {list(d.cells)}, object '{d.object_name}'" + (f", part '{d.object_part}'" if d.object_part and d.object_part != d.object_name else "") + f", small: {'yes' if d.small else 'no'}"
+            color = TEXT
+        else:
+            said, color = f"no usable answer: {rnd.failure}", FAIL_TEXT
+        panels.append(text_band([(f"Routing round {rnd.depth + 1}: the VLM saw this {rnd.image.shape[1]}x{rnd.image.shape[0]} image and {said}", color, 20, False)]))
+        chosen = rnd.decision.cells if rnd.decision else ()
+        panels.append(_fit(draw_grid(rnd.image, cfg, highlight=chosen), FIG_WIDTH))
+    cov, anchors = _footprints(small, pred.gaze.cameras, [v.window for v in pred.views if v.window is not None])
+    cov = _label_points(draw_mask(cov, mask_small, mask_color, alpha=0.45, thickness=2), anchors)
+    panels.append(text_band([(f"Gaze: {pred.gaze.reason}. Yellow: what each view covers (numbers match the views below); the predicted mask is outlined.", TEXT, 20, False)]))
+    panels.append(cov)
+    if pred.views:
+        panels.append(text_band([("Views: what the detector and the segmenter saw", TEXT, 20, True)]))
+        panels += _view_rows(pred, mask_color)
+    gap = np.full((GUTTER, FIG_WIDTH, 3), 255, np.uint8)
     out = []
     for p in panels:
         out += [p, gap]
@@ -101,7 +273,7 @@ def write_outputs(pred, image, out_dir: Path) -> dict[str, Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = dict(mask=out_dir / "mask.png", overlay=out_dir / "overlay.png", trace=out_dir / "trace.json", figure=out_dir / "trace.png")
     write_image(paths["mask"], pred.mask)
-    write_image(paths["overlay"], overlay_mask(erp, pred.mask))
+    write_image(paths["overlay"], draw_mask(erp, pred.mask, contrast_color(erp, pred.mask), alpha=0.45, thickness=max(2, erp.shape[1] // 1000)))
     tmp = paths["trace"].with_suffix(".json.tmp")
     tmp.write_text(json.dumps(pred.trace(), indent=2))
     tmp.replace(paths["trace"])

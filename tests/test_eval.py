@@ -149,21 +149,42 @@ def test_kill_and_resume_loses_nothing(synth, tmp_path):
     assert _strip(read_results(out)) == _strip(read_results(whole))
 
 
-def test_unreadable_inputs_are_reported(synth, tmp_path):
+def test_unusable_inputs_are_errored_not_scored(synth, tmp_path, capsys):
+    """A broken panorama, a GT mask of the wrong size and a 0/1 GT mask: errored (exit 3), never scored, named."""
     import shutil
 
     data = tmp_path / "data"
     shutil.copytree(synth, data)
-    scene = sorted(p for p in data.glob("*/*") if p.is_dir())[0]
-    (scene / f"{scene.name}.jpg").write_bytes(b"broken")
-    obj = sorted(p for p in sorted(data.glob("*/*"))[1].iterdir() if p.is_dir())[0]
-    (obj / "mask.png").write_bytes(b"broken")
+    scenes = sorted(p for p in data.glob("*/*") if p.is_dir())
+    (scenes[0] / f"{scenes[0].name}.jpg").write_bytes(b"broken")
+    objs = sorted(p for p in scenes[1].iterdir() if p.is_dir())
+    write_image(objs[0] / "mask.png", np.ones((32, 64), bool))  # the panorama is 256x128
+    zero_one = objs[1] / "mask.png"
+    from panogeo.io import read_image
+
+    write_image(zero_one, (read_image(zero_one, "L") > 127).astype(np.uint8))  # values 0/1: empty once binarised
     out = tmp_path / "run"
-    assert cli_main(["eval", str(data), "--out", str(out), "--oracle", "all", "--no-progress"]) == 0
-    recs = read_results(out)
-    assert any("unusable image" in (r["failure"] or "") for r in recs)
-    assert any("unreadable GT" in (r["failure"] or "") for r in recs)
-    assert len(recs) == len(load_dataset(data))
+    assert cli_main(["eval", str(data), "--out", str(out), "--oracle", "all", "--no-progress"]) == 3
+    err = capsys.readouterr().err
+    assert "have unusable files" in err and "samples errored (image_unusable:" in err
+    recs = {r["sample_id"]: r for r in read_results(out)}
+    samples = load_dataset(data)
+    assert len(recs) == len(samples)
+    by_dir = {s.sample_id: Path(s.mask).parent for s in samples}
+    for sid, r in recs.items():
+        if by_dir[sid].parent == scenes[0]:
+            assert r["errored"] and r["failure"]["kind"] == "image_unusable" and r["failure"]["stage"] == "load"
+        elif by_dir[sid] == objs[0]:
+            assert r["errored"] and "is 64x32 but the panorama is 256x128" in r["failure"]["message"]
+        elif by_dir[sid] == objs[1]:
+            assert r["errored"] and "values only up to 1" in r["failure"]["message"]
+        else:
+            assert not r["errored"] and r["iou"] > 0.9
+    from pap_agent.eval.runner import scores_of
+
+    scores, errored = scores_of(out)
+    assert {s.sample_id for s in scores} == {sid for sid, r in recs.items() if not r["errored"]}
+    assert len(errored) == sum(r["errored"] for r in recs.values())
 
 
 def test_pipeline_failure_counts_as_failed(synth, tmp_path):
@@ -172,7 +193,7 @@ def test_pipeline_failure_counts_as_failed(synth, tmp_path):
     answers.write_text("I have no idea.")
     assert cli_main(["eval", str(synth), "--out", str(out), "--scripted-vlm", str(answers), "--detector", "color:1,2,3", "--segmenter", "box", "--no-progress", "--limit", "2"]) == 0
     recs = read_results(out)
-    assert all(r["failed"] and "no JSON" in r["failure"] for r in recs)
+    assert all(r["failed"] and not r["errored"] and r["failure"]["kind"] == "unparseable" and "no JSON" in r["failure"]["message"] for r in recs)
     from pap_agent.eval.runner import scores_of
 
     scores, _ = scores_of(out)

@@ -17,7 +17,8 @@ class OracleVLM:
     Args:
       gt_mask: ``(H, W)`` bool GT mask on the ERP.
       object_name: the name it answers with.
-      cols, rows: the grid (must match the pipeline's config).
+      cols, rows: the grid; must be the pipeline's ``grid_cols`` x
+        ``grid_rows`` (:meth:`for_config` takes them from a config).
       small_fraction: a one-cell target covering less than this fraction of
         its cell is "small".
       drop_fraction, drop_rate: the paper's error model: a cell holding less
@@ -33,6 +34,12 @@ class OracleVLM:
         self.drop_fraction, self.drop_rate = drop_fraction, drop_rate
         self.rng = np.random.default_rng(seed)
         self.region = pg.SphericalRegion.full_sphere()
+        self.depth = 0
+
+    @classmethod
+    def for_config(cls, gt_mask: np.ndarray, object_name: str, config, **kwargs) -> "OracleVLM":
+        """An oracle on the grid of ``config`` (a :class:`~pap_agent.config.PapConfig`): ``grid_cols`` x ``grid_rows``."""
+        return cls(gt_mask, object_name, cols=config.grid_cols, rows=config.grid_rows, **kwargs)
 
     def chat(self, image: np.ndarray, prompt: str, *, system: str | None = None) -> str:
         grid = pg.Grid(self.region, self.cols, self.rows)
@@ -55,6 +62,9 @@ class OracleVLM:
             if small:
                 self.region = grid.cell(cells[0])
         answer = dict(grid_boxes=cells, task="", object_name=self.name, object_part=self.name, small=bool(small))
+        if self.depth > 0:  # deeper rounds: also the key of the authors' round-2 prompt
+            answer["sub_grid_boxes"] = cells
+        self.depth += 1
         return f"### Thinking\nOracle answer from the ground truth.\n### Output\n{json.dumps(answer)}"
 
 

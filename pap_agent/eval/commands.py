@@ -1,4 +1,10 @@
-"""The ``pap eval`` commands: run, merge, score, report, synth."""
+"""The ``pap eval`` commands: run, merge, score, report, synth.
+
+Exit status: 0 every selected sample has a result; 3 some samples errored
+(infrastructure or input errors: not results; the same command again redoes
+them) or the run stopped early; 2 a bad argument or input (nothing ran);
+130 interrupted (the same command again resumes).
+"""
 
 from __future__ import annotations
 
@@ -7,89 +13,156 @@ import json
 import sys
 from pathlib import Path
 
-from .dataset import load_dataset
+from ..preflight import ArgError, check_new_folder, check_run_folder, describe_backends
+from . import provenance
+from .dataset import load_dataset, select_samples
 from .metrics import breakdown, markdown_table
-from .runner import merge_runs, parse_shard, rescore, run_eval, scores_of, shard_samples
+from .runner import check_inputs, is_run_dir, merge_runs, parse_shard, read_run_info, rescore, run_eval, scores_of, shard_samples, unique_results
 
 SUBCOMMANDS = ("merge", "score", "report", "synth")
+EXIT_ERRORED = 3
+EXIT_INTERRUPTED = 130
 
 
 def _policy_flags(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--failure-policy", choices=["zero", "exclude"], default="zero", help="failed samples: count as IoU 0 (zero, default) or drop them (exclude, the authors' script)")
-    p.add_argument("--empty-gt-policy", choices=["zero", "one", "exclude"], default="zero", help="empty GT: IoU 0 (authors), 1 if the prediction is empty too (LISA), or drop")
+    p.add_argument("--failure-policy", choices=["zero", "exclude"], help="failed samples: count as IoU 0 (zero) or drop them (exclude, the authors' script); default: the run's config (its preset's failure_policy)")
+    p.add_argument("--empty-gt-policy", choices=["zero", "one", "exclude"], help="empty GT: IoU 0 (zero, default: the authors), 1 if the prediction is empty too (one: LISA), or drop (exclude)")
 
 
-def sub_parser(name: str) -> argparse.ArgumentParser:
+def sub_parser(name: str, parser_class=argparse.ArgumentParser) -> argparse.ArgumentParser:
     """The parser of ``pap eval NAME`` (merge, score, report, synth)."""
-    p = argparse.ArgumentParser(prog=f"pap eval {name}")
+    from ..cli import positive_int
+
+    p = parser_class(prog=f"pap eval {name}")
     if name == "merge":
-        p.description = "Join shard run folders into one."
+        p.description = "Join shard run folders into a new run folder. Refuses shards made differently (config, backends, oracle, dataset, versions, commit) and samples with different results in different shards."
         p.add_argument("shards", nargs="+", type=Path, help="shard run folders")
-        p.add_argument("--out", type=Path, required=True, help="merged run folder")
+        p.add_argument("--out", type=Path, required=True, help="merged run folder (must not exist)")
+        p.add_argument("--allow-mismatch", action="store_true", help="merge shards made differently anyway (recorded in run.json and shown by reports)")
     elif name == "score":
-        p.description = "Re-score a run from its saved masks under any policy (no model runs)."
+        p.description = "Re-score a run from its records (or, with --recount, its saved masks) under any policy; no model runs."
         p.add_argument("run_dir", type=Path)
         p.add_argument("--recount", action="store_true", help="recount intersections from the saved mask PNGs and the GT files")
         _policy_flags(p)
     elif name == "report":
         p.description = "Write report.md, report.html and a gallery of overlays into the run folder."
         p.add_argument("run_dir", type=Path)
-        p.add_argument("--per-section", type=int, default=8, help="gallery images per section")
+        p.add_argument("--per-section", type=positive_int, default=8, help="gallery images per section")
         _policy_flags(p)
     elif name == "synth":
-        p.description = "Generate PAP-Synth (exact masks, PAP-12K layout) from a seed."
+        p.description = "Generate PAP-Synth (exact masks, PAP-12K layout) from a seed into a new folder."
         p.add_argument("out", type=Path)
-        p.add_argument("--scenes", type=int, default=6)
-        p.add_argument("--objects", type=int, default=3, help="objects per scene")
-        p.add_argument("--height", type=int, default=512, help="ERP height (width is twice)")
+        p.add_argument("--scenes", type=positive_int, default=6)
+        p.add_argument("--objects", type=positive_int, default=3, help="objects per scene")
+        p.add_argument("--height", type=positive_int, default=512, help="ERP height, >= 32 (width is twice)")
         p.add_argument("--seed", type=int, default=0)
     return p
 
 
-def _fail(message: str) -> int:
-    print(f"pap eval: error: {message}", file=sys.stderr)
-    return 2
+def policies_of(info: dict, failure_policy: str | None, empty_gt_policy: str | None) -> tuple[str, str, str, str]:
+    """``(failure_policy, empty_gt_policy, where each came from)``: flags first, else the run's config / the authors' default."""
+    config = (info.get("identity") or {}).get("config", {})
+    if failure_policy:
+        fp, fp_src = failure_policy, "--failure-policy"
+    else:
+        fp = config.get("failure_policy", "zero")
+        fp_src = f"the run's config, preset {config.get('preset', '?')}"
+    egp, egp_src = (empty_gt_policy, "--empty-gt-policy") if empty_gt_policy else ("zero", "the default, as the authors' script")
+    return fp, egp, fp_src, egp_src
 
 
-def run_subcommand(name: str, argv: list[str]) -> int:
-    """Run ``pap eval NAME ARGS``; returns the exit status."""
-    args = sub_parser(name).parse_args(argv)
+def _scored_tables(run_dir: Path, scores, fp: str, egp: str) -> tuple[dict, str]:
+    rows = breakdown(scores, failure_policy=fp, empty_gt_policy=egp)
+    return rows, markdown_table({"all": rows["all"], "Normal": rows["normal"], "Hard": rows["hard"]}, "subset")
+
+
+def print_scores(run_dir: Path, failure_policy: str | None = None, empty_gt_policy: str | None = None, recount: bool = False, write: bool = True) -> None:
+    """Print the run's header (backends, preset, overrides, policies, oracle use) and its table; save the scores."""
+    from .report import run_header
+
+    info = read_run_info(run_dir)
+    fp, egp, fp_src, egp_src = policies_of(info, failure_policy, empty_gt_policy)
+    scores, errored = scores_of(run_dir)
+    if recount:
+        scores = rescore(run_dir)
+    rows, table = _scored_tables(run_dir, scores, fp, egp)
+    header = run_header(run_dir, info, unique_results(run_dir), fp, egp, fp_src, egp_src, style="text")
+    print("\n".join(header + ["", table]))
+    if write:
+        payload = dict(header=header, failure_policy=fp, empty_gt_policy=egp, errored=len(errored), rows={k: v.to_dict() for k, v in rows.items()})
+        (Path(run_dir) / f"scores_{fp}_{egp}.json").write_text(json.dumps(payload, indent=2), encoding="utf-8")
+
+
+def run_subcommand(name: str, argv: list[str], parser_class=argparse.ArgumentParser) -> int:
+    """Run ``pap eval NAME ARGS``; returns the exit status (bad arguments raise ArgError)."""
+    args = sub_parser(name, parser_class).parse_args(argv)
     try:
         if name == "merge":
-            n = merge_runs(args.shards, args.out)
+            n = merge_runs(args.shards, args.out, allow_mismatch=args.allow_mismatch)
             print(f"merged {n} samples into {args.out}")
-        elif name == "score":
-            scores = rescore(args.run_dir) if args.recount else scores_of(args.run_dir)[0]
-            rows = breakdown(scores, failure_policy=args.failure_policy, empty_gt_policy=args.empty_gt_policy)
-            print(markdown_table({"all": rows["all"], "Normal": rows["normal"], "Hard": rows["hard"]}, "subset"))
-            (Path(args.run_dir) / f"scores_{args.failure_policy}_{args.empty_gt_policy}.json").write_text(json.dumps({k: v.to_dict() for k, v in rows.items()}, indent=2))
-        elif name == "report":
-            from .report import write_report
+        elif name in ("score", "report"):
+            if not is_run_dir(args.run_dir):
+                raise ArgError(f"{args.run_dir}: not a run folder (no run.json); give the --out folder of 'pap eval'")
+            if name == "score":
+                print_scores(args.run_dir, args.failure_policy, args.empty_gt_policy, recount=args.recount)
+            else:
+                from .report import write_report
 
-            paths = write_report(args.run_dir, args.failure_policy, args.empty_gt_policy, args.per_section)
-            print("\n".join(f"{k}: {v}" for k, v in paths.items()))
+                paths = write_report(args.run_dir, args.failure_policy, args.empty_gt_policy, args.per_section)
+                print("\n".join(f"{k}: {v}" for k, v in paths.items()))
         elif name == "synth":
+            if args.height < 32:
+                raise ArgError(f"--height {args.height}: must be >= 32")
+            check_new_folder(args.out, "OUT")
             from .synth import generate
 
             generate(args.out, n_scenes=args.scenes, objects_per_scene=args.objects, erp_hw=(args.height, 2 * args.height), seed=args.seed)
             print(f"wrote PAP-Synth to {args.out}")
+    except provenance.RunMismatch as e:
+        raise ArgError(str(e)) from None
     except (ValueError, OSError) as e:
-        return _fail(str(e))
+        raise ArgError(str(e)) from None
     return 0
 
 
+def parse_oracle_error(text: str) -> tuple[float, float]:
+    """``"DROP_FRACTION,RATE"`` with both in [0, 1]."""
+    try:
+        drop_fraction, drop_rate = (float(x) for x in text.split(","))
+    except ValueError:
+        raise ValueError(f"--oracle-error must be DROP_FRACTION,RATE (e.g. 0.15,0.5), got {text!r}") from None
+    if not (0 <= drop_fraction <= 1 and 0 <= drop_rate <= 1):
+        raise ValueError(f"--oracle-error {text}: both numbers must lie in [0, 1]")
+    return drop_fraction, drop_rate
+
+
+ORACLE_SMALL_FRACTION = 0.1
+
+
+def oracle_identity(mode: str, error: str) -> dict:
+    """The oracle part of a run's identity: the mode and the error model."""
+    if mode == "none":
+        return dict(mode="none")
+    drop_fraction, drop_rate = parse_oracle_error(error)
+    return dict(mode=mode, drop_fraction=drop_fraction, drop_rate=drop_rate, small_fraction=ORACLE_SMALL_FRACTION, seed="last 6 hex digits of the sample id")
+
+
+ORACLE_BACKENDS = dict(
+    vlm=dict(kind="oracle", answers="the grid cells the GT mask touches (error model: see oracle)"),
+    detector=dict(kind="oracle-gt-view", answers="the box and a point of the GT as each view sees it"),
+    segmenter=dict(kind="oracle-gt-view", answers="the GT as each view sees it"),
+)
+
+
 def oracle_factory(mode: str, error: str, real=None):
-    """Backends per sample: oracles built from the GT (and the object name), or the shared real ones."""
+    """Backends per sample: oracles built from the GT, the object name and the config's grid, or the shared real ones."""
     from ..backends import GroundTruthView, OracleVLM
 
-    try:
-        drop_fraction, drop_rate = (float(x) for x in error.split(","))
-    except ValueError:
-        raise ValueError(f"--oracle-error must be DROP_FRACTION,RATE, got {error!r}") from None
+    drop_fraction, drop_rate = parse_oracle_error(error)
 
-    def factory(sample, gt):
+    def factory(sample, gt, config):
         name = sample.object.replace("_", " ")
-        vlm = OracleVLM(gt, name, drop_fraction=drop_fraction, drop_rate=drop_rate, seed=int(sample.sample_id[-6:], 16))
+        vlm = OracleVLM.for_config(gt, name, config, small_fraction=ORACLE_SMALL_FRACTION, drop_fraction=drop_fraction, drop_rate=drop_rate, seed=int(sample.sample_id[-6:], 16))
         if mode == "all":
             view = GroundTruthView(gt)
             return vlm, view, view
@@ -98,25 +171,74 @@ def oracle_factory(mode: str, error: str, real=None):
     return factory
 
 
-def run_command(args, config, make_backends) -> int:
-    """``pap eval DATASET --out RUN_DIR``."""
+def run_command(args, config, build_backends) -> int:
+    """``pap eval DATASET --out RUN_DIR``: every check first, then the models, then the samples.
+
+    ``build_backends(args, image_encoding, need_vlm)`` loads the real models.
+    """
+    from ..preflight import check_model_args
+    from .report import run_header
+
+    root = Path(args.dataset).resolve()
     try:
         shard = parse_shard(args.shard)
-        samples = load_dataset(args.dataset, scene_types=args.scene_types, limit=args.limit, fraction=args.fraction, seed=args.seed)
-        samples = shard_samples(samples, shard)
-        if args.oracle == "all":
-            factory = oracle_factory("all", args.oracle_error)
-        else:
-            real = make_backends(args, need_vlm=args.oracle == "none")
-            factory = oracle_factory("vlm", args.oracle_error, real) if args.oracle == "vlm" else (lambda sample, gt: real)
-        info = dict(dataset=str(args.dataset), shard=args.shard, oracle=args.oracle, oracle_error=args.oracle_error, limit=args.limit, scene_types=args.scene_types, fraction=args.fraction, seed=args.seed)
-        recs = run_eval(samples, args.out, config, factory, workers=args.workers, run_info=info, progress=not args.no_progress)
-    except (ValueError, OSError) as e:
-        return _fail(str(e))
-    scores, invalid = scores_of(args.out)
-    rows = breakdown(scores)
-    print(markdown_table({"all": rows["all"], "Normal": rows["normal"], "Hard": rows["hard"]}, "subset"))
+    except ValueError as e:
+        raise ArgError(f"--shard {args.shard}: {e}") from None
+    try:
+        oracle = oracle_identity(args.oracle, args.oracle_error)
+    except ValueError as e:
+        raise ArgError(str(e)) from None
+    check_run_folder(args.out, root)
+    if args.oracle != "all":
+        check_model_args(args, need_vlm=args.oracle == "none")
+    elif args.detector or args.segmenter or args.vlm or args.vlm_base_url or args.scripted_vlm:
+        print("pap: warning: --oracle all answers from the ground truth; the model flags are ignored", file=sys.stderr)
+    try:
+        everything = load_dataset(root)
+        samples = shard_samples(select_samples(everything, scene_types=args.scene_types, limit=args.limit, fraction=args.fraction, seed=args.seed), shard)
+    except ValueError as e:
+        raise ArgError(f"{args.dataset}: {e}") from None
+    if not samples:
+        raise ArgError(f"--shard {args.shard}: selects no samples of the {len(everything)} in {args.dataset}")
+    backends = ORACLE_BACKENDS if args.oracle == "all" else describe_backends(args, need_vlm=args.oracle == "none")
+    if args.oracle == "vlm":
+        backends = dict(backends, vlm=ORACLE_BACKENDS["vlm"])
+    from .runner import default_identity, prepare_run_dir
+
+    identity = default_identity(config, samples, backends=backends, oracle=oracle, dataset=provenance.dataset_fingerprint(everything, root))
+    selection = dict(dataset=str(root), shard=args.shard, limit=args.limit, scene_types=args.scene_types, fraction=args.fraction, seed=args.seed, samples=len(samples))
+    invocation = dict(selection=selection, workers=args.workers, device=args.device, vlm_timeout=args.vlm_timeout, vlm_retries=args.vlm_retries, git_dirty=provenance.git_state()["dirty"])
+    try:  # the run folder is checked before any model loads (written only once the run starts)
+        prepare_run_dir(args.out, identity, invocation, args.allow_mismatch, dry_run=True)
+    except provenance.RunMismatch as e:
+        raise ArgError(f"--out {e}") from None
+    invalid = check_inputs(samples)
     if invalid:
-        print(f"{len(invalid)} sample(s) had an unreadable GT mask and were not scored (see results.jsonl)", file=sys.stderr)
-    print(f"{len(recs)} results in {args.out}")
-    return 0
+        first = next(iter(invalid.items()))
+        print(f"pap: warning: {len(invalid)} of {len(samples)} samples have unusable files and are recorded as errored (first: {first[0]}: {first[1].message})", file=sys.stderr)
+    if args.oracle == "all":
+        factory = oracle_factory("all", args.oracle_error)
+    else:
+        real = build_backends(args, config.vlm_image_encoding, need_vlm=args.oracle == "none")
+        factory = oracle_factory("vlm", args.oracle_error, real) if args.oracle == "vlm" else (lambda sample, gt, cfg: real)
+    try:
+        outcome = run_eval(samples, args.out, config, factory, identity=identity, invocation=invocation, allow_mismatch=args.allow_mismatch, invalid=invalid, workers=args.workers, max_errors=args.max_errors, progress=not args.no_progress)
+    except KeyboardInterrupt:
+        done = {r["sample_id"] for r in unique_results(args.out) if not r.get("errored")}
+        print(f"pap: interrupted: {sum(s.sample_id in done for s in samples)} of {len(samples)} samples have results in {args.out}; the same command resumes", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    info = read_run_info(args.out)
+    fp, egp, fp_src, egp_src = policies_of(info, None, None)
+    scores, _ = scores_of(args.out)
+    _, table = _scored_tables(Path(args.out), scores, fp, egp)
+    print("\n".join(run_header(Path(args.out), info, unique_results(args.out), fp, egp, fp_src, egp_src, style="text") + ["", table]))
+    print(f"{len(outcome.records)} of {len(samples)} selected samples recorded in {args.out} ({outcome.evaluated} evaluated now)")
+    status = 0
+    if outcome.stopped:
+        print(f"pap: error: stopped early: {outcome.stopped}; fix the backend and run the same command again", file=sys.stderr)
+        status = EXIT_ERRORED
+    if outcome.errored:
+        kinds = ", ".join(f"{k}: {n}" for k, n in sorted(outcome.error_counts().items()))
+        print(f"pap: error: {len(outcome.errored)} of {len(samples)} samples errored ({kinds}); they are not results and not scored; the same command redoes them", file=sys.stderr)
+        status = EXIT_ERRORED
+    return status

@@ -102,17 +102,14 @@ def _metadata(root: Path, meta: Path) -> list[Sample]:
 
 
 def load_dataset(root, *, scene_types: Iterable[str] | None = None, limit: int | None = None, fraction: float | None = None, seed: int = 0) -> list[Sample]:
-    """All samples of a dataset, in a deterministic order, optionally filtered.
+    """All samples of a dataset, in a deterministic order, optionally filtered (:func:`select_samples`).
 
     Args:
       root: dataset folder (released layout, or holding ``metadata.jsonl``).
-      scene_types: keep only these scene types.
-      limit: keep the first ``limit`` samples (after the other filters).
-      fraction: keep a seeded random fraction (the paper's 10% ablation subset), order preserved.
-      seed: seed of the fraction.
+      scene_types, limit, fraction, seed: see :func:`select_samples`.
 
     Raises:
-      ValueError: missing folder, malformed metadata, or no samples.
+      ValueError: missing folder, malformed metadata, no samples, or a bad filter.
     """
     root = Path(root)
     if not root.is_dir():
@@ -121,8 +118,27 @@ def load_dataset(root, *, scene_types: Iterable[str] | None = None, limit: int |
     samples = _metadata(root, meta) if meta.is_file() else _released(root)
     if not samples:
         raise ValueError(f"no samples found in {root} (expected <scene_type>/<scene_id>/<object>/affordance_question.txt or metadata.jsonl)")
+    return select_samples(samples, scene_types=scene_types, limit=limit, fraction=fraction, seed=seed)
+
+
+def select_samples(samples: list[Sample], *, scene_types: Iterable[str] | None = None, limit: int | None = None, fraction: float | None = None, seed: int = 0) -> list[Sample]:
+    """A subset of a dataset's samples, order preserved.
+
+    Args:
+      samples: all samples (:func:`load_dataset`).
+      scene_types: keep only these scene types (each must occur in ``samples``).
+      fraction: keep a seeded random fraction in (0, 1] (the paper's 10% ablation subset).
+      seed: seed of the fraction.
+      limit: keep the first ``limit >= 1`` samples (after the other filters).
+
+    Raises:
+      ValueError: an unknown scene type, or a fraction or limit out of range.
+    """
     if scene_types:
         wanted = set(scene_types)
+        unknown = sorted(wanted - {s.scene_type for s in samples})
+        if unknown:
+            raise ValueError(f"scene type(s) {unknown} not in the dataset (it has {sorted({s.scene_type for s in samples})})")
         samples = [s for s in samples if s.scene_type in wanted]
     if fraction is not None:
         if not 0 < fraction <= 1:
@@ -131,5 +147,7 @@ def load_dataset(root, *, scene_types: Iterable[str] | None = None, limit: int |
         keep = set(random.Random(seed).sample(range(len(samples)), k))
         samples = [s for i, s in enumerate(samples) if i in keep]
     if limit is not None:
-        samples = samples[: max(0, limit)]
+        if limit < 1:
+            raise ValueError(f"limit must be >= 1, got {limit}")
+        samples = samples[:limit]
     return samples

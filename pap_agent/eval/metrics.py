@@ -131,9 +131,13 @@ def breakdown(scores: list[SampleScore], **policies) -> dict[str, Summary]:
     return out
 
 
+def _pct(x: float) -> str:
+    return "-" if x != x else f"{x:.2f}"  # NaN (nothing scored) shows as "-"
+
+
 def markdown_table(rows: dict[str, Summary], title: str = "method") -> str:
-    """A table shaped like the paper's Table 2 (gIoU, cIoU, P50, P50-95)."""
-    lines = [f"| {title} | n | gIoU | cIoU | P50 | P50-95 | failed |", "|---|---:|---:|---:|---:|---:|---:|"]
+    """A table shaped like the paper's Table 2 (gIoU, cIoU, P50, P50-95); "-" where nothing was scored."""
+    lines = [f"| {title} | n | gIoU | cIoU | P50 | P50-95 | failed | excluded |", "|---|---:|---:|---:|---:|---:|---:|---:|"]
     for name, s in rows.items():
-        lines.append(f"| {name} | {s.n} | {s.giou:.2f} | {s.ciou:.2f} | {s.p50:.2f} | {s.p50_95:.2f} | {s.failed} |")
+        lines.append(f"| {name} | {s.n} | {_pct(s.giou)} | {_pct(s.ciou)} | {_pct(s.p50)} | {_pct(s.p50_95)} | {s.failed} | {s.excluded} |")
     return "\n".join(lines)

@@ -1,22 +1,130 @@
-"""Static report of a run: markdown and HTML tables, plus a browsable gallery of overlays."""
+"""What a run is and how it scored: the header every table carries, report.md, and report.html with a gallery.
+
+Every score a person reads (``pap eval``, ``pap eval score``, the reports)
+comes with :func:`run_header`: the preset and its overrides, the backends,
+the failure and empty-GT policies (and where each came from), the sample
+counts (results, failed, errored), the dataset and the code, and in large
+letters when oracles answered (a ceiling, not a result) or when the run
+mixes setups. The HTML report is the markdown report rendered by the
+``markdown`` package, plus a gallery of cards (ground truth outlined in
+green, the prediction tinted and outlined in magenta).
+"""
 
 from __future__ import annotations
 
 import html
-import json
+import re
+from collections import Counter
 from pathlib import Path
 
 from panogeo.io import read_image
 
-from ..imaging import PanoramaSource, overlay_mask, resize
+from ..imaging import PanoramaSource, draw_mask, resize
+from . import provenance
 from .metrics import breakdown, markdown_table
-from .runner import scores_of, unique_results
+from .runner import failure_text, read_run_info, scores_of, unique_results
 
 THUMB_W = 640
+GT_COLOR = (40, 220, 60)
+PRED_COLOR = (255, 0, 255)
+_MD_SPECIAL = re.compile(r"([\\`*_{}\[\]|])")
+
+
+def md_text(text) -> str:
+    """User text (questions, names, messages) made inert for markdown and the HTML it renders to."""
+    return _MD_SPECIAL.sub(r"\\\1", html.escape(str(text), quote=False)).replace("\n", " ")
+
+
+def _config_overrides(config: dict) -> dict:
+    """``{option: (run's value, preset's value)}`` for the options that differ from the run's preset."""
+    from ..config import PRESETS
+
+    preset = PRESETS.get(config.get("preset", ""))
+    if preset is None:
+        return {}
+    base = preset.to_dict()
+    return {k: (v, base.get(k, "<absent>")) for k, v in config.items() if base.get(k, "<absent>") != v}
+
+
+def _oracle_text(oracle: dict) -> str:
+    mode = oracle.get("mode", "none")
+    if mode == "none":
+        return "none"
+    if oracle.get("drop_rate"):
+        err = f"error model: a cell holding < {oracle.get('drop_fraction')} of the object is left out with probability {oracle.get('drop_rate')}"
+    else:
+        err = "no error model"
+    who = "VLM, detector and segmenter" if mode == "all" else "VLM"
+    return f"{mode} ({who} answer from the ground truth; {err})"
+
+
+def header_facts(run_dir: Path, info: dict, records: list[dict], fp: str, egp: str, fp_src: str, egp_src: str) -> dict:
+    """The facts of :func:`run_header` as data: banners and ``(label, text)`` rows."""
+    identity = info.get("identity") or {}
+    config = identity.get("config", {})
+    oracle = identity.get("oracle", {"mode": "unrecorded"})
+    banners = []
+    if oracle.get("mode") in ("vlm", "all"):
+        who = "the VLM, detector and segmenter" if oracle["mode"] == "all" else "the VLM"
+        banners.append(("oracle", "ORACLE RUN: NOT A MODEL RESULT", f"{who[0].upper()}{who[1:]} answered from the ground truth. These numbers are a ceiling of the pipeline, not the result of any model."))
+    keys = {r.get("identity") for r in records if r.get("identity")}
+    allowed = [d for e in info.get("invocations", []) for d in e.get("mismatch_allowed", [])] + info.get("merge_mismatch_allowed", [])
+    if len(keys) > 1 or allowed:
+        banners.append(("mixed", "MIXED RUN: RESULTS FROM DIFFERENT SETUPS", f"{len(keys)} setups among the results; differences allowed by --allow-mismatch: " + ("; ".join(allowed[:6]) or "see run.json")))
+    overrides = _config_overrides(config)
+    results = [r for r in records if not r.get("errored")]
+    errored = [r for r in records if r.get("errored")]
+    failed = sum(bool(r.get("failed")) for r in results)
+    kinds = Counter((r.get("failure") or {}).get("kind", "?") if isinstance(r.get("failure"), dict) else "?" for r in errored)
+    samples = f"{len(results)} results ({failed} failed: {'excluded' if fp == 'exclude' else 'counted as IoU 0'} under this policy)"
+    if errored:
+        samples += f"; {len(errored)} errored ({', '.join(f'{k}: {n}' for k, n in sorted(kinds.items()))}): not results, not scored; rerunning the same 'pap eval' redoes them"
+    backends = provenance.summarize_identity(identity)
+    sel = [e.get("selection", {}) for e in info.get("invocations", []) if e.get("selection")]
+    ds = identity.get("dataset", {})
+    dataset = f"{sel[-1].get('dataset') if sel else '?'} ({ds.get('samples', '?')} samples, fingerprint {str(ds.get('sha256', '?'))[:12]})"
+    if info.get("merged_from"):
+        dataset += f"; merged from {len(info['merged_from'])} shards"
+    versions = identity.get("versions", {})
+    commit = (identity.get("git") or {}).get("commit")
+    dirty = any(e.get("git_dirty") for e in info.get("invocations", []))
+    code = f"commit {commit[:10] if commit else 'unknown (not a git checkout)'}{' with uncommitted changes' if dirty else ''}; " + ", ".join(f"{k} {versions[k]}" for k in ("python", "panogeo", "jax", "torch", "transformers") if versions.get(k))
+    rows = [
+        ("run", str(run_dir)),
+        ("preset", str(config.get("preset", "?"))),
+        ("overrides of the preset", ", ".join(f"{k}={v!r} (preset: {b!r})" for k, (v, b) in overrides.items()) or "none"),
+        ("VLM", backends["vlm"]),
+        ("detector", backends["detector"]),
+        ("segmenter", backends["segmenter"]),
+        ("oracle", _oracle_text(oracle)),
+        ("failure policy", f"{fp} (from {fp_src})"),
+        ("empty-GT policy", f"{egp} (from {egp_src})"),
+        ("samples", samples),
+        ("dataset", dataset),
+        ("code", code),
+    ]
+    return dict(banners=banners, rows=rows)
+
+
+def run_header(run_dir: Path, info: dict, records: list[dict], fp: str, egp: str, fp_src: str, egp_src: str, style: str = "markdown") -> list[str]:
+    """The lines that state what a table's numbers are (module docstring); ``style`` is ``"markdown"`` or ``"text"``."""
+    facts = header_facts(run_dir, info, records, fp, egp, fp_src, egp_src)
+    lines: list[str] = []
+    if style == "text":
+        for _, title, text in facts["banners"]:
+            bar = "=" * 78
+            lines += [bar, f"  {title}", f"  {text}", bar]
+        width = max(len(k) for k, _ in facts["rows"])
+        lines += [f"{k.rjust(width)}: {v}" for k, v in facts["rows"]]
+        return lines
+    for cls, title, text in facts["banners"]:
+        lines += [f"## ⚠ {title} {{: .{cls} }}", "", md_text(text), ""]
+    lines += ["| | |", "|---|---|"] + [f"| {md_text(k)} | {md_text(v)} |" for k, v in facts["rows"]]
+    return lines
 
 
 def _thumb(rec: dict, run_dir: Path, out: Path) -> str | None:
-    """Prediction (red) and GT (green) over the panorama, 640 px wide; returns the file name."""
+    """The prediction (magenta) and the GT (green outline) over the panorama, 640 px wide; returns the file name."""
     name = f"{rec['sample_id']}.jpg"
     path = out / name
     if path.is_file():
@@ -24,21 +132,20 @@ def _thumb(rec: dict, run_dir: Path, out: Path) -> str | None:
     try:
         img = PanoramaSource(rec["image"]).at_width(THUMB_W)
         img = resize(img, THUMB_W, THUMB_W // 2)
-        gt = read_image(rec["mask"], "L") > 127
-        vis = overlay_mask(img, gt, color=(40, 220, 60), alpha=0.45)
         if rec.get("mask_file"):
-            vis = overlay_mask(vis, read_image(run_dir / rec["mask_file"], "L") > 127, color=(240, 40, 40), alpha=0.45)
+            img = draw_mask(img, read_image(run_dir / rec["mask_file"], "L") > 127, PRED_COLOR, alpha=0.45, thickness=2)
+        img = draw_mask(img, read_image(rec["mask"], "L") > 127, GT_COLOR, alpha=0.0, thickness=2)
     except (ValueError, OSError):
         return None
     from PIL import Image
 
     out.mkdir(parents=True, exist_ok=True)
-    Image.fromarray(vis).save(path, quality=85)
+    Image.fromarray(img).save(path, quality=85)
     return name
 
 
 def _gallery_sections(recs: list[dict], per: int) -> dict[str, list[dict]]:
-    ok = [r for r in recs if r.get("gt_pixels") is not None]
+    ok = [r for r in recs if not r.get("errored") and r.get("gt_pixels") is not None]
     by_iou = sorted(ok, key=lambda r: (r["iou"], r["sample_id"]))
     sections = {"best": by_iou[::-1][:per], "worst": by_iou[:per], "hard": [r for r in by_iou if r["hard"]][:per]}
     for st in sorted({r["scene_type"] for r in ok}):
@@ -46,22 +153,52 @@ def _gallery_sections(recs: list[dict], per: int) -> dict[str, list[dict]]:
     return sections
 
 
-def write_report(run_dir, failure_policy: str = "zero", empty_gt_policy: str = "zero", per_section: int = 8) -> dict[str, Path]:
-    """Write ``report.md``, ``report.html`` and ``gallery/`` into the run folder; returns their paths."""
+def _failure_table(title: str, recs: list[dict], note: str) -> list[str]:
+    if not recs:
+        return []
+    lines = [f"## {title}", "", note, "", "| sample | kind | stage | message |", "|---|---|---|---|"]
+    for r in recs[:200]:
+        f = r.get("failure")
+        kind, stage, message = (f.get("kind", "?"), f.get("stage", "?"), f.get("message", "")) if isinstance(f, dict) else ("?", "?", str(f))
+        lines.append(f"| {md_text(r['sample_id'])} | {md_text(kind)} | {md_text(stage)} | {md_text(message)} |")
+    if len(recs) > 200:
+        lines.append(f"| ... | | | {len(recs) - 200} more in results.jsonl |")
+    return lines + [""]
+
+
+CSS = """
+body{font-family:system-ui,sans-serif;margin:2em auto;max-width:1400px;padding:0 1em;color:#222}
+table{border-collapse:collapse;margin:.5em 0 1.5em}td,th{border:1px solid #ccc;padding:4px 8px;vertical-align:top}
+td{overflow-wrap:anywhere;max-width:60em}th{background:#f3f3f3}
+h2.oracle,h2.mixed{font-size:2.2em;color:#fff;background:#b00020;padding:.5em .7em;border-radius:6px;letter-spacing:.03em}
+h2.mixed{background:#8a4b00}
+.g{display:grid;grid-template-columns:repeat(auto-fill,minmax(300px,1fr));gap:14px}
+.c{border:1px solid #ccc;border-radius:6px;padding:8px;font-size:13px;min-width:0;overflow-wrap:anywhere;word-break:break-word;background:#fafafa}
+.c img{width:100%;height:auto;display:block;border-radius:3px}.c .f{color:#b00020}
+.c details{margin-top:4px}.c summary{cursor:pointer}
+"""
+
+
+def write_report(run_dir, failure_policy: str | None = None, empty_gt_policy: str | None = None, per_section: int = 8) -> dict[str, Path]:
+    """Write ``report.md``, ``report.html`` and ``gallery/`` into the run folder; returns their paths.
+
+    The policies default to the run's config (failure) and the authors' ``zero`` (empty GT).
+    """
+    import markdown
+
+    from .commands import policies_of
+
     run_dir = Path(run_dir)
+    info = read_run_info(run_dir)
     recs = unique_results(run_dir)
     if not recs:
         raise ValueError(f"{run_dir} has no results")
-    scores, invalid = scores_of(run_dir)
-    rows = breakdown(scores, failure_policy=failure_policy, empty_gt_policy=empty_gt_policy)
-    info = json.loads((run_dir / "run.json").read_text()) if (run_dir / "run.json").is_file() else {}
+    fp, egp, fp_src, egp_src = policies_of(info, failure_policy, empty_gt_policy)
+    scores, errored = scores_of(run_dir)
+    rows = breakdown(scores, failure_policy=fp, empty_gt_policy=egp)
     overall = {"all": rows["all"], "Normal": rows["normal"], "Hard": rows["hard"]}
-    scenes = {k.split(":", 1)[1]: v for k, v in rows.items() if k.startswith("scene:")}
-    md = [
-        f"# PAP evaluation: {run_dir.name}",
-        "",
-        f"Preset `{info.get('config', {}).get('preset', '?')}`; failure policy `{failure_policy}`, empty-GT policy `{empty_gt_policy}`; "
-        f"{len(recs)} samples, {sum(r['failed'] for r in recs)} failed, {len(invalid)} with an unreadable GT (not scored).",
+    scenes = {md_text(k.split(":", 1)[1]): v for k, v in rows.items() if k.startswith("scene:")}
+    md = [f"# PAP evaluation: {md_text(run_dir.name)}", ""] + run_header(run_dir, info, recs, fp, egp, fp_src, egp_src) + [
         "",
         "## Overall and Hard / Normal (cf. the paper's Tables 2 and 3)",
         "",
@@ -72,33 +209,25 @@ def write_report(run_dir, failure_policy: str = "zero", empty_gt_policy: str = "
         markdown_table(scenes, "scene"),
         "",
     ]
-    failures = [r for r in recs if r.get("failure")]
-    if failures:
-        md += ["## Failures", "", "| sample | reason |", "|---|---|"] + [f"| {r['sample_id']} | {str(r['failure'])[:160]} |" for r in failures[:200]] + [""]
+    md += _failure_table("Failures of the method", [r for r in recs if not r.get("errored") and r.get("failed")], f"Results with an empty mask, scored by the failure policy (`{fp}`).")
+    md += _failure_table("Errored samples", errored, "Infrastructure or input errors: not results, not scored; rerunning the same `pap eval` command redoes them.")
     md_path = run_dir / "report.md"
-    md_path.write_text("\n".join(md))
+    md_path.write_text("\n".join(md) + "\n", encoding="utf-8")
     gallery = run_dir / "gallery"
-    parts = [f"<!doctype html><meta charset='utf-8'><title>PAP report {html.escape(run_dir.name)}</title>",
-             "<style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:4px 8px;text-align:right}"
-             ".g{display:flex;flex-wrap:wrap;gap:12px}.c{width:320px;font-size:12px}.c img{width:320px}</style>",
-             f"<h1>PAP evaluation: {html.escape(run_dir.name)}</h1><p>{html.escape(md[2])}</p><p>Green: ground truth. Red: prediction.</p>"]
-    for title, table in (("Overall and Hard / Normal", overall), ("Per scene type", scenes)):
-        parts.append(f"<h2>{title}</h2><table><tr><th>subset</th><th>n</th><th>gIoU</th><th>cIoU</th><th>P50</th><th>P50-95</th><th>failed</th></tr>")
-        for k, s in table.items():
-            parts.append(f"<tr><th>{html.escape(k)}</th><td>{s.n}</td><td>{s.giou:.2f}</td><td>{s.ciou:.2f}</td><td>{s.p50:.2f}</td><td>{s.p50_95:.2f}</td><td>{s.failed}</td></tr>")
-        parts.append("</table>")
+    body = markdown.markdown("\n".join(md), extensions=["tables", "attr_list"])
+    parts = [f"<!doctype html><html lang='en'><meta charset='utf-8'><title>PAP report {html.escape(run_dir.name)}</title><style>{CSS}</style>", body,
+             "<h2>Gallery</h2><p>Green outline: ground truth. Magenta: the prediction.</p>"]
     for title, items in _gallery_sections(recs, per_section).items():
-        parts.append(f"<h2>{html.escape(title)}</h2><div class='g'>")
+        parts.append(f"<h3>{html.escape(title)}</h3><div class='g'>")
         for r in items:
             name = _thumb(r, run_dir, gallery)
-            img = f"<img src='gallery/{html.escape(name)}' loading='lazy'>" if name else "<em>image unreadable</em>"
-            caption = f"IoU {r['iou']:.3f}{' (Hard)' if r['hard'] else ''} &middot; {html.escape(r['question'])} &middot; predicted: {html.escape(r.get('object_name') or '-')}"
-            if r.get("failure"):
-                caption += f"<br><b>{html.escape(str(r['failure'])[:120])}</b>"
-            parts.append(f"<div class='c'>{img}<br>{caption}</div>")
+            img = f"<img src='gallery/{html.escape(name)}' loading='lazy' alt='{html.escape(r['sample_id'])}'>" if name else "<em>image unreadable</em>"
+            caption = f"<b>IoU {r['iou']:.3f}</b>{' (Hard)' if r['hard'] else ''} &middot; {html.escape(r['question'])}<br>predicted: {html.escape(r.get('object_name') or '-')} &middot; <code>{html.escape(r['sample_id'])}</code>"
+            if r.get("failed"):
+                text = failure_text(r.get("failure"))
+                caption += f"<div class='f'>{html.escape(text)}</div>" if len(text) <= 160 else f"<details class='f'><summary>{html.escape(text[:150])}...</summary>{html.escape(text)}</details>"
+            parts.append(f"<div class='c'>{img}{caption}</div>")
         parts.append("</div>")
     html_path = run_dir / "report.html"
-    html_path.write_text("\n".join(parts), encoding="utf-8")
+    html_path.write_text("\n".join(parts) + "\n</html>\n", encoding="utf-8")
     return dict(markdown=md_path, html=html_path, gallery=gallery)
-
-

@@ -1,10 +1,22 @@
 """The resumable, shardable evaluation runner.
 
-A run folder holds ``run.json`` (what was run), ``results.jsonl`` (one line
-per finished sample, flushed and fsynced) and ``masks/<sample_id>.png``. A
-sample's mask is written (atomically) before its result line, so after any
-kill, SIGKILL included, a rerun skips exactly the samples with a line and
-loses nothing; a torn last line is ignored and redone.
+A run folder holds ``run.json`` (what produced the run: :mod:`.provenance`),
+``results.jsonl`` (one line per evaluated sample, flushed and fsynced) and
+``masks/<sample_id>.png``.
+
+Each line is one of two outcomes:
+
+- a **result**: the pipeline ran to the end. Its mask may be empty, with
+  ``failed`` set and the typed ``failure`` (no usable answer, nothing
+  detected, ...): a failure of the method, scored by the failure policy.
+- **errored**: an infrastructure or input error (a backend unreachable,
+  timing out, answering 5xx or crashing; an unreadable panorama or GT mask).
+  Not a result: never scored, and the next run into the folder redoes it.
+
+A sample's mask is written (atomically) before its line, so after any kill,
+SIGKILL included, a rerun skips exactly the samples with a result line and
+loses nothing; a torn last line is ignored and redone; the last line of a
+sample wins.
 """
 
 from __future__ import annotations
@@ -12,24 +24,28 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import queue
+import socket
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
+from collections import Counter
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 import panogeo as pg
-from panogeo.io import read_image, write_image
+from panogeo.io import image_info, read_image, write_image
 
 from ..config import PapConfig
+from ..failures import Failure, FailureKind
 from ..imaging import PanoramaSource
 from ..pipeline import predict
+from . import provenance
 from .dataset import Sample
 from .metrics import SampleScore, score_mask
 
-BackendFactory = Callable[[Sample, np.ndarray], tuple]
-"""``(sample, gt_mask) -> (vlm, detector, segmenter)``; oracles use the GT, real models ignore it."""
+BackendFactory = Callable[[Sample, np.ndarray, PapConfig], tuple]
+"""``(sample, gt_mask, config) -> (vlm, detector, segmenter)``; oracles use the GT and the grid options, real models ignore both."""
 
 
 def parse_shard(text: str) -> tuple[int, int]:
@@ -47,6 +63,22 @@ def shard_samples(samples: list[Sample], shard: tuple[int, int]) -> list[Sample]
     """Every n-th sample starting at i: shards interleave, so each gets every scene type."""
     i, n = shard
     return samples[i::n]
+
+
+def is_run_dir(path) -> bool:
+    """True for a folder written by :func:`run_eval` or :func:`merge_runs` (it holds ``run.json``)."""
+    return (Path(path) / "run.json").is_file()
+
+
+def read_run_info(run_dir) -> dict:
+    """The ``run.json`` of a run folder; ValueError when the folder is not a run."""
+    path = Path(run_dir) / "run.json"
+    if not path.is_file():
+        raise ValueError(f"{run_dir} is not a run folder (no run.json)")
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path} is not valid JSON ({e.msg})") from None
 
 
 def read_results(run_dir: Path) -> list[dict]:
@@ -71,10 +103,19 @@ def unique_results(run_dir) -> list[dict]:
 
 
 def record_score(rec: dict) -> SampleScore | None:
-    """The counts of a result line (None for a sample whose GT could not be read)."""
-    if rec.get("gt_pixels") is None:
+    """The counts of a result line; None for an errored sample (not a result)."""
+    if rec.get("errored") or rec.get("gt_pixels") is None:
         return None
     return SampleScore(rec["sample_id"], rec["intersection"], rec["union"], rec["gt_pixels"], rec["pred_pixels"], rec["failed"], rec["scene_type"], rec["hard"])
+
+
+def failure_text(value) -> str:
+    """A record's failure (a :meth:`Failure.to_dict` dict, or the free text of older runs) for people."""
+    if not value:
+        return ""
+    if isinstance(value, dict):
+        return str(Failure.from_dict(value))
+    return str(value)
 
 
 class _Writer:
@@ -87,15 +128,20 @@ class _Writer:
         self.f = open(path, "a", encoding="utf-8")
         self.lock = threading.Lock()
 
-    def write(self, rec: dict) -> None:
+    def write(self, rec: dict) -> bool:
+        """Append one line (False when the writer was closed: an interrupted run drops late samples)."""
         line = json.dumps(rec, sort_keys=True) + "\n"
         with self.lock:
+            if self.f.closed:
+                return False
             self.f.write(line)
             self.f.flush()
             os.fsync(self.f.fileno())
+        return True
 
     def close(self) -> None:
-        self.f.close()
+        with self.lock:
+            self.f.close()
 
 
 class _SourceCache:
@@ -120,123 +166,327 @@ class _SourceCache:
         return src
 
 
-def _evaluate_one(sample: Sample, run_dir: Path, config: PapConfig, factory: BackendFactory, sources: _SourceCache) -> dict:
+def check_inputs(samples: list[Sample]) -> dict[str, Failure]:
+    """The samples whose files are unusable, from the files' headers alone (no decoding): ``{sample_id: failure}``.
+
+    Checks that the panorama and the GT mask exist and are images, that the
+    panorama is 2:1 and that the mask has the panorama's size. Truncated
+    files are found later, when they are decoded.
+    """
+    headers: dict[Path, object] = {}
+
+    def header(p: Path):
+        if p not in headers:
+            try:
+                headers[p] = image_info(p) if p.is_file() else ValueError(f"file not found: {p}")
+            except ValueError as e:
+                headers[p] = e
+        return headers[p]
+
+    bad: dict[str, Failure] = {}
+    for s in samples:
+        img, gt = header(Path(s.image)), header(Path(s.mask))
+        if isinstance(img, ValueError):
+            bad[s.sample_id] = Failure(FailureKind.IMAGE_UNUSABLE, "load", f"panorama: {img}")
+        elif img.width != 2 * img.height:
+            bad[s.sample_id] = Failure(FailureKind.IMAGE_UNUSABLE, "load", f"panorama {s.image} is {img.width}x{img.height}, not 2:1")
+        elif isinstance(gt, ValueError):
+            bad[s.sample_id] = Failure(FailureKind.IMAGE_UNUSABLE, "gt", f"GT mask: {gt}")
+        elif (gt.width, gt.height) != (img.width, img.height):
+            bad[s.sample_id] = Failure(FailureKind.IMAGE_UNUSABLE, "gt", f"GT mask {s.mask} is {gt.width}x{gt.height} but the panorama is {img.width}x{img.height}")
+    return bad
+
+
+def _base_record(sample: Sample, key: str) -> dict:
+    return dict(
+        sample.to_dict(), identity=key, errored=False, failed=False, failure=None, errors=[], intersection=0, union=0,
+        gt_pixels=None, pred_pixels=0, hard=False, iou=0.0, mask_file=None, object_name="", cells=[],
+    )
+
+
+def errored_record(sample: Sample, key: str, failure: Failure, seconds: float = 0.0) -> dict:
+    """The line of a sample that produced no result (an infrastructure or input error)."""
+    errors = [failure.to_dict()] if failure.is_error else []
+    return dict(_base_record(sample, key), errored=True, failure=failure.to_dict(), errors=errors, seconds=round(seconds, 3))
+
+
+def _read_gt(sample: Sample, erp_hw: tuple[int, int]) -> np.ndarray:
+    raw = read_image(sample.mask, "L")
+    if raw.shape != tuple(erp_hw):
+        raise ValueError(f"GT mask {sample.mask} is {raw.shape[1]}x{raw.shape[0]} but the panorama is {erp_hw[1]}x{erp_hw[0]}")
+    gt = pg.binarize(raw)
+    if raw.any() and not gt.any():
+        raise ValueError(f"GT mask {sample.mask} has values only up to {int(raw.max())}; the protocol binarises at > 127 (expected 0/255)")
+    return gt
+
+
+def _evaluate_one(sample: Sample, run_dir: Path, config: PapConfig, factory: BackendFactory, sources: _SourceCache, key: str) -> dict:
     t0 = time.perf_counter()
-    base = dict(sample.to_dict(), failed=True, failure=None, intersection=0, union=0, gt_pixels=None, pred_pixels=0, hard=False, iou=0.0, mask_file=None, object_name="", cells=[])
     try:
-        gt = pg.binarize(read_image(sample.mask, "L"))
-    except (ValueError, OSError) as e:
-        return dict(base, failure=f"unreadable GT mask: {e}", seconds=round(time.perf_counter() - t0, 3))
+        src = sources.get(sample.image)
+        src.check()
+    except ValueError as e:
+        return errored_record(sample, key, Failure(FailureKind.IMAGE_UNUSABLE, "load", str(e)), time.perf_counter() - t0)
+    try:
+        gt = _read_gt(sample, src.shape)
+    except ValueError as e:
+        return errored_record(sample, key, Failure(FailureKind.IMAGE_UNUSABLE, "gt", str(e)), time.perf_counter() - t0)
+    try:
+        vlm, detector, segmenter = factory(sample, gt, config)
+        pred = predict(src, sample.question, config, vlm=vlm, detector=detector, segmenter=segmenter)
+    except Exception as e:  # noqa: BLE001 - a crash outside the stages (factory, a bug): not a result
+        return errored_record(sample, key, Failure(FailureKind.BACKEND_ERROR, "pipeline", f"{type(e).__name__}: {e}"), time.perf_counter() - t0)
     crit = pg.hard_criteria(gt)
-    base.update(hard=crit.hard, gt_pixels=int(gt.sum()), union=int(gt.sum()))
-    pred_mask, failure = None, None
-    try:
-        vlm, detector, segmenter = factory(sample, gt)
-        pred = predict(sources.get(sample.image), sample.question, config, vlm=vlm, detector=detector, segmenter=segmenter)
-        pred_mask, failure = pred.mask, (None if pred.failure is None else str(pred.failure))
-        base.update(object_name=pred.object_name, cells=list(pred.routing.cells))
-    except ValueError as e:  # unreadable or malformed image
-        failure = f"unusable image: {e}"
-    except Exception as e:  # a backend blew up: recorded, the run goes on
-        failure = f"{type(e).__name__}: {e}"
-    if pred_mask is not None:
-        mask_rel = Path("masks") / f"{sample.sample_id}.png"
-        tmp = run_dir / mask_rel.with_suffix(".tmp.png")
-        write_image(tmp, pred_mask)
-        os.replace(tmp, run_dir / mask_rel)
-        s = score_mask(pred_mask, gt, sample.sample_id, sample.scene_type, crit.hard)
-        # A pipeline failure that left an empty mask is a failed sample (the authors' script has no mask file
-        # for it); under the "zero" policy that scores the same as the empty mask itself.
-        failed = failure is not None and s.pred_pixels == 0
-        base.update(failed=failed, intersection=s.intersection, union=s.union, pred_pixels=s.pred_pixels, iou=round(s.iou(), 6), mask_file=str(mask_rel))
-    base.update(failure=failure, seconds=round(time.perf_counter() - t0, 3))
-    return base
+    rec = _base_record(sample, key)
+    rec.update(hard=crit.hard, object_name=pred.object_name, cells=list(pred.routing.cells), errors=[f.to_dict() for f in pred.errors])
+    if pred.errored:  # a backend error, even with a non-empty mask (it may be incomplete): not a result
+        first = pred.failure if pred.failure is not None and pred.failure.is_error else pred.errors[0]
+        return dict(rec, errored=True, failure=first.to_dict(), gt_pixels=int(gt.sum()), seconds=round(time.perf_counter() - t0, 3))
+    mask_rel = Path("masks") / f"{sample.sample_id}.png"
+    tmp = run_dir / mask_rel.with_suffix(".tmp.png")
+    write_image(tmp, pred.mask)
+    os.replace(tmp, run_dir / mask_rel)
+    s = score_mask(pred.mask, gt, sample.sample_id, sample.scene_type, crit.hard)
+    # The pipeline sets a failure only when the mask is empty: such a sample is "failed" (the authors'
+    # script has no mask file for it); under the "zero" policy that scores the same as the empty mask.
+    rec.update(
+        failed=pred.failure is not None, failure=None if pred.failure is None else pred.failure.to_dict(), intersection=s.intersection, union=s.union,
+        gt_pixels=s.gt_pixels, pred_pixels=s.pred_pixels, iou=round(s.iou(), 6), mask_file=str(mask_rel), seconds=round(time.perf_counter() - t0, 3),
+    )
+    return rec
 
 
-def run_eval(samples: list[Sample], run_dir, config: PapConfig, factory: BackendFactory, *, workers: int = 1, run_info: dict | None = None, progress: bool = True) -> list[dict]:
-    """Evaluate ``samples`` into ``run_dir``, skipping those already finished there.
+def default_identity(config: PapConfig, samples: list[Sample], backends: dict | None = None, oracle: dict | None = None, dataset: dict | None = None) -> dict:
+    """The identity of a run (:mod:`.provenance`): config, backends, oracle, dataset, package versions, git commit."""
+    return dict(
+        config=config.to_dict(),
+        backends=backends or {"vlm": {"kind": "unrecorded (library call)"}, "detector": {"kind": "unrecorded"}, "segmenter": {"kind": "unrecorded"}},
+        oracle=oracle or {"mode": "none"},
+        dataset=dataset or provenance.dataset_fingerprint(samples, "/"),
+        versions=provenance.package_versions(),
+        git=dict(commit=provenance.git_state()["commit"]),
+    )
+
+
+def prepare_run_dir(run_dir, identity: dict, invocation: dict | None = None, allow_mismatch: bool = False, dry_run: bool = False) -> str:
+    """Create ``run.json``, or check that the folder's results come from this identity; returns the identity key.
+
+    A folder without results takes the new identity. With ``dry_run`` nothing
+    is written (the CLI checks before loading any model).
+
+    Raises:
+      RunMismatch: the folder holds results made with another identity (each
+        difference named) and ``allow_mismatch`` is False.
+    """
+    run_dir = Path(run_dir)
+    key = provenance.identity_key(identity)
+    meta = run_dir / "run.json"
+    entry = dict(invocation or {}, started=time.strftime("%Y-%m-%dT%H:%M:%S%z"), host=socket.gethostname(), identity=key)
+    if not meta.is_file() or not read_results(run_dir):
+        info = dict(run_format=provenance.RUN_FORMAT, identity=identity, identity_key=key, identities={key: identity}, invocations=[entry])
+    else:
+        info = read_run_info(run_dir)
+        old = info.get("identity")
+        if old is None:
+            raise provenance.RunMismatch(f"{run_dir} holds a run from an older version: its provenance", ["identity: <absent> (run)"], "use a new --out folder")
+        diffs = provenance.identity_differences(old, identity)
+        if diffs and not allow_mismatch:
+            raise provenance.RunMismatch(f"{run_dir} holds results whose provenance", diffs, "use a new --out folder, or --allow-mismatch to continue it anyway, recorded in run.json")
+        if diffs:
+            entry["mismatch_allowed"] = diffs
+        info.setdefault("identities", {})[key] = identity
+        info.setdefault("invocations", []).append(entry)
+    if dry_run:
+        return key
+    run_dir.mkdir(parents=True, exist_ok=True)
+    tmp = meta.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(info, indent=2, sort_keys=True), encoding="utf-8")
+    os.replace(tmp, meta)
+    return key
+
+
+@dataclasses.dataclass
+class RunOutcome:
+    """What :func:`run_eval` did: the selected samples' latest records and how many errored."""
+
+    records: list[dict]
+    evaluated: int  # samples evaluated by this call
+    stopped: str | None  # why the run stopped before the end (too many backend errors in a row), else None
+
+    @property
+    def errored(self) -> list[dict]:
+        """The selected samples whose latest record is errored (redone by the next run)."""
+        return [r for r in self.records if r.get("errored")]
+
+    def error_counts(self) -> dict[str, int]:
+        """``{failure kind: count}`` over the errored records."""
+        return dict(Counter((r.get("failure") or {}).get("kind", "unknown") for r in self.errored))
+
+
+def run_eval(
+    samples: list[Sample],
+    run_dir,
+    config: PapConfig,
+    factory: BackendFactory,
+    *,
+    identity: dict | None = None,
+    invocation: dict | None = None,
+    allow_mismatch: bool = False,
+    invalid: dict[str, Failure] | None = None,
+    workers: int = 1,
+    max_errors: int = 0,
+    progress: bool = True,
+) -> RunOutcome:
+    """Evaluate ``samples`` into ``run_dir``, skipping those that already have a result there.
 
     Args:
       samples: the (sharded, filtered) samples.
       run_dir: the run folder (created).
-      config: pipeline configuration (written to run.json; a rerun must use the same).
-      factory: builds the backends for a sample.
+      config: pipeline configuration.
+      factory: builds the backends for a sample (:data:`BackendFactory`).
+      identity: what produced the run (:mod:`.provenance`; default: the
+        config, versions and commit, backends unrecorded).
+      invocation: recorded in run.json beside the identity (selection, workers, device...).
+      allow_mismatch: continue a run folder whose identity differs (recorded).
+      invalid: samples already known to be unusable (:func:`check_inputs`):
+        recorded as errored without running.
       workers: samples in flight (threads); >1 only pays off with HTTP backends.
-      run_info: extra description stored in run.json (dataset, shard, backends).
+      max_errors: stop after this many backend errors in a row (0: never).
       progress: show a progress bar with ETA and the running gIoU.
 
     Returns:
-      All result records of the run (old and new).
+      A :class:`RunOutcome` over ``samples``.
 
     Raises:
-      ValueError: the folder holds a run with another configuration.
+      RunMismatch: the folder holds a run with another identity.
+      KeyboardInterrupt: after the writer is closed; every finished sample is on disk.
     """
     run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    info = dict(config=config.to_dict(), **(run_info or {}))
-    meta = run_dir / "run.json"
-    if meta.is_file():
-        old = json.loads(meta.read_text())
-        if old.get("config") != info["config"]:
-            raise ValueError(f"{run_dir} holds a run with another configuration; use a new --out folder")
-    else:
-        meta.write_text(json.dumps(info, indent=2, sort_keys=True))
-    done = {r["sample_id"] for r in read_results(run_dir)}
-    todo = [s for s in samples if s.sample_id not in done]
+    identity = identity or default_identity(config, samples)
+    key = prepare_run_dir(run_dir, identity, invocation, allow_mismatch)
+    latest = {r["sample_id"]: r for r in read_results(run_dir)}
+    todo = [s for s in samples if s.sample_id not in latest or latest[s.sample_id].get("errored")]
     writer = _Writer(run_dir / "results.jsonl")
+    invalid = invalid or {}
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=len(samples), initial=len(samples) - len(todo), desc="pap eval", unit="sample", dynamic_ncols=True)
-    previous = read_results(run_dir)
-    ious: list[float] = [r["iou"] for r in previous]
-    failed = [sum(bool(r["failed"]) for r in previous)]
+    ious = [r["iou"] for sid, r in latest.items() if not r.get("errored")]
+    counts = Counter(failed=sum(bool(r.get("failed")) for r in latest.values() if not r.get("errored")))
     lock = threading.Lock()
+    stop = threading.Event()
+    stopped: list[str] = []
+    streak = [0]
+    evaluated = [0]
     sources = _SourceCache(size=max(2, workers))
 
     def work(sample: Sample) -> None:
-        rec = _evaluate_one(sample, run_dir, config, factory, sources)
-        writer.write(rec)
+        if sample.sample_id in invalid:
+            rec = errored_record(sample, key, invalid[sample.sample_id])
+        else:
+            rec = _evaluate_one(sample, run_dir, config, factory, sources, key)
+        if not writer.write(rec):
+            return
         with lock:
-            ious.append(rec["iou"])
-            failed[0] += bool(rec["failed"])
+            evaluated[0] += 1
+            backend_error = rec["errored"] and (rec["failure"] or {}).get("kind") == FailureKind.BACKEND_ERROR.value
+            streak[0] = streak[0] + 1 if backend_error else 0
+            if max_errors and streak[0] >= max_errors and not stop.is_set():
+                stopped.append(f"{streak[0]} samples in a row hit a backend error (last: {failure_text(rec['failure'])[:200]})")
+                stop.set()
+            if rec["errored"]:
+                counts["errored"] += 1
+            else:
+                ious.append(rec["iou"])
+                counts["failed"] += bool(rec["failed"])
             if bar is not None:
                 bar.update(1)
-                bar.set_postfix(gIoU=f"{100 * float(np.mean(ious)):.2f}", failed=failed[0])
+                bar.set_postfix(gIoU=f"{100 * float(np.mean(ious)) if ious else float('nan'):.2f}", failed=counts["failed"], errored=counts["errored"])
 
     try:
         if workers <= 1:
             for s in todo:
+                if stop.is_set():
+                    break
                 work(s)
         else:
-            with ThreadPoolExecutor(max_workers=workers) as pool:
-                list(pool.map(work, todo))
+            _run_threads(work, todo, workers, stop)
+    except KeyboardInterrupt:
+        stop.set()
+        raise
     finally:
         writer.close()
         if bar is not None:
             bar.close()
-    return read_results(run_dir)
+    latest = {r["sample_id"]: r for r in read_results(run_dir)}
+    return RunOutcome([latest[s.sample_id] for s in samples if s.sample_id in latest], evaluated[0], stopped[0] if stopped else None)
+
+
+def _run_threads(work: Callable[[Sample], None], todo: list[Sample], workers: int, stop: threading.Event) -> None:
+    """``work`` over ``todo`` on ``workers`` threads.
+
+    Ctrl-C in the main thread stops the threads taking new samples and waits
+    for the samples in flight (their results are written: nothing is lost);
+    a second Ctrl-C stops waiting.
+    """
+    q: queue.SimpleQueue = queue.SimpleQueue()
+    for s in todo:
+        q.put(s)
+    crashes: list[BaseException] = []
+
+    def loop() -> None:
+        while not stop.is_set():
+            try:
+                s = q.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                work(s)
+            except BaseException as e:  # noqa: BLE001 - e.g. the disk is full: stop the run, re-raised below
+                crashes.append(e)
+                stop.set()
+                return
+
+    threads = [threading.Thread(target=loop, daemon=True, name=f"pap-eval-{i}") for i in range(min(workers, max(1, len(todo))))]
+    for t in threads:
+        t.start()
+
+    def join_all() -> None:
+        for t in threads:
+            while t.is_alive():
+                t.join(0.2)
+
+    try:
+        join_all()
+    except KeyboardInterrupt:
+        stop.set()
+        join_all()  # the samples in flight finish and are written; a second Ctrl-C ends the wait
+        raise
+    if crashes:
+        raise crashes[0]
 
 
 def scores_of(run_dir) -> tuple[list[SampleScore], list[dict]]:
-    """Scores of a run's samples (sorted by id) and the records that could not be scored."""
-    recs = unique_results(run_dir)
-    scores, invalid = [], []
-    for r in recs:
+    """Scores of a run's results (sorted by id) and the errored records (not results, not scored)."""
+    scores, errored = [], []
+    for r in unique_results(run_dir):
         s = record_score(r)
-        (scores.append(s) if s is not None else invalid.append(r))
-    return scores, invalid
+        (scores.append(s) if s is not None else errored.append(r))
+    return scores, errored
 
 
 def rescore(run_dir, gt_lookup: Callable[[dict], np.ndarray] | None = None) -> list[SampleScore]:
-    """Recount every sample from its saved mask and the GT (paths from the records); no model runs.
+    """Recount every result from its saved mask and the GT (paths from the records); no model runs.
 
-    A sample keeps the ``failed`` flag of its record.
+    A sample keeps the ``failed`` flag of its record; errored samples stay unscored.
     """
     run_dir = Path(run_dir)
     out = []
     for r in unique_results(run_dir):
+        if record_score(r) is None:
+            continue
         try:
             gt = gt_lookup(r) if gt_lookup else read_image(r["mask"], "L")
         except (ValueError, OSError):
@@ -246,33 +496,74 @@ def rescore(run_dir, gt_lookup: Callable[[dict], np.ndarray] | None = None) -> l
     return out
 
 
-def merge_runs(run_dirs: list[Path], out_dir) -> int:
-    """Join shard folders into one run folder (masks copied, duplicates dropped); returns the sample count."""
+_OUTCOME = ("errored", "failed", "failure", "intersection", "union", "gt_pixels", "pred_pixels", "iou", "hard", "object_name", "cells")
+"""The fields of a record that two shards must agree on (not timings, paths or the identity key)."""
+
+
+def _outcome(rec: dict) -> dict:
+    return {k: rec.get(k) for k in _OUTCOME}
+
+
+def merge_runs(run_dirs: list[Path], out_dir, allow_mismatch: bool = False) -> int:
+    """Join shard folders into a new run folder; returns the sample count.
+
+    A sample in several shards must have the same result in each (an errored
+    record gives way to a result). The new folder is written beside
+    ``out_dir`` and renamed into place, so a refused merge leaves nothing.
+
+    Raises:
+      ValueError: ``out_dir`` exists, a shard is not a run folder, or shards
+        hold different results for a sample (the samples are named).
+      RunMismatch: the shards' identities differ and ``allow_mismatch`` is False.
+    """
     import shutil
+    import tempfile
 
     out_dir = Path(out_dir)
-    (out_dir / "masks").mkdir(parents=True, exist_ok=True)
-    configs = set()
-    seen: dict[str, dict] = {}
+    if out_dir.exists():
+        raise ValueError(f"--out {out_dir} already exists; merge writes a new run folder")
+    run_dirs = [Path(d) for d in run_dirs]
+    infos = [read_run_info(d) for d in run_dirs]
+    first = infos[0].get("identity")
+    if first is None:
+        raise ValueError(f"{run_dirs[0]} is a run from an older version (no identity in run.json)")
+    mismatches = []
+    for d, info in zip(run_dirs[1:], infos[1:], strict=True):
+        diffs = provenance.identity_differences(first, info.get("identity") or {})
+        if diffs and not allow_mismatch:
+            raise provenance.RunMismatch(f"the provenance of {d} and {run_dirs[0]}", diffs, "--allow-mismatch merges them anyway, recorded in run.json")
+        mismatches += [f"{d}: {x}" for x in diffs]
+    chosen: dict[str, tuple[dict, Path]] = {}
+    conflicts = []
     for d in run_dirs:
-        d = Path(d)
-        if not (d / "run.json").is_file():
-            raise ValueError(f"{d} is not a run folder (no run.json)")
-        configs.add(json.dumps(json.loads((d / "run.json").read_text())["config"], sort_keys=True))
-        for r in read_results(d):
-            if r["sample_id"] in seen:
-                continue
-            seen[r["sample_id"]] = r
-            if r.get("mask_file"):
-                shutil.copy2(d / r["mask_file"], out_dir / r["mask_file"])
-    if len(configs) > 1:
-        raise ValueError("the shards were run with different configurations")
-    info = json.loads((Path(run_dirs[0]) / "run.json").read_text())
-    info["merged_from"] = [str(d) for d in run_dirs]
-    info.pop("shard", None)
-    (out_dir / "run.json").write_text(json.dumps(info, indent=2, sort_keys=True))
-    with open(out_dir / "results.jsonl", "w", encoding="utf-8") as f:
-        for sid in sorted(seen):
-            f.write(json.dumps(seen[sid], sort_keys=True) + "\n")
-    return len(seen)
-
+        for r in unique_results(d):
+            sid = r["sample_id"]
+            if sid not in chosen or (chosen[sid][0].get("errored") and not r.get("errored")):
+                chosen[sid] = (r, d)
+            elif not r.get("errored") and _outcome(r) != _outcome(chosen[sid][0]):
+                a = chosen[sid][0]
+                conflicts.append(f"{sid} (IoU {a.get('iou')} in {chosen[sid][1]}, {r.get('iou')} in {d})")
+    if conflicts:
+        raise ValueError(f"{len(conflicts)} sample(s) have different results in different shards: " + "; ".join(conflicts[:5]) + (" ..." if len(conflicts) > 5 else ""))
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    try:
+        (tmp / "masks").mkdir()
+        for sid, (r, d) in chosen.items():
+            if r.get("mask_file") and not r.get("errored"):
+                shutil.copy2(d / r["mask_file"], tmp / r["mask_file"])
+        info = dict(infos[0])
+        info["identities"] = {k: v for i in infos for k, v in i.get("identities", {}).items()}
+        info["invocations"] = [dict(e, shard_folder=str(d)) for d, i in zip(run_dirs, infos, strict=True) for e in i.get("invocations", [])]
+        info["merged_from"] = [str(d) for d in run_dirs]
+        if mismatches:
+            info["merge_mismatch_allowed"] = mismatches
+        (tmp / "run.json").write_text(json.dumps(info, indent=2, sort_keys=True), encoding="utf-8")
+        with open(tmp / "results.jsonl", "w", encoding="utf-8") as f:
+            for sid in sorted(chosen):
+                f.write(json.dumps(chosen[sid][0], sort_keys=True) + "\n")
+        os.replace(tmp, out_dir)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return len(chosen)

@@ -1,0 +1,303 @@
+"""Checks of the ``pap`` command's arguments and inputs, run before any model loads or any work starts.
+
+Each check raises :class:`ArgError` with a message that starts with the
+argument it is about (``--device banana: ...``); the CLI prints it as the
+one line ``pap: error: ...`` and exits with status 2. Nothing here imports
+torch or transformers unless ``--device`` asks for it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+import json
+import os
+import re
+from pathlib import Path
+from urllib.parse import urlsplit, urlunsplit
+
+DETECTOR_KINDS = ("rex-omni-http", "rex-omni", "owlv2", "grounding-dino", "color")
+SEGMENTER_KINDS = ("sam2", "sam", "box")
+VLM_KINDS = ("qwen",)
+MODEL_TYPES = {
+    "qwen": ("qwen3_vl", "qwen3_vl_moe", "qwen2_5_vl", "qwen2_vl"),
+    "rex-omni": ("qwen2_5_vl",),
+    "owlv2": ("owlv2",),
+    "grounding-dino": ("grounding-dino",),
+    "sam2": ("sam2", "sam2_video"),
+    "sam": ("sam",),
+}
+"""``config.json`` ``model_type`` values each in-process spec accepts (checked before loading)."""
+_HUB_ID = re.compile(r"^[A-Za-z0-9][\w.-]*(/[\w.-]+)?$")
+
+
+class ArgError(ValueError):
+    """A bad argument or input; the message names the argument."""
+
+
+def split_spec(spec: str) -> tuple[str, str]:
+    """``"KIND:ARG"`` -> ``(kind, arg)`` with the registry's default model for a bare kind."""
+    from .backends.registry import _split
+
+    return _split(spec)
+
+
+def check_url(flag: str, url: str) -> None:
+    """An http(s) URL with a host."""
+    parts = urlsplit(url)
+    if parts.scheme not in ("http", "https") or not parts.hostname:
+        raise ArgError(f"{flag} {url}: not an http(s) URL (e.g. http://localhost:8000/v1)")
+
+
+def public_url(url: str | None) -> str | None:
+    """``url`` without user, password, query or fragment: safe to record (keys never reach run.json)."""
+    if not url:
+        return url
+    p = urlsplit(url)
+    netloc = p.hostname or ""
+    if p.port:
+        netloc += f":{p.port}"
+    return urlunsplit((p.scheme, netloc, p.path.rstrip("/"), "", ""))
+
+
+def _model_folder(flag: str, spec: str, kind: str, arg: str) -> None:
+    """A local folder must exist and hold a model of the kind; anything else must look like a hub id."""
+    p = Path(arg).expanduser()
+    looks_local = p.is_absolute() or arg.startswith((".", "~")) or "\\" in arg or arg.count("/") > 1
+    if p.exists():
+        if not p.is_dir():
+            raise ArgError(f"{flag} {spec}: {arg} is a file; give the model's folder (with config.json) or a hub id")
+        cfg = p / "config.json"
+        if not cfg.is_file():
+            raise ArgError(f"{flag} {spec}: the folder {arg} has no config.json (not a transformers model folder)")
+        try:
+            model_type = json.loads(cfg.read_text(encoding="utf-8")).get("model_type")
+        except (OSError, ValueError) as e:
+            raise ArgError(f"{flag} {spec}: cannot read {cfg}: {e}") from None
+        wanted = MODEL_TYPES[kind]
+        if model_type and model_type not in wanted:
+            raise ArgError(f"{flag} {spec}: the folder holds a {model_type!r} model (config.json model_type); {kind} needs {' or '.join(wanted)}")
+    elif looks_local:
+        raise ArgError(f"{flag} {spec}: no such folder {arg}")
+    elif not _HUB_ID.match(arg):
+        raise ArgError(f"{flag} {spec}: {arg!r} is neither a local folder nor a hub id (owner/name)")
+
+
+def check_spec(flag: str, spec: str, kinds: tuple[str, ...]) -> tuple[str, str]:
+    """A backend spec's kind is known and its argument usable; returns ``(kind, arg)``."""
+    kind, arg = split_spec(spec)
+    if kind not in kinds:
+        raise ArgError(f"{flag} {spec}: unknown kind {kind!r}; choose from {', '.join(kinds)}")
+    if kind == "color":
+        try:
+            rgb = [int(c) for c in arg.split(",")]
+        except ValueError:
+            rgb = []
+        if len(rgb) != 3 or not all(0 <= c <= 255 for c in rgb):
+            raise ArgError(f"{flag} {spec}: color needs R,G,B in 0..255, e.g. color:230,30,30")
+    elif kind in MODEL_TYPES:
+        _model_folder(flag, spec, kind, arg)
+    return kind, arg
+
+
+def check_device(device: str | None) -> None:
+    """``--device`` names a torch device that exists here (imports torch only when a device is given)."""
+    if not device:
+        return
+    try:
+        import torch
+    except ImportError:
+        raise ArgError(f"--device {device}: in-process models need torch (pip install 'panogeo[agent]')") from None
+    try:
+        d = torch.device(device)
+    except (RuntimeError, ValueError):
+        raise ArgError(f"--device {device}: not a torch device (use cpu, cuda, cuda:N or mps)") from None
+    if d.type == "cuda":
+        if torch.version.cuda is None:
+            raise ArgError(f"--device {device}: this torch build ({torch.__version__}) has no CUDA support; use --device cpu or install a CUDA build")
+        count = torch.cuda.device_count()
+        if count == 0:
+            raise ArgError(f"--device {device}: CUDA sees no GPU on this machine")
+        if d.index is not None and d.index >= count:
+            raise ArgError(f"--device {device}: only {count} GPU(s) here (cuda:0..cuda:{count - 1})")
+    elif d.type == "mps":
+        if not (getattr(torch.backends, "mps", None) is not None and torch.backends.mps.is_available()):
+            raise ArgError(f"--device {device}: MPS is not available on this machine")
+    elif d.type != "cpu":
+        raise ArgError(f"--device {device}: unsupported device type {d.type!r} (use cpu, cuda, cuda:N or mps)")
+
+
+def check_model_args(args, need_vlm: bool = True, need_grounding: bool = True) -> None:
+    """Every model flag of ``pap predict`` / ``pap eval``: one VLM source, known specs, folders, URLs, device."""
+    if need_vlm:
+        given = [f for f, v in (("--scripted-vlm", args.scripted_vlm), ("--vlm", args.vlm), ("--vlm-base-url", args.vlm_base_url)) if v]
+        if not given:
+            raise ArgError("no VLM: give --vlm-base-url URL --vlm-model NAME, --vlm qwen:PATH, or --scripted-vlm FILE")
+        if len(given) > 1:
+            raise ArgError(f"{' and '.join(given)}: give only one VLM source")
+        if args.scripted_vlm:
+            from .backends import ScriptedVLM
+
+            p = Path(args.scripted_vlm)
+            if not p.is_file():
+                raise ArgError(f"--scripted-vlm {p}: file not found")
+            try:
+                ScriptedVLM.from_file(p)
+            except (OSError, UnicodeDecodeError, ValueError) as e:
+                raise ArgError(f"--scripted-vlm {p}: {e}") from None
+        if args.vlm:
+            check_spec("--vlm", args.vlm, VLM_KINDS)
+        if args.vlm_base_url:
+            check_url("--vlm-base-url", args.vlm_base_url)
+            if not args.vlm_model:
+                raise ArgError("--vlm-base-url needs --vlm-model (the model name on that server)")
+    if need_grounding:
+        kind, _ = check_spec("--detector", detector_spec(args), DETECTOR_KINDS)
+        if kind == "rex-omni-http":
+            url = args.detector_base_url or args.vlm_base_url
+            if not url:
+                raise ArgError("--detector rex-omni-http needs a server: --detector-base-url URL (or --vlm-base-url)")
+            if args.detector_base_url:
+                check_url("--detector-base-url", args.detector_base_url)
+        check_spec("--segmenter", segmenter_spec(args), SEGMENTER_KINDS)
+    check_device(args.device)
+
+
+def detector_spec(args) -> str:
+    """``--detector`` or its default (``rex-omni-http``)."""
+    return args.detector or "rex-omni-http"
+
+
+def segmenter_spec(args) -> str:
+    """``--segmenter`` or its default (``sam2``)."""
+    return args.segmenter or "sam2"
+
+
+def file_sha256(path) -> str:
+    """The sha256 of a file's bytes."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def describe_backends(args, need_vlm: bool = True, need_grounding: bool = True) -> dict:
+    """The backends the model flags ask for, as recorded in run.json: kinds, model ids, server URLs, dtypes; no keys."""
+    out: dict[str, dict] = {}
+    if need_vlm:
+        if args.scripted_vlm:
+            out["vlm"] = dict(kind="scripted", file=Path(args.scripted_vlm).name, sha256=file_sha256(args.scripted_vlm))
+        elif args.vlm:
+            kind, arg = split_spec(args.vlm)
+            out["vlm"] = dict(kind=kind, model=arg, dtype=args.dtype)
+        else:
+            out["vlm"] = dict(kind="openai-http", base_url=public_url(args.vlm_base_url), model=args.vlm_model, json_schema=bool(args.vlm_json_schema))
+    if need_grounding:
+        kind, arg = split_spec(detector_spec(args))
+        if kind == "rex-omni-http":
+            out["detector"] = dict(kind=kind, base_url=public_url(args.detector_base_url or args.vlm_base_url), model=args.detector_model)
+        elif kind == "color":
+            out["detector"] = dict(kind=kind, rgb=arg)
+        else:
+            out["detector"] = dict(kind=kind, model=arg, dtype=args.dtype)
+        kind, arg = split_spec(segmenter_spec(args))
+        out["segmenter"] = dict(kind=kind) if kind == "box" else dict(kind=kind, model=arg, dtype=args.dtype)
+    return out
+
+
+def _call(fn, *args, image_encoding: str, **kwargs):
+    """``fn(*args, **kwargs)``, passing ``image_encoding`` only where ``fn`` takes it."""
+    try:
+        takes = "image_encoding" in inspect.signature(fn).parameters
+    except (TypeError, ValueError):
+        takes = False
+    return fn(*args, image_encoding=image_encoding, **kwargs) if takes else fn(*args, **kwargs)
+
+
+def probe_server(client, flag: str) -> None:
+    """Fail fast when an HTTP server cannot be reached within the client's own timeout (``--vlm-timeout``)."""
+    import httpx
+
+    try:
+        client._client.get(f"{client.base_url}/models")  # the client's timeout applies
+    except httpx.TimeoutException:
+        raise ArgError(f"{flag} {public_url(client.base_url)}: no answer within --vlm-timeout {client._client.timeout.read:g} s") from None
+    except httpx.TransportError as e:
+        raise ArgError(f"{flag} {public_url(client.base_url)}: cannot reach the server ({e})") from None
+
+
+def build_backends(args, image_encoding: str, need_vlm: bool = True) -> tuple:
+    """``(vlm, detector, segmenter)`` from checked model flags: servers probed first, then models loaded.
+
+    Raises:
+      ArgError: a server is unreachable or a model cannot be loaded (the flag named).
+    """
+    from .backends import ScriptedVLM
+    from .backends.openai_chat import OpenAIChatClient, OpenAIVLM
+    from .backends.registry import make_detector, make_segmenter, make_vlm
+    from .prompts import ROUTING_JSON_SCHEMA
+
+    def client(url, model):
+        return OpenAIChatClient(url, model, api_key_env=args.vlm_api_key_env, timeout=args.vlm_timeout, retries=args.vlm_retries)
+
+    vlm_client = client(args.vlm_base_url, args.vlm_model) if need_vlm and args.vlm_base_url else None
+    det_url = args.detector_base_url or args.vlm_base_url
+    det_client = client(det_url, args.detector_model) if det_url and detector_spec(args) == "rex-omni-http" else None
+    if vlm_client is not None:
+        probe_server(vlm_client, "--vlm-base-url")
+    if det_client is not None and (vlm_client is None or det_url != args.vlm_base_url):
+        probe_server(det_client, "--detector-base-url" if args.detector_base_url else "--vlm-base-url")
+
+    def load(flag: str, spec: str, make):
+        try:
+            return make()
+        except ModuleNotFoundError:
+            raise
+        except Exception as e:  # noqa: BLE001 - from_pretrained: no weights, no network, a broken folder, out of memory
+            first = (str(e).strip().splitlines() or [""])[0][:300]
+            raise ArgError(f"{flag} {spec}: cannot load the model ({type(e).__name__}: {first})") from None
+
+    vlm = None
+    if need_vlm:
+        if args.scripted_vlm:
+            vlm = ScriptedVLM.from_file(args.scripted_vlm)
+        elif args.vlm:
+            vlm = load("--vlm", args.vlm, lambda: _call(make_vlm, args.vlm, args.device, args.dtype, image_encoding=image_encoding))
+        else:
+            vlm = _call(OpenAIVLM, vlm_client, image_encoding=image_encoding, json_schema=ROUTING_JSON_SCHEMA if args.vlm_json_schema else None)
+    det = detector_spec(args)
+    detector = load("--detector", det, lambda: _call(make_detector, det, args.device, args.dtype, image_encoding=image_encoding, http_client=det_client))
+    seg = segmenter_spec(args)
+    segmenter = load("--segmenter", seg, lambda: make_segmenter(seg, args.device, args.dtype))
+    return vlm, detector, segmenter
+
+
+def check_output_folder(path: Path, flag: str = "--out") -> None:
+    """``path`` may be created (or reused) as a folder: it is not a file and its nearest existing parent is writable."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ArgError(f"{flag} {path}: exists and is not a folder")
+    parent = path
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ArgError(f"{flag} {path}: {parent} is a file")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ArgError(f"{flag} {path}: {parent} is not writable")
+
+
+def check_new_folder(path: Path, flag: str = "--out") -> None:
+    """``path`` does not exist yet (or is an empty folder), and can be created."""
+    path = Path(path)
+    if path.exists() and not (path.is_dir() and not any(path.iterdir())):
+        raise ArgError(f"{flag} {path}: already exists; give a new folder")
+    check_output_folder(path, flag)
+
+
+def check_run_folder(path: Path, dataset: Path | None = None, flag: str = "--out") -> None:
+    """An evaluation's ``--out``: new, empty, or a run folder (to resume); never the dataset or a folder inside it."""
+    path = Path(path)
+    check_output_folder(path, flag)
+    if dataset is not None:
+        d, p = Path(dataset).resolve(), path.resolve()
+        if p == d or d in p.parents:
+            raise ArgError(f"{flag} {path}: is inside the dataset folder {dataset}; put runs elsewhere")
+    if path.is_dir() and any(path.iterdir()) and not (path / "run.json").is_file():
+        raise ArgError(f"{flag} {path}: exists, is not empty and is not a run folder (no run.json)")
