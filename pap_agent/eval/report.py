@@ -119,7 +119,7 @@ def run_header(run_dir: Path, info: dict, records: list[dict], fp: str, egp: str
         return lines
     for cls, title, text in facts["banners"]:
         lines += [f"## ⚠ {title} {{: .{cls} }}", "", md_text(text), ""]
-    lines += ["| | |", "|---|---|"] + [f"| {md_text(k)} | {md_text(v)} |" for k, v in facts["rows"]]
+    lines += ["| about this run | |", "|---|---|"] + [f"| {md_text(k)} | {md_text(v)} |" for k, v in facts["rows"]]
     return lines
 
 
@@ -169,7 +169,7 @@ def _failure_table(title: str, recs: list[dict], note: str) -> list[str]:
 CSS = """
 body{font-family:system-ui,sans-serif;margin:2em auto;max-width:1400px;padding:0 1em;color:#222}
 table{border-collapse:collapse;margin:.5em 0 1.5em}td,th{border:1px solid #ccc;padding:4px 8px;vertical-align:top}
-td{overflow-wrap:anywhere;max-width:60em}th{background:#f3f3f3}
+td{overflow-wrap:break-word;max-width:60em}td:last-child{overflow-wrap:anywhere}th{background:#f3f3f3}
 h2.oracle,h2.mixed{font-size:2.2em;color:#fff;background:#b00020;padding:.5em .7em;border-radius:6px;letter-spacing:.03em}
 h2.mixed{background:#8a4b00}
 .g{display:grid;grid-template-columns:repeat(auto-fill,minmax(300px,1fr));gap:14px}
@@ -221,8 +221,10 @@ def write_report(run_dir, failure_policy: str | None = None, empty_gt_policy: st
         parts.append(f"<h3>{html.escape(title)}</h3><div class='g'>")
         for r in items:
             name = _thumb(r, run_dir, gallery)
-            img = f"<img src='gallery/{html.escape(name)}' loading='lazy' alt='{html.escape(r['sample_id'])}'>" if name else "<em>image unreadable</em>"
-            caption = f"<b>IoU {r['iou']:.3f}</b>{' (Hard)' if r['hard'] else ''} &middot; {html.escape(r['question'])}<br>predicted: {html.escape(r.get('object_name') or '-')} &middot; <code>{html.escape(r['sample_id'])}</code>"
+            img = f"<img src='gallery/{html.escape(name)}' alt='{html.escape(r['sample_id'])}'>" if name else "<em>image unreadable</em>"
+            name_text = r.get("object_name") or "-"
+            shown = name_text if len(name_text) <= 80 else name_text[:77] + "..."
+            caption = f"<b>IoU {r['iou']:.3f}</b>{' (Hard)' if r['hard'] else ''} &middot; {html.escape(r['question'])}<br>predicted: <span title='{html.escape(name_text)}'>{html.escape(shown)}</span> &middot; <code>{html.escape(r['sample_id'])}</code>"
             if r.get("failed"):
                 text = failure_text(r.get("failure"))
                 caption += f"<div class='f'>{html.escape(text)}</div>" if len(text) <= 160 else f"<details class='f'><summary>{html.escape(text[:150])}...</summary>{html.escape(text)}</details>"
