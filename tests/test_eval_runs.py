@@ -306,3 +306,39 @@ def test_bad_eval_folders_are_refused_before_any_work(synth, oracle_run, tmp_pat
     assert "already exists" in capsys.readouterr().err
     assert cli_main(["eval", "merge", str(synth), "--out", str(tmp_path / "m")]) == 2
     assert "not a run folder" in capsys.readouterr().err
+
+
+def test_a_backend_error_beside_a_good_mask_is_errored(synth, tmp_path):
+    """The detector finds the object in one view and crashes on the fallback query of the others: the mask is not
+    empty but may be incomplete, so the sample is errored (redone), not a result (runner level: no CLI flag makes
+    such a detector)."""
+    from pap_agent.backends import BoxSegmenter, ColorDetector, ScriptedVLM
+    from pap_agent.backends.base import BackendError
+    from pap_agent.config import get_preset
+    from pap_agent.eval.dataset import load_dataset
+    from pap_agent.eval.runner import run_eval
+    from pap_agent.eval.synth import COLORS
+
+    class Flaky(ColorDetector):
+        def __init__(self, rgb, name):
+            super().__init__(rgb)
+            self.name = name
+
+        def detect(self, image, query):
+            if query != self.name:
+                raise BackendError("the detector server went away")
+            return super().detect(image, query)
+
+    def factory(sample, gt, config):
+        name = sample.object.replace("_", " ")
+        answer = json.dumps(dict(grid_boxes=[5, 6, 7, 8], object_name=name, object_part=name, small=False))
+        return ScriptedVLM(answer), Flaky(COLORS[name.split()[0]], name), BoxSegmenter()
+
+    out = tmp_path / "run"
+    outcome = run_eval(load_dataset(synth), out, get_preset("paper", view_size=128), factory, progress=False)
+    recs = unique_results(out)
+    assert all(r["errored"] == bool(r["errors"]) for r in recs)
+    errored = [r for r in recs if r["errored"]]
+    assert all(r["failure"]["kind"] == "backend_error" and r["mask_file"] is None for r in errored)
+    assert any(r["pred_pixels"] > 0 for r in errored)  # a mask was found, and still the sample is not a result
+    assert outcome.error_counts() == {"backend_error": len(errored)}

@@ -241,7 +241,7 @@ def _evaluate_one(sample: Sample, run_dir: Path, config: PapConfig, factory: Bac
     rec.update(hard=crit.hard, object_name=pred.object_name, cells=list(pred.routing.cells), errors=[f.to_dict() for f in pred.errors])
     if pred.errored:  # a backend error, even with a non-empty mask (it may be incomplete): not a result
         first = pred.failure if pred.failure is not None and pred.failure.is_error else pred.errors[0]
-        return dict(rec, errored=True, failure=first.to_dict(), gt_pixels=int(gt.sum()), seconds=round(time.perf_counter() - t0, 3))
+        return dict(rec, errored=True, failure=first.to_dict(), gt_pixels=int(gt.sum()), pred_pixels=int(pred.mask.sum()), seconds=round(time.perf_counter() - t0, 3))
     mask_rel = Path("masks") / f"{sample.sample_id}.png"
     tmp = run_dir / mask_rel.with_suffix(".tmp.png")
     write_image(tmp, pred.mask)
