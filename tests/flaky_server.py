@@ -1,65 +1,61 @@
-"""A loopback chat-completions server that can be down (HTTP 500), slow, or up, for the CLI's failure tests."""
+"""The loopback server of tests/fake_server.py made down (HTTP 500), slow or up on demand, for the CLI's failure tests."""
 
 from __future__ import annotations
 
-import json
-import threading
 import time
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+
+from tests.fake_server import FakeServer
 
 
-class FlakyServer:
-    """Answers every chat request with ``answer`` unless ``down`` (then HTTP 500, as an overloaded vLLM).
+class FlakyServer(FakeServer):
+    """Answers every chat request with ``answer`` unless it is :attr:`down` or still has :attr:`fail_first` failures left.
 
-    Attributes:
-      down: answer 500 to chat requests while True.
-      fail_first: answer 500 to this many chat requests, then recover.
-      get_delay: seconds ``GET /models`` sleeps before answering (a hanging server).
-      posts, auth: chat requests seen and their Authorization headers.
+    ``get_delay`` makes ``GET /models`` (the CLI's reachability probe) hang that many seconds.
     """
 
     def __init__(self, answer: str):
+        super().__init__()
         self.answer = answer
-        self.down = False
-        self.fail_first = 0
         self.get_delay = 0.0
-        self.posts = 0
-        self.auth: list[str | None] = []
-        self.lock = threading.Lock()
+        self._down = False
+        self.script = [("ok", answer)]
+        handler = self.httpd.RequestHandlerClass
+        answer_get = handler.do_GET
         server = self
 
-        class Handler(BaseHTTPRequestHandler):
-            def log_message(self, *a):
-                pass
+        def slow_get(h):
+            time.sleep(server.get_delay)
+            answer_get(h)
 
-            def do_GET(self):
-                time.sleep(server.get_delay)
-                self._send(200, {"data": [{"id": "m"}]})
+        handler.do_GET = slow_get
 
-            def do_POST(self):
-                self.rfile.read(int(self.headers["Content-Length"]))
-                with server.lock:
-                    server.posts += 1
-                    server.auth.append(self.headers.get("Authorization"))
-                    failing = server.down or server.fail_first > 0
-                    server.fail_first = max(0, server.fail_first - 1)
-                if failing:
-                    return self._send(500, {"error": "overloaded"})
-                self._send(200, {"choices": [{"message": {"role": "assistant", "content": server.answer}}]})
+    @property
+    def down(self) -> bool:
+        return self._down
 
-            def _send(self, code, obj):
-                payload = json.dumps(obj).encode()
-                self.send_response(code)
-                self.send_header("Content-Type", "application/json")
-                self.send_header("Content-Length", str(len(payload)))
-                self.end_headers()
-                self.wfile.write(payload)
+    @down.setter
+    def down(self, value: bool) -> None:
+        self._down = value
+        self.script = [("status", 500)] if value else [("ok", self.answer)]
 
-        self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
-        self.port = self.httpd.server_address[1]
-        self.url = f"http://127.0.0.1:{self.port}/v1"
-        threading.Thread(target=self.httpd.serve_forever, daemon=True).start()
+    @property
+    def fail_first(self) -> int:
+        return sum(kind == "status" for kind, _ in self.script[:-1])
 
-    def close(self) -> None:
-        self.httpd.shutdown()
-        self.httpd.server_close()
+    @fail_first.setter
+    def fail_first(self, n: int) -> None:
+        self.script = [("status", 500)] * n + [("ok", self.answer)]
+
+    @property
+    def posts(self) -> int:
+        """Chat requests received so far."""
+        return len(self.requests)
+
+    @property
+    def auth(self) -> list[str | None]:
+        """The Authorization header of each chat request."""
+        return [r["auth"] for r in self.requests]
+
+    @property
+    def port(self) -> int:
+        return self.httpd.server_address[1]

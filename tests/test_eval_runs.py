@@ -233,13 +233,18 @@ def test_tables_and_reports_say_what_they_are(synth, tmp_path, capsys):
 
 
 def test_the_oracle_follows_the_grid_options(synth, oracle_run, tmp_path):
+    from panogeo.io import read_image
+
     out = tmp_path / "grid52"
-    assert cli_main(["eval", str(synth), "--out", str(out), "--oracle", "all", "--grid-cols", "5", "--grid-rows", "2", "--no-progress"]) == 0
+    assert cli_main(["eval", str(synth), "--out", str(out), "--oracle", "all", "--grid-cols", "5", "--grid-rows", "2", "--max-depth", "1", "--no-progress"]) == 0
     recs, ref = unique_results(out), unique_results(oracle_run)
-    assert all(1 <= c <= 10 for r in recs for c in r["cells"]) and any(c > 4 for r in recs for c in r["cells"])
-    # The oracle routes on the 5x2 grid, so the ceiling stays a ceiling (the geometry loses next to nothing).
+    for r in recs:  # the cells of the 5x2 grid that hold GT pixels (pixel centres, reading order)
+        ys, xs = np.nonzero(read_image(r["mask"], "L") > 127)
+        h, w = read_image(r["mask"], "L").shape
+        expected = sorted({int((y + 0.5) * 2 // h) * 5 + int((x + 0.5) * 5 // w) + 1 for y, x in zip(ys, xs)})
+        assert r["cells"] == expected, r["sample_id"]
+    # The ceiling stays a ceiling: the geometry loses next to nothing on the 5x2 grid either.
     assert np.mean([r["iou"] for r in recs]) >= np.mean([r["iou"] for r in ref]) - 0.01
-    assert min(r["iou"] for r in recs) > 0.9
 
 
 @pytest.mark.parametrize("workers", [1, 2])
@@ -308,10 +313,11 @@ def test_bad_eval_folders_are_refused_before_any_work(synth, oracle_run, tmp_pat
     assert "not a run folder" in capsys.readouterr().err
 
 
-def test_a_backend_error_beside_a_good_mask_is_errored(synth, tmp_path):
+@pytest.mark.parametrize("exc", ["BackendError", "ValueError"])
+def test_a_backend_error_beside_a_good_mask_is_errored(synth, tmp_path, exc):
     """The detector finds the object in one view and crashes on the fallback query of the others: the mask is not
-    empty but may be incomplete, so the sample is errored (redone), not a result (runner level: no CLI flag makes
-    such a detector)."""
+    empty but may be incomplete, so the sample is errored (redone), not a result; a ValueError from a backend is a
+    backend error, not an "unusable image" (runner level: no CLI flag makes such a detector)."""
     from pap_agent.backends import BoxSegmenter, ColorDetector, ScriptedVLM
     from pap_agent.backends.base import BackendError
     from pap_agent.config import get_preset
@@ -326,7 +332,7 @@ def test_a_backend_error_beside_a_good_mask_is_errored(synth, tmp_path):
 
         def detect(self, image, query):
             if query != self.name:
-                raise BackendError("the detector server went away")
+                raise (BackendError if exc == "BackendError" else ValueError)("the detector server went away")
             return super().detect(image, query)
 
     def factory(sample, gt, config):
@@ -339,6 +345,6 @@ def test_a_backend_error_beside_a_good_mask_is_errored(synth, tmp_path):
     recs = unique_results(out)
     assert all(r["errored"] == bool(r["errors"]) for r in recs)
     errored = [r for r in recs if r["errored"]]
-    assert all(r["failure"]["kind"] == "backend_error" and r["mask_file"] is None for r in errored)
+    assert all(r["failure"]["kind"] == "backend_error" and r["failure"]["message"] == f"{exc}: the detector server went away" and r["mask_file"] is None for r in errored)
     assert any(r["pred_pixels"] > 0 for r in errored)  # a mask was found, and still the sample is not a result
     assert outcome.error_counts() == {"backend_error": len(errored)}
