@@ -45,7 +45,6 @@ def _number(kind, test, what: str):
             raise argparse.ArgumentTypeError(f"must be {what}, got {text}")
         return value
 
-    parse.__name__ = kind.__name__  # argparse names the type in some messages
     return parse
 
 

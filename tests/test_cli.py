@@ -142,8 +142,8 @@ def test_out_naming_a_file_is_refused_before_the_pipeline(pano, tmp_path, capsys
 def test_bad_devices(pano, tmp_path, answers, capsys, device, needle):
     import torch
 
-    if device.startswith("cuda") and torch.cuda.is_available() and torch.cuda.device_count() > 7:
-        pytest.skip("this machine has the GPU")
+    if (device == "cuda" and torch.cuda.is_available()) or (device == "cuda:7" and torch.cuda.device_count() > 7):
+        pytest.skip("this machine has that GPU")
     assert cli_main(_predict(pano[0], tmp_path / "o", "--scripted-vlm", str(answers), "--detector", "color:230,30,30", "--segmenter", "box", "--device", device)) == 2
     err = _one_line_error(capsys, needle)
     if device == "cuda" and torch.version.cuda is None:
