@@ -2,7 +2,6 @@
 large, user text inert, long text kept inside its card. Skips when Chromium or Playwright is absent."""
 
 import json
-import os
 import shutil
 
 import pytest
