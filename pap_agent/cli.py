@@ -24,8 +24,13 @@ from .config import PRESETS, PapConfig, get_preset
 from .preflight import ArgError
 
 EXIT_FAILED, EXIT_USAGE, EXIT_ERRORED, EXIT_INTERRUPTED = 1, 2, 3, 130
-AGENT_MODULES = {"cv2": "opencv-python-headless", "PIL": "pillow", "torch": "torch", "transformers": "transformers", "httpx": "httpx", "tqdm": "tqdm", "markdown": "markdown", "simplejpeg": "simplejpeg", "tokenizers": "tokenizers", "safetensors": "safetensors"}
-"""Modules of the ``agent`` extra (module -> distribution), named when ``pap`` runs without them."""
+EXTRA_MODULES = {
+    "cv2": ("opencv-python-headless", "agent"), "PIL": ("pillow", "agent"), "torch": ("torch", "agent"),
+    "transformers": ("transformers", "agent"), "httpx": ("httpx", "agent"), "tqdm": ("tqdm", "agent"),
+    "markdown": ("markdown", "agent"), "simplejpeg": ("simplejpeg", "agent"), "json_repair": ("json-repair", "agent"),
+    "fastapi": ("fastapi", "datatools"), "uvicorn": ("uvicorn", "datatools"), "matplotlib": ("matplotlib", "datatools"),
+}
+"""Optional modules (module -> distribution, extra), named when ``pap`` runs without them."""
 
 
 class Parser(argparse.ArgumentParser):
@@ -172,6 +177,10 @@ def _predict(args) -> int:
 
 
 def _dispatch(argv: list[str]) -> int:
+    if argv and argv[0] in ("dataset", "annotate"):  # the data tools (pap_agent/datatools, where installed)
+        from .datatools.cli import main as datatools_main
+
+        return datatools_main(argv)
     if len(argv) >= 2 and argv[0] == "eval" and argv[1] in ("merge", "score", "report", "synth"):
         from .eval.commands import run_subcommand
 
@@ -208,9 +217,10 @@ def main(argv=None) -> int:
         return EXIT_INTERRUPTED
     except ModuleNotFoundError as e:
         root = (e.name or "").split(".")[0]
-        if root not in AGENT_MODULES:
+        if root not in EXTRA_MODULES:
             raise
-        print(f"pap: error: this command needs the 'agent' extra (module {root!r} from {AGENT_MODULES[root]} is missing): pip install 'panogeo[agent]'", file=sys.stderr)
+        dist, extra = EXTRA_MODULES[root]
+        print(f"pap: error: this command needs the '{extra}' extra (module {root!r} from {dist} is missing): pip install 'panogeo[{extra}]'", file=sys.stderr)
         return EXIT_USAGE
 
 

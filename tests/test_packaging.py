@@ -14,7 +14,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
 DIST_MODULES = {"pillow": "PIL", "opencv-python-headless": "cv2", "pytest-timeout": None, "pyequilib": "equilib"}
-AGENT_ONLY = ["cv2", "PIL", "torch", "transformers", "httpx", "tqdm", "markdown", "simplejpeg"]
+AGENT_ONLY = ["cv2", "PIL", "torch", "transformers", "httpx", "tqdm", "markdown", "simplejpeg", "json_repair"]
 
 
 def _dist_name(req: str) -> str:
@@ -40,17 +40,26 @@ def _imports(folder: Path) -> set[str]:
     return out - set(sys.stdlib_module_names) - {"panogeo", "pap_agent", "tests", "_results"}
 
 
+INDIRECT = {"accelerate": "transformers' device_map", "scipy": "transformers' OWLv2 image processor"}
+"""Runtime requirements the code reaches only through another package (declared, never imported)."""
+TEST_EXTRAS = ("test", "browser-test")
+TOOL_EXTRAS = ("bench", "all")
+
+
 def test_every_declared_dependency_is_imported_and_every_import_declared():
     proj = PYPROJECT["project"]
     extras = proj["optional-dependencies"]
     code = _imports(ROOT / "panogeo") | _imports(ROOT / "pap_agent")
-    runtime = {_module(_dist_name(r)) for r in proj["dependencies"] + extras["agent"] + extras["io"]}
-    assert runtime - code == set(), "declared for the library but never imported"
+    runtime = {_module(_dist_name(r)) for r in proj["dependencies"]}
+    for name, reqs in extras.items():
+        if name not in TEST_EXTRAS + TOOL_EXTRAS:
+            runtime |= {_module(_dist_name(r)) for r in reqs}
+    assert runtime - code - set(INDIRECT) == set(), "declared for the library but never imported"
     assert code - runtime == set(), "imported by the library but not declared"
     tests = _imports(ROOT / "tests")
-    declared_tests = {_module(_dist_name(r)) for r in extras["test"]} - {None}
+    declared_tests = {_module(_dist_name(r)) for name in TEST_EXTRAS for r in extras.get(name, [])} - {None}
     assert declared_tests - tests == set(), "declared for the tests but never imported"
-    # The tests run with the agent extra; playwright is optional (the browser test skips without it) and
+    # The tests run with the library's extras; playwright is optional (the browser tests skip without it) and
     # setuptools is the build backend (build-system.requires), used by the wheel test.
     assert tests - declared_tests - runtime - {"playwright", "setuptools"} == set()
     assert "setuptools" in str(PYPROJECT["build-system"]["requires"])

@@ -34,7 +34,6 @@ class OracleVLM:
         self.drop_fraction, self.drop_rate = drop_fraction, drop_rate
         self.rng = np.random.default_rng(seed)
         self.region = pg.SphericalRegion.full_sphere()
-        self.depth = 0
 
     @classmethod
     def for_config(cls, gt_mask: np.ndarray, object_name: str, config, **kwargs) -> "OracleVLM":
@@ -62,9 +61,6 @@ class OracleVLM:
             if small:
                 self.region = grid.cell(cells[0])
         answer = dict(grid_boxes=cells, task="", object_name=self.name, object_part=self.name, small=bool(small))
-        if self.depth > 0:  # deeper rounds: also the key of the authors' round-2 prompt
-            answer["sub_grid_boxes"] = cells
-        self.depth += 1
         return f"### Thinking\nOracle answer from the ground truth.\n### Output\n{json.dumps(answer)}"
 
 
