@@ -102,7 +102,7 @@ def _add_model_flags(p: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``pap`` argument parser (predict, eval, demo)."""
-    ap = Parser(prog="pap", description="Panoramic affordance prediction (PAP) on equirectangular panoramas.", epilog=__doc__.split("\n\n", 2)[2], formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = Parser(prog="pap", description="Panoramic affordance prediction (PAP) on equirectangular panoramas. Data tools: pap dataset qa | stats, pap annotate (each with --help).", epilog=__doc__.split("\n\n", 2)[2], formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True, parser_class=Parser)
     p = sub.add_parser("predict", help="predict the affordance mask for one panorama and task", description="Predict the affordance mask of TASK in the ERP panorama IMAGE and write mask.png, overlay.png, trace.json and trace.png into --out.")
     p.add_argument("image", type=Path, help="equirectangular (2:1) panorama")

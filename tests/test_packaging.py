@@ -69,7 +69,7 @@ def test_every_declared_dependency_is_imported_and_every_import_declared():
 def test_package_data_entries_match_files():
     for package, globs in PYPROJECT["tool"]["setuptools"]["package-data"].items():
         for g in globs:
-            assert list((ROOT / package).glob(g)), f"{package}: {g} matches nothing"
+            assert list((ROOT / package.replace(".", "/")).glob(g)), f"{package}: {g} matches nothing"
 
 
 _BLOCK = textwrap.dedent(

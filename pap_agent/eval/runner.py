@@ -435,34 +435,41 @@ def _run_threads(work: Callable[[Sample], None], todo: list[Sample], workers: in
     for s in todo:
         q.put(s)
     crashes: list[BaseException] = []
+    n = min(workers, max(1, len(todo)))
+    finished = [threading.Event() for _ in range(n)]  # not Thread.is_alive(): an interrupted join() can leave it wrong
 
-    def loop() -> None:
-        while not stop.is_set():
-            try:
-                s = q.get_nowait()
-            except queue.Empty:
-                return
-            try:
-                work(s)
-            except BaseException as e:  # noqa: BLE001 - e.g. the disk is full: stop the run, re-raised below
-                crashes.append(e)
-                stop.set()
-                return
+    def loop(i: int) -> None:
+        try:
+            while not stop.is_set():
+                try:
+                    s = q.get_nowait()
+                except queue.Empty:
+                    return
+                try:
+                    work(s)
+                except BaseException as e:  # noqa: BLE001 - e.g. the disk is full: stop the run, re-raised below
+                    crashes.append(e)
+                    stop.set()
+                    return
+        finally:
+            finished[i].set()
 
-    threads = [threading.Thread(target=loop, daemon=True, name=f"pap-eval-{i}") for i in range(min(workers, max(1, len(todo))))]
+    threads = [threading.Thread(target=loop, args=(i,), daemon=True, name=f"pap-eval-{i}") for i in range(n)]
     for t in threads:
         t.start()
 
-    def join_all() -> None:
-        for t in threads:
-            while t.is_alive():
-                t.join(0.2)
+    def wait_all() -> None:
+        for ev in finished:
+            while not ev.wait(0.2):
+                pass
+        for t in threads:  # past their last sample: let them end before the interpreter does
+            t.join(5.0)
 
     try:
-        join_all()
+        wait_all()
     except KeyboardInterrupt:
         stop.set()
-        join_all()  # the samples in flight finish and are written; a second Ctrl-C ends the wait
+        wait_all()  # the samples in flight finish and are written; a second Ctrl-C ends the wait
         raise
     if crashes:
         raise crashes[0]
