@@ -69,7 +69,7 @@ def routing_prompt(task: str, cols: int = 4, rows: int = 3, *, chain_of_thought:
             f"To assist your spatial reasoning, the image is overlaid with a *{grid} grid marked with large numbers 1 through {n}*. "
             f"The grid follows a standard reading order: {_reading_order(cols, rows)}. These numbers serve as your spatial reference system."
         )
-    json_line = f'{{"grid_boxes": [index1, index2, ...], "task": "the task instruction", "object_name": "the name of the object", "object_part": "the part of the object", "small": true/false}}'
+    json_line = '{"grid_boxes": [index1, index2, ...], "task": "the task instruction", "object_name": "the name of the object", "object_part": "the part of the object", "small": true/false}'
     note = f"(grid_boxes are {grid} grid indices 1-{n}, e.g. [4, 5] or [5]; if the whole object is the target, object_part is the same as object_name.)"
     head = f"""## Environment Setting
 Given a panoramic image of a scene, the task is to decide which object to use and predict the part of the object that matches the provided task. The task instruction is "{task}". {reference}

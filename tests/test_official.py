@@ -16,7 +16,6 @@ import numpy as np
 import pytest
 from PIL import Image, ImageDraw
 
-import panogeo as pg
 from pap_agent import get_preset, predict
 from pap_agent.backends.base import Detections
 from pap_agent.backends.scripted import BoxSegmenter, ScriptedVLM, box_mask
