@@ -147,3 +147,21 @@ def test_prompt_validation():
     shifted = Prompt([10, 20, 30, 40], [[15, 25]]).shifted(10, 20, scale=2)
     np.testing.assert_allclose(shifted.box, [0, 0, 40, 40])
     np.testing.assert_allclose(shifted.points, [[10, 10]])
+
+
+def test_a_backend_error_in_a_deeper_routing_round_is_an_error_not_a_result(erp):
+    from pap_agent.backends.base import BackendError
+
+    class FailsSecond:
+        def __init__(self):
+            self.calls = 0
+
+        def chat(self, image, prompt, *, system=None):
+            self.calls += 1
+            if self.calls > 1:
+                raise BackendError("HTTP 503 after 3 retries")
+            return "### Output\n" + json.dumps(dict(grid_boxes=[6], object_name="chair", object_part="chair", small=True))
+
+    pred = predict(erp, "sit", PAPER, vlm=FailsSecond(), detector=BatchDetector(two_chairs), segmenter=BoxSegmenter())
+    assert pred.errored and pred.failure.kind == FailureKind.BACKEND_ERROR and pred.failure.stage == "routing"
+    assert not pred.mask.any() and len(pred.routing.rounds) == 2

@@ -87,7 +87,7 @@ def run_qa_command(argv: list[str]) -> int:
         return _fail("pap dataset qa", str(e))
     except OSError as e:
         return _fail("pap dataset qa", f"cannot load a model: {e}")
-    from .files import read_jsonl
+    from ..files import read_jsonl
 
     failed = [r for r in read_jsonl(args.out / "answers.jsonl") if r.get("failure")]
     print(f"{len(panos)} panorama(s), {len(vlms)} model(s): {len(cands)} candidate object(s), {sum(len(c.questions) for c in cands)} question(s) in {args.out / 'queue.jsonl'}")

@@ -36,10 +36,9 @@ import numpy as np
 import panogeo as pg
 
 from ..backends.base import BackendError
-from ..eval.dataset import IMAGE_SUFFIXES, _slug
-from ..eval.runner import _Writer
+from ..eval.dataset import IMAGE_SUFFIXES, slug
 from ..imaging import PanoramaSource, as_source, resize
-from .files import atomic_write, read_jsonl, write_json
+from ..files import JsonlWriter, atomic_write, read_jsonl, write_json
 
 FACE_NAMES = ("Front", "Right", "Back", "Left", "Top", "Bottom")
 """Cube faces in the order the prompt names them (panogeo's ``e2c`` order F R B L U D)."""
@@ -149,7 +148,7 @@ def is_safe_name(name: str) -> bool:
 
 def safe_name(name: str) -> str:
     """``name`` if :func:`is_safe_name`, else a slug of it (scene types and ids come from file names)."""
-    return name if is_safe_name(name) else _slug(name, 64)
+    return name if is_safe_name(name) else slug(name, 64)
 
 
 def find_panoramas(folder, scene_type: str | None = None) -> list[Panorama]:
@@ -311,7 +310,7 @@ def question_key(question: str) -> str:
 def candidate_id(scene_type: str, scene_id: str, obj: str) -> str:
     """Stable, file-name-safe id of an object proposal: readable slug plus a hash of the normalised identity."""
     digest = hashlib.sha1("\x1f".join([scene_type, scene_id, object_key(obj)]).encode("utf-8")).hexdigest()[:10]
-    return "-".join(_slug(x, 24) for x in (scene_type, scene_id, obj)) + f"-{digest}"
+    return "-".join(slug(x, 24) for x in (scene_type, scene_id, obj)) + f"-{digest}"
 
 
 @dataclasses.dataclass
@@ -447,7 +446,7 @@ def run_qa(panoramas: Sequence[Panorama], vlms: Mapping[str, object], out_dir, *
         from tqdm import tqdm
 
         bar = tqdm(total=len(panoramas) * len(vlms), initial=len(panoramas) * len(vlms) - len(todo), desc="pap dataset qa", unit="answer", dynamic_ncols=True)
-    writer = _Writer(out / "answers.jsonl")
+    writer = JsonlWriter(out / "answers.jsonl")
     try:
         images_of: tuple[Path, list[np.ndarray]] | None = None
         for pano, model in todo:

@@ -23,7 +23,7 @@ from panogeo.io import read_image
 
 from ..eval.dataset import load_dataset
 from ..eval.synth import SCENE_TYPES
-from .files import atomic_write
+from ..files import atomic_write
 
 POLAR_DEG = 60.0
 

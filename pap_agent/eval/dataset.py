@@ -44,8 +44,8 @@ class Sample:
         """Stable, file-name-safe id: readable slug plus a hash of the full identity."""
         key = "\x1f".join([self.scene_type, self.scene_id, self.object, str(self.question_index), self.question])
         digest = hashlib.sha1(key.encode("utf-8")).hexdigest()[:10]
-        slug = "-".join(_slug(x, 24) for x in (self.scene_type, self.scene_id, self.object))
-        return f"{slug}-q{self.question_index}-{digest}"
+        readable = "-".join(slug(x, 24) for x in (self.scene_type, self.scene_id, self.object))
+        return f"{readable}-q{self.question_index}-{digest}"
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -53,7 +53,8 @@ class Sample:
         return d
 
 
-def _slug(text: str, n: int) -> str:
+def slug(text: str, n: int) -> str:
+    """A file-name-safe lower-case form of ``text``: runs of other characters become ``_``, at most ``n`` long (``x`` when empty)."""
     s = re.sub(r"[^A-Za-z0-9]+", "_", text).strip("_").lower()
     return (s or "x")[:n]
 

@@ -36,6 +36,7 @@ import numpy as np
 import panogeo as pg
 from panogeo.io import image_info, read_image, write_image
 
+from ..files import JsonlWriter, read_jsonl
 from ..config import PapConfig
 from ..failures import Failure, FailureKind
 from ..imaging import PanoramaSource
@@ -83,18 +84,7 @@ def read_run_info(run_dir) -> dict:
 
 def read_results(run_dir: Path) -> list[dict]:
     """The result lines of a run (a torn or garbled line is skipped)."""
-    path = Path(run_dir) / "results.jsonl"
-    if not path.is_file():
-        return []
-    out = []
-    for line in path.read_text(encoding="utf-8").splitlines():
-        try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:
-            continue
-        if isinstance(rec, dict) and "sample_id" in rec:
-            out.append(rec)
-    return out
+    return [r for r in read_jsonl(Path(run_dir) / "results.jsonl") if "sample_id" in r]
 
 
 def unique_results(run_dir) -> list[dict]:
@@ -116,32 +106,6 @@ def failure_text(value) -> str:
     if isinstance(value, dict):
         return str(Failure.from_dict(value))
     return str(value)
-
-
-class _Writer:
-    def __init__(self, path: Path):
-        path.parent.mkdir(parents=True, exist_ok=True)
-        # A torn last line (kill mid-write) would glue onto the next record: start on a fresh line.
-        if path.is_file() and path.stat().st_size and not path.read_bytes().endswith(b"\n"):
-            with open(path, "ab") as f:
-                f.write(b"\n")
-        self.f = open(path, "a", encoding="utf-8")
-        self.lock = threading.Lock()
-
-    def write(self, rec: dict) -> bool:
-        """Append one line (False when the writer was closed: an interrupted run drops late samples)."""
-        line = json.dumps(rec, sort_keys=True) + "\n"
-        with self.lock:
-            if self.f.closed:
-                return False
-            self.f.write(line)
-            self.f.flush()
-            os.fsync(self.f.fileno())
-        return True
-
-    def close(self) -> None:
-        with self.lock:
-            self.f.close()
 
 
 class _SourceCache:
@@ -366,7 +330,7 @@ def run_eval(
     key = prepare_run_dir(run_dir, identity, invocation, allow_mismatch)
     latest = {r["sample_id"]: r for r in read_results(run_dir)}
     todo = [s for s in samples if s.sample_id not in latest or latest[s.sample_id].get("errored")]
-    writer = _Writer(run_dir / "results.jsonl")
+    writer = JsonlWriter(run_dir / "results.jsonl")
     invalid = invalid or {}
     bar = None
     if progress:

@@ -41,8 +41,8 @@ import cv2
 import numpy as np
 from panogeo.io import read_image
 
-from ...eval.dataset import IMAGE_SUFFIXES, _slug
-from ..files import atomic_write, write_json
+from ...eval.dataset import IMAGE_SUFFIXES, slug
+from ...files import atomic_write, write_json
 from ..qa import Candidate, is_safe_name
 
 STATE_DIR = ".pap_annotate"
@@ -161,7 +161,7 @@ class Store:
             if item_id in self.items:
                 self.items[item_id].object_dir = name
                 continue
-            item_id = item_id if item_id and re.fullmatch(r"[A-Za-z0-9_-]{1,120}", item_id) else f"disk-{_slug(st, 24)}-{_slug(sid, 24)}-{_slug(name, 24)}-" + hashlib.sha1(f"{st}/{sid}/{name}".encode()).hexdigest()[:10]
+            item_id = item_id if item_id and re.fullmatch(r"[A-Za-z0-9_-]{1,120}", item_id) else f"disk-{slug(st, 24)}-{slug(sid, 24)}-{slug(name, 24)}-" + hashlib.sha1(f"{st}/{sid}/{name}".encode()).hexdigest()[:10]
             qs = [dict(text=q, original=q, decision="accepted", models=[]) for q in (_one_line(x) for x in qfile.read_text(encoding="utf-8", errors="replace").splitlines()) if q]
             self.items[item_id] = Item(item_id, st, sid, obj_dir.parent / f"{sid}.jpg", str(log.get("object") or name.replace("_", " ")), qs, [], name)
 
@@ -237,7 +237,7 @@ class Store:
     # ------------------------------------------------------------------ writes
     def _assign_object_dir(self, item: Item) -> str:
         """A new object folder for the item (its slug, ``_2``, ``_3``... when taken), created so no other item can take it."""
-        base = _slug(item.object, 48)
+        base = slug(item.object, 48)
         scene = self.scene_dir(item)
         with self._names:
             taken = {i.object_dir for i in self.items.values() if i.scene == item.scene and i.id != item.id and i.object_dir}
