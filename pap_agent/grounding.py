@@ -147,6 +147,17 @@ def detections_crop(det: Detections, width: int, height: int) -> CropBox:
     return max(0, x0), max(0, y0), min(width, x1), min(height, y1)
 
 
+def _nothing_kept(det: Detections, tried: list[str], config: PapConfig) -> str:
+    """Why a view has no detection to segment: nothing found, or nothing the config keeps."""
+    queries = ", ".join(repr(q) for q in tried)
+    if not len(det.boxes) and not len(det.points):
+        return f"nothing detected for {queries}"
+    found = f"{len(det.boxes)} box(es) and {len(det.points)} point(s) for {det.query!r}"
+    if config.keep_detections == "authors":
+        return f"nothing kept: {found}, but the authors' rule needs a box and a point named exactly {det.query!r} (--keep-detections all keeps any)"
+    return f"nothing kept: {found}, none scoring >= {config.detection_threshold:g}"
+
+
 Announce = Callable[[int, "CropBox | None"], None]
 """``announce(view_index, crop)``: tell view-aware backends which image comes next (oracles)."""
 
@@ -214,7 +225,7 @@ def ground_views(
             continue
         h, w = im.shape[:2]
         if not len(kept[i]):
-            failures[i] = Failure(FailureKind.NOTHING_DETECTED, "detection", "nothing detected for " + ", ".join(repr(q) for q in tried[i]))
+            failures[i] = Failure(FailureKind.NOTHING_DETECTED, "detection", _nothing_kept(raw[i], tried[i], config))
             if config.on_no_detection == "segment_center":
                 prompts[i] = [Prompt(points=[[w / 2, h / 2]])]
             elif config.on_no_detection == "whole_view":
