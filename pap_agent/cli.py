@@ -21,7 +21,7 @@ import typing
 from pathlib import Path
 
 from .config import PRESETS, PapConfig, get_preset
-from .preflight import ArgError
+from .preflight import ArgError, nonnegative_int, positive_float, positive_int, unit_fraction
 
 EXIT_FAILED, EXIT_USAGE, EXIT_ERRORED, EXIT_INTERRUPTED = 1, 2, 3, 130
 EXTRA_MODULES = {
@@ -40,23 +40,6 @@ class Parser(argparse.ArgumentParser):
         raise ArgError(f"{message} (see '{self.prog} --help')")
 
 
-def _number(kind, test, what: str):
-    def parse(text: str):
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not a{'n integer' if kind is int else ' number'}: {text!r}") from None
-        if not test(value):
-            raise argparse.ArgumentTypeError(f"must be {what}, got {text}")
-        return value
-
-    return parse
-
-
-positive_int = _number(int, lambda v: v >= 1, ">= 1")
-nonnegative_int = _number(int, lambda v: v >= 0, ">= 0")
-positive_float = _number(float, lambda v: v > 0, "> 0")
-unit_fraction = _number(float, lambda v: 0 < v <= 1, "in (0, 1]")
 
 
 def _add_config_flags(p: argparse.ArgumentParser) -> None:

@@ -8,6 +8,7 @@ torch or transformers unless ``--device`` asks for it.
 
 from __future__ import annotations
 
+import argparse
 import hashlib
 import json
 import os
@@ -32,6 +33,27 @@ _HUB_ID = re.compile(r"^[A-Za-z0-9][\w.-]*(/[\w.-]+)?$")
 
 class ArgError(ValueError):
     """A bad argument or input; the message names the argument."""
+
+
+def _number(kind, test, what: str):
+    """An argparse ``type=`` that parses ``kind`` and checks ``test`` (the message says ``what`` was expected)."""
+
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a{'n integer' if kind is int else ' number'}: {text!r}") from None
+        if not test(value):
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text}")
+        return value
+
+    return parse
+
+
+positive_int = _number(int, lambda v: v >= 1, ">= 1")
+nonnegative_int = _number(int, lambda v: v >= 0, ">= 0")
+positive_float = _number(float, lambda v: v > 0, "> 0")
+unit_fraction = _number(float, lambda v: 0 < v <= 1, "in (0, 1]")
 
 
 def split_spec(spec: str) -> tuple[str, str]:

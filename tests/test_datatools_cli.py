@@ -43,6 +43,31 @@ def test_pap_dataset_qa_with_two_scripted_models(panoramas, tmp_path, capsys):
     assert "one --vlm-base-url per --vlm-model" in capsys.readouterr().err
 
 
+def test_pap_dataset_qa_refuses_bad_flags_and_dead_servers_and_redoes_backend_errors(panoramas, tmp_path, capsys):
+    from tests.flaky_server import FlakyServer
+
+    out = tmp_path / "qa"
+    base = ["dataset", "qa", str(panoramas), "--out", str(out), "--erp-width", "128", "--face-size", "16", "--no-progress"]
+    for flag, value in (("--vlm-timeout", "-1"), ("--vlm-retries", "-2"), ("--face-size", "0")):
+        with pytest.raises(SystemExit) as e:
+            cli_main(base + ["--scripted-vlm", "x", flag, value])
+        assert e.value.code == 2 and "must be" in capsys.readouterr().err
+    assert cli_main(base + ["--vlm-base-url", "http://127.0.0.1:9/v1", "--vlm-model", "m"]) == 2
+    assert "cannot reach the server" in capsys.readouterr().err and not out.exists()  # refused before any work
+    server = FlakyServer('{"object": "sofa", "affordance_question": "Where can I lie down?"}')
+    try:
+        server.down = True
+        http = base + ["--vlm-base-url", server.url, "--vlm-model", "m", "--vlm-retries", "0"]
+        assert cli_main(http) == 3
+        assert "2 answer(s) hit a backend error" in capsys.readouterr().err
+        server.down = False
+        before = len(server.requests)
+        assert cli_main(http) == 0 and len(server.requests) - before == 2  # exactly the errored answers again
+        assert "2 candidate object(s)" in capsys.readouterr().out
+    finally:
+        server.close()
+
+
 def test_pap_help_names_the_data_tools(capsys):
     with pytest.raises(SystemExit):
         cli_main(["--help"])

@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from ..preflight import nonnegative_int, positive_float, positive_int
+
 
 def _fail(prog: str, message: str) -> int:
     print(f"{prog}: error: {message}", file=sys.stderr)
@@ -25,16 +27,16 @@ def qa_parser() -> argparse.ArgumentParser:
     m.add_argument("--vlm-base-url", action="append", default=[], help="OpenAI-compatible server; one for all --vlm-model, or one per --vlm-model")
     m.add_argument("--vlm-model", action="append", default=[], help="model name on that server (repeatable)")
     m.add_argument("--vlm-api-key-env", default="OPENAI_API_KEY", help="environment variable holding the API key (default: OPENAI_API_KEY)")
-    m.add_argument("--vlm-timeout", type=float, default=300.0, help="seconds per request (seven images: default 300)")
-    m.add_argument("--vlm-retries", type=int, default=3, help="retries after timeouts and server errors")
-    m.add_argument("--max-tokens", type=int, default=4096, help="answer token budget")
+    m.add_argument("--vlm-timeout", type=positive_float, default=300.0, help="seconds per request (seven images: default 300)")
+    m.add_argument("--vlm-retries", type=nonnegative_int, default=3, help="retries after timeouts and server errors")
+    m.add_argument("--max-tokens", type=positive_int, default=4096, help="answer token budget")
     m.add_argument("--vlm", action="append", default=[], help="in-process VLM qwen:PATH (repeatable)")
     m.add_argument("--scripted-vlm", action="append", default=[], type=Path, help="replay answers from a file (dry runs; repeatable)")
     m.add_argument("--device", help="torch device for in-process models")
     m.add_argument("--dtype", choices=["float32", "bfloat16", "float16"], help="torch dtype for in-process models")
-    p.add_argument("--erp-width", type=int, default=2000, help="width of the panorama image sent (default 2000, the paper's routing size)")
-    p.add_argument("--face-size", type=int, default=1024, help="side of each cube face sent (default 1024)")
-    p.add_argument("--limit", type=int, help="first N panoramas only")
+    p.add_argument("--erp-width", type=positive_int, default=2000, help="width of the panorama image sent (default 2000, the paper's routing size)")
+    p.add_argument("--face-size", type=positive_int, default=1024, help="side of each cube face sent (default 1024)")
+    p.add_argument("--limit", type=positive_int, help="first N panoramas only")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -53,10 +55,12 @@ def _qa_models(args) -> dict:
         if not names or not urls or len(urls) not in (1, len(names)):
             raise ValueError("give --vlm-model with one --vlm-base-url for all of them, or one --vlm-base-url per --vlm-model")
         from ..backends.openai_chat import OpenAIChatClient, OpenAIVLM
+        from ..preflight import probe_server
 
         for i, name in enumerate(names):
             url = urls[0] if len(urls) == 1 else urls[i]
             client = OpenAIChatClient(url, name, api_key_env=args.vlm_api_key_env, timeout=args.vlm_timeout, retries=args.vlm_retries)
+            probe_server(client, "--vlm-base-url")  # before any panorama is decoded
             add(name, OpenAIVLM(client, max_tokens=args.max_tokens))
     if args.vlm:
         from ..backends.registry import make_vlm
@@ -89,10 +93,15 @@ def run_qa_command(argv: list[str]) -> int:
         return _fail("pap dataset qa", f"cannot load a model: {e}")
     from ..files import read_jsonl
 
-    failed = [r for r in read_jsonl(args.out / "answers.jsonl") if r.get("failure")]
+    latest = {r["key"]: r for r in read_jsonl(args.out / "answers.jsonl") if "key" in r}.values()
+    failed = [r for r in latest if r.get("failure") and not r.get("error")]
+    errored = [r for r in latest if r.get("error")]
     print(f"{len(panos)} panorama(s), {len(vlms)} model(s): {len(cands)} candidate object(s), {sum(len(c.questions) for c in cands)} question(s) in {args.out / 'queue.jsonl'}")
     if failed:
-        print(f"{len(failed)} answer(s) failed (see failure in answers.jsonl; backend errors are retried by a rerun)", file=sys.stderr)
+        print(f"{len(failed)} answer(s) could not be used (their failure is in answers.jsonl)", file=sys.stderr)
+    if errored:
+        print(f"pap dataset qa: {len(errored)} answer(s) hit a backend error; the same command redoes them", file=sys.stderr)
+        return 3
     return 0
 
 
