@@ -25,6 +25,7 @@ import json
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -158,7 +159,7 @@ def main(argv=None) -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--only", choices=WORKLOADS, action="append")
     ap.add_argument("--child", choices=WORKLOADS, help=argparse.SUPPRESS)
-    ap.add_argument("--jpeg", type=Path, default=Path("/tmp/panogeo_bench_12k.jpg"))
+    ap.add_argument("--jpeg", type=Path, default=Path(tempfile.gettempdir()) / "panogeo_bench_12k.jpg")
     ap.add_argument("--json", type=Path, help="also write the raw rows here")
     ap.add_argument("--no-write", action="store_true")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "RESULTS.md")

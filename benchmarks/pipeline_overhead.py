@@ -19,6 +19,7 @@ import resource
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -88,7 +89,7 @@ def main(argv=None) -> None:
     ap.add_argument("--queries", type=int, default=12, help="distinct queries in the sequence (the first one is cold)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--child", choices=["ours", "authors"])
-    ap.add_argument("--jpeg", type=Path, default=Path("/tmp/panogeo_bench_12k.jpg"))
+    ap.add_argument("--jpeg", type=Path, default=Path(tempfile.gettempdir()) / "panogeo_bench_12k.jpg")
     ap.add_argument("--no-authors", action="store_true", help="skip the (slow) authors' path")
     ap.add_argument("--json", type=Path, help="also write the raw rows here")
     ap.add_argument("--no-write", action="store_true")
