@@ -46,7 +46,7 @@ def test_counts_hard_criteria_and_polar_on_known_masks(known):
     assert (t["large"], t["tiny"], t["seam"], t["hard"], t["polar"]) == (1, 1, 1, 3, 1)
     assert t["hard_questions"] == 2 + 1 + 3
     by = {o.object: o for o in s.objects}
-    assert by["lamp"].polar and not by["cup"].polar and by["cup"].pixel_fraction == pytest.approx(40 / (H * W))
+    assert by["lamp"].polar and not by["cup"].polar and by["cup"].criteria.pixel_fraction == pytest.approx(40 / (H * W))
     table = markdown_table(s)
     assert "| **total** | 3 | 5 | 9 | 3 (60.0%) | 1 | 1 |" in table
     assert "| touches both side borders (seam) | 1 (20.0%) | 22.2% |" in table

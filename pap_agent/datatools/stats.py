@@ -36,17 +36,15 @@ class ObjectStats:
     scene_id: str
     object: str
     questions: int
-    pixel_fraction: float
+    criteria: pg.HardCriteria  # the paper's Hard tests (panogeo.hard_criteria): pixel fraction, large, tiny, seam
     solid_angle_fraction: float
-    large: bool
-    tiny: bool
-    seam: bool
     polar: bool
 
-    @property
-    def hard(self) -> bool:
-        """Any Hard criterion holds."""
-        return self.large or self.tiny or self.seam
+    def to_dict(self) -> dict:
+        """Flat JSON-friendly form (the criteria and ``hard`` beside the other fields)."""
+        d = dataclasses.asdict(self)
+        criteria = d.pop("criteria")
+        return {**d, **criteria, "hard": self.criteria.hard}
 
 
 @dataclasses.dataclass
@@ -81,17 +79,17 @@ class DatasetStats:
             images=len({(o.scene_type, o.scene_id) for o in objs}),
             objects=len(objs),
             questions=sum(o.questions for o in objs),
-            hard=sum(o.hard for o in objs),
-            large=sum(o.large for o in objs),
-            tiny=sum(o.tiny for o in objs),
-            seam=sum(o.seam for o in objs),
+            hard=sum(o.criteria.hard for o in objs),
+            large=sum(o.criteria.large for o in objs),
+            tiny=sum(o.criteria.tiny for o in objs),
+            seam=sum(o.criteria.seam for o in objs),
             polar=sum(o.polar for o in objs),
-            hard_questions=sum(o.questions for o in objs if o.hard),
-            median_area=float(np.median([o.pixel_fraction for o in objs])) if objs else float("nan"),
+            hard_questions=sum(o.questions for o in objs if o.criteria.hard),
+            median_area=float(np.median([o.criteria.pixel_fraction for o in objs])) if objs else float("nan"),
         )
 
     def to_dict(self) -> dict:
-        return dict(polar_deg=self.polar_deg, totals=self.totals(), per_scene_type=self.per_scene_type(), objects=[dataclasses.asdict(o) | dict(hard=o.hard) for o in self.objects], unreadable=self.unreadable)
+        return dict(polar_deg=self.polar_deg, totals=self.totals(), per_scene_type=self.per_scene_type(), objects=[o.to_dict() for o in self.objects], unreadable=self.unreadable)
 
 
 def is_polar(mask: np.ndarray, polar_deg: float = POLAR_DEG) -> bool:
@@ -106,7 +104,7 @@ def object_stats(scene_type: str, scene_id: str, obj: str, questions: int, mask:
     """The statistics of one object from its ERP mask (bool or 0/255)."""
     m = pg.binarize(mask)
     crit = pg.hard_criteria(m)
-    return ObjectStats(scene_type, scene_id, obj, questions, crit.pixel_fraction, pg.solid_angle_fraction(m), crit.large, crit.tiny, crit.seam, is_polar(m, polar_deg))
+    return ObjectStats(scene_type, scene_id, obj, questions, crit, pg.solid_angle_fraction(m), is_polar(m, polar_deg))
 
 
 def dataset_stats(root, *, polar_deg: float = POLAR_DEG, workers: int = 2) -> DatasetStats:
@@ -149,7 +147,7 @@ def markdown_table(stats: DatasetStats) -> str:
         rows.append(f"| {st} | {r['images']} | {r['objects']} | {r['questions']} | {r['hard']} ({_pct(r['hard'], r['objects'])}) | {r['seam']} | {r['polar']} | {area} |")
     t = stats.totals()
     n, q = t["objects"], t["questions"]
-    q_of = lambda attr: sum(o.questions for o in stats.objects if getattr(o, attr))  # noqa: E731
+    q_of = lambda attr: sum(o.questions for o in stats.objects if getattr(o.criteria if attr != "polar" else o, attr))  # noqa: E731
     crit = (
         "\n\n| Hard criterion | objects | questions |\n|---|---:|---:|\n"
         f"| mask > 30% of the pixels | {t['large']} ({_pct(t['large'], n)}) | {_pct(q_of('large'), q)} |\n"
@@ -189,7 +187,7 @@ def stats_figure(stats: DatasetStats, path) -> Path:
         ax.spines[["top", "right"]].set_visible(False)
 
     ax = axes[1, 0]
-    areas = np.array([max(o.pixel_fraction, 1e-7) for o in stats.objects])
+    areas = np.array([max(o.criteria.pixel_fraction, 1e-7) for o in stats.objects])
     bins = np.logspace(-6, 0, 31)
     ax.hist(areas, bins=bins, color="#4c72b0", edgecolor="white")
     ax.set_xscale("log")
