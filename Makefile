@@ -31,7 +31,8 @@ bench: $(STAMP)
 chromium:
 	@if command -v chromium >/dev/null 2>&1; then echo "chromium: $$(command -v chromium)"; \
 	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
-		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null && echo "chromium installed"; \
+		{ apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null && echo "chromium installed"; } \
+			|| echo "chromium could not be installed: the browser tests will skip"; \
 	else echo "chromium not found and not root: the browser test will skip (sudo apt-get install chromium)"; fi
 
 clean:
