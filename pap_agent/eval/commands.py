@@ -13,10 +13,11 @@ import json
 import sys
 from pathlib import Path
 
-from ..preflight import ArgError, check_new_folder, check_run_folder, describe_backends
+from ..preflight import ArgError, check_new_folder, check_run_folder, describe_backends, positive_int
 from . import provenance
 from .dataset import load_dataset, select_samples
 from .metrics import breakdown, markdown_table
+from .policies import add_policy_flags, policies_of
 from .runner import check_inputs, is_run_dir, merge_runs, parse_shard, read_run_info, rescore, run_eval, scores_of, shard_samples, unique_results
 
 SUBCOMMANDS = ("merge", "score", "report", "synth")
@@ -24,15 +25,8 @@ EXIT_ERRORED = 3
 EXIT_INTERRUPTED = 130
 
 
-def _policy_flags(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--failure-policy", choices=["zero", "exclude"], help="failed samples: count as IoU 0 (zero) or drop them (exclude, the authors' script); default: the run's config (its preset's failure_policy)")
-    p.add_argument("--empty-gt-policy", choices=["zero", "one", "exclude"], help="empty GT: IoU 0 (zero, default: the authors), 1 if the prediction is empty too (one: LISA), or drop (exclude)")
-
-
 def sub_parser(name: str, parser_class=argparse.ArgumentParser) -> argparse.ArgumentParser:
     """The parser of ``pap eval NAME`` (merge, score, report, synth)."""
-    from ..cli import positive_int
-
     p = parser_class(prog=f"pap eval {name}")
     if name == "merge":
         p.description = "Join shard run folders into a new run folder. Refuses shards made differently (config, backends, oracle, dataset, versions, commit) and samples with different results in different shards."
@@ -43,12 +37,12 @@ def sub_parser(name: str, parser_class=argparse.ArgumentParser) -> argparse.Argu
         p.description = "Re-score a run from its records (or, with --recount, its saved masks) under any policy; no model runs."
         p.add_argument("run_dir", type=Path)
         p.add_argument("--recount", action="store_true", help="recount intersections from the saved mask PNGs and the GT files")
-        _policy_flags(p)
+        add_policy_flags(p)
     elif name == "report":
         p.description = "Write report.md, report.html and a gallery of overlays into the run folder."
         p.add_argument("run_dir", type=Path)
         p.add_argument("--per-section", type=positive_int, default=8, help="gallery images per section")
-        _policy_flags(p)
+        add_policy_flags(p)
     elif name == "synth":
         p.description = "Generate PAP-Synth (exact masks, PAP-12K layout) from a seed into a new folder."
         p.add_argument("out", type=Path)
@@ -57,18 +51,6 @@ def sub_parser(name: str, parser_class=argparse.ArgumentParser) -> argparse.Argu
         p.add_argument("--height", type=positive_int, default=512, help="ERP height, >= 32 (width is twice)")
         p.add_argument("--seed", type=int, default=0)
     return p
-
-
-def policies_of(info: dict, failure_policy: str | None, empty_gt_policy: str | None) -> tuple[str, str, str, str]:
-    """``(failure_policy, empty_gt_policy, where each came from)``: flags first, else the run's config / the authors' default."""
-    config = (info.get("identity") or {}).get("config", {})
-    if failure_policy:
-        fp, fp_src = failure_policy, "--failure-policy"
-    else:
-        fp = config.get("failure_policy", "zero")
-        fp_src = f"the run's config, preset {config.get('preset', '?')}"
-    egp, egp_src = (empty_gt_policy, "--empty-gt-policy") if empty_gt_policy else ("zero", "the default, as the authors' script")
-    return fp, egp, fp_src, egp_src
 
 
 def _scored_tables(run_dir: Path, scores, fp: str, egp: str) -> tuple[dict, str]:

@@ -22,6 +22,7 @@ from panogeo.io import read_image
 from ..imaging import PanoramaSource, draw_mask, resize
 from . import provenance
 from .metrics import breakdown, markdown_table
+from .policies import policies_of
 from .runner import failure_text, read_run_info, scores_of, unique_results
 
 THUMB_W = 640
@@ -185,8 +186,6 @@ def write_report(run_dir, failure_policy: str | None = None, empty_gt_policy: st
     The policies default to the run's config (failure) and the authors' ``zero`` (empty GT).
     """
     import markdown
-
-    from .commands import policies_of
 
     run_dir = Path(run_dir)
     info = read_run_info(run_dir)
