@@ -425,6 +425,23 @@ def test_sam_batches_views_and_prompts(tiny, photo, name):
     assert empty[0].shape == (0, 10, 1200)
 
 
+@pytest.mark.filterwarnings("error")  # torch.from_numpy's "not writable" UserWarning fails the test
+@pytest.mark.parametrize("name", ["sam", "sam2"])
+def test_sam_takes_read_only_images(tiny, name):
+    from pap_agent.backends.hf_sam import SamSegmenter, Sam2Segmenter
+
+    seg = (SamSegmenter if name == "sam" else Sam2Segmenter)(tiny(name))
+    image = np.random.default_rng(3).integers(0, 256, (180, 240, 3), dtype=np.uint8)
+    frozen = image.copy()
+    frozen.flags.writeable = False
+    prompts = [Prompt([20, 30, 150, 160], [[80, 90]]), Prompt(None, [[200, 40]])]
+    masks = seg.segment_batch([frozen, frozen[:, ::-1]], [prompts, prompts[:1]])
+    expected = seg.segment_batch([image, image[:, ::-1].copy()], [prompts, prompts[:1]])
+    for got, want in zip(masks, expected, strict=True):
+        np.testing.assert_array_equal(got, want)
+    assert not frozen.flags.writeable
+
+
 # ----------------------------------------------------------------------------------------------- OWLv2
 
 def run_detector(det, image, query):

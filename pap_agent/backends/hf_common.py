@@ -126,12 +126,17 @@ def pil_image_processor(cls, name_or_path: str, **overrides):
 
 
 def rgb_images(images) -> list[np.ndarray]:
-    """``(h, w, 3)`` uint8 RGB arrays; ValueError naming the bad argument otherwise."""
+    """``(h, w, 3)`` uint8 RGB arrays, C-contiguous and writable; ValueError naming the bad argument otherwise.
+
+    A read-only input (a memory-mapped file, a JAX array's numpy view) is
+    copied: ``torch.from_numpy`` warns on, and must not write through, memory
+    it cannot write.
+    """
     out = []
     for i, im in enumerate(images):
         a = np.asarray(im)
         if a.ndim != 3 or a.shape[2] < 3 or a.dtype != np.uint8:
             raise ValueError(f"image {i} must be (h, w, 3) uint8 RGB, got shape {a.shape} dtype {a.dtype}")
-        out.append(np.ascontiguousarray(a[..., :3]))
+        out.append(np.require(a[..., :3], requirements=("C", "W")))
     return out
 
