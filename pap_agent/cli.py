@@ -21,7 +21,7 @@ import typing
 from pathlib import Path
 
 from .config import PRESETS, PapConfig, get_preset
-from .preflight import ArgError, nonnegative_int, positive_float, positive_int, unit_fraction
+from .preflight import ArgError, Parser, nonnegative_int, positive_float, positive_int, unit_fraction
 
 EXIT_FAILED, EXIT_USAGE, EXIT_ERRORED, EXIT_INTERRUPTED = 1, 2, 3, 130
 EXTRA_MODULES = {
@@ -31,15 +31,6 @@ EXTRA_MODULES = {
     "fastapi": ("fastapi", "datatools"), "uvicorn": ("uvicorn", "datatools"), "matplotlib": ("matplotlib", "datatools"),
 }
 """Optional modules (module -> distribution, extra), named when ``pap`` runs without them."""
-
-
-class Parser(argparse.ArgumentParser):
-    """An argument parser whose errors are one line naming the argument (raised as :class:`ArgError`)."""
-
-    def error(self, message: str) -> typing.NoReturn:
-        raise ArgError(f"{message} (see '{self.prog} --help')")
-
-
 
 
 def _add_config_flags(p: argparse.ArgumentParser) -> None:

@@ -13,6 +13,7 @@ import hashlib
 import json
 import os
 import re
+import typing
 from pathlib import Path
 from urllib.parse import urlsplit, urlunsplit
 
@@ -35,6 +36,13 @@ class ArgError(ValueError):
     """A bad argument or input; the message names the argument."""
 
 
+class Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line naming the argument (raised as :class:`ArgError`)."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        raise ArgError(f"{message} (see '{self.prog} --help')")
+
+
 def _number(kind, test, what: str):
     """An argparse ``type=`` that parses ``kind`` and checks ``test`` (the message says ``what`` was expected)."""
 
@@ -54,6 +62,7 @@ positive_int = _number(int, lambda v: v >= 1, ">= 1")
 nonnegative_int = _number(int, lambda v: v >= 0, ">= 0")
 positive_float = _number(float, lambda v: v > 0, "> 0")
 unit_fraction = _number(float, lambda v: 0 < v <= 1, "in (0, 1]")
+port_number = _number(int, lambda v: 1 <= v <= 65535, "a TCP port, 1..65535")
 
 
 def split_spec(spec: str) -> tuple[str, str]:

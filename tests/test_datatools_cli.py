@@ -49,9 +49,9 @@ def test_pap_dataset_qa_refuses_bad_flags_and_dead_servers_and_redoes_backend_er
     out = tmp_path / "qa"
     base = ["dataset", "qa", str(panoramas), "--out", str(out), "--erp-width", "128", "--face-size", "16", "--no-progress"]
     for flag, value in (("--vlm-timeout", "-1"), ("--vlm-retries", "-2"), ("--face-size", "0")):
-        with pytest.raises(SystemExit) as e:
-            cli_main(base + ["--scripted-vlm", "x", flag, value])
-        assert e.value.code == 2 and "must be" in capsys.readouterr().err
+        assert cli_main(base + ["--scripted-vlm", "x", flag, value]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and f"argument {flag}: must be" in err, err
     assert cli_main(base + ["--vlm-base-url", "http://127.0.0.1:9/v1", "--vlm-model", "m"]) == 2
     assert "cannot reach the server" in capsys.readouterr().err and not out.exists()  # refused before any work
     server = FlakyServer('{"object": "sofa", "affordance_question": "Where can I lie down?"}')
@@ -109,3 +109,44 @@ def test_pap_annotate_serves_and_needs_a_token_off_loopback(panoramas, tmp_path)
         proc.terminate()
         proc.wait(timeout=20)
     assert json.loads((tmp_path / "qa" / "run.json").read_text())["options"]["erp_width"] == 64
+
+
+def test_pap_dataset_qa_names_the_images_it_skipped(tmp_path, capsys):
+    from PIL import Image
+
+    folder = tmp_path / "panos"
+    (folder / "bedroom").mkdir(parents=True)
+    (folder / "bedroom" / "broken.jpg").write_bytes(b"not a jpeg at all")
+    Image.new("RGB", (400, 300)).save(folder / "bedroom" / "photo.png")
+    Image.new("RGB", (64, 64)).save(folder / "mask_x.png")  # masks are not candidates: not named
+    a = tmp_path / "a.txt"
+    a.write_text('{"object": "sofa", "affordance_question": "Where can I lie down?"}')
+    assert cli_main(["dataset", "qa", str(folder), "--out", str(tmp_path / "qa"), "--scripted-vlm", str(a), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    assert "no 2:1 panorama found" in err and "skipped 2 image(s)" in err
+    assert re.search(r"bedroom/broken\.jpg \(unreadable: [^)]*cannot identify image file", err), err
+    assert "bedroom/photo.png (400x300, not 2:1)" in err and "mask_x" not in err
+    assert not (tmp_path / "qa").exists()  # refused before any work
+
+
+def test_pap_annotate_refuses_a_bad_or_busy_port_in_one_line(panoramas, tmp_path, capsys):
+    a = tmp_path / "a.txt"
+    a.write_text('{"object": "red thing", "affordance_question": "Where is it?"}')
+    assert cli_main(["dataset", "qa", str(panoramas), "--out", str(tmp_path / "qa"), "--scripted-vlm", str(a), "--erp-width", "64", "--face-size", "8", "--no-progress"]) == 0
+    capsys.readouterr()
+    base = ["annotate", str(tmp_path / "ds"), "--queue", str(tmp_path / "qa"), "--segmenter", "fill"]
+    for port, why in (("99999", "must be a TCP port, 1..65535, got 99999"), ("0", "must be a TCP port, 1..65535, got 0"), ("http", "not an integer: 'http'")):
+        assert cli_main(base + ["--port", port]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith(f"pap: error: argument --port: {why}"), err
+    with socket.socket() as busy:  # a port in use: refused before the address is printed
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        env = dict(os.environ, PYTHONPATH=str(ROOT))
+        proc = subprocess.run([sys.executable, "-m", "pap_agent.cli", *base, "--port", str(port)], capture_output=True, text=True, env=env, timeout=120)
+    assert proc.returncode == 2, proc
+    assert proc.stdout == "" and proc.stderr.count("\n") == 1, proc
+    assert f"--port {port}: address already in use on 127.0.0.1" in proc.stderr
+    assert not (tmp_path / "ds").exists()  # nothing started: no dataset folder made

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..preflight import nonnegative_int, positive_float, positive_int
+from ..preflight import Parser, nonnegative_int, port_number, positive_float, positive_int
 
 
 def _fail(prog: str, message: str) -> int:
@@ -15,7 +15,7 @@ def _fail(prog: str, message: str) -> int:
 
 
 def qa_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = Parser(
         prog="pap dataset qa",
         description="Phase 1: propose objects and 2-4 affordance questions each for every panorama under INPUT, with one or more VLMs; "
         "writes OUT/answers.jsonl (resumable) and the merged review queue OUT/queue.jsonl that 'pap annotate' opens.",
@@ -106,11 +106,11 @@ def run_qa_command(argv: list[str]) -> int:
 
 
 def stats_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="pap dataset stats", description="The statistics figure (stats.png) and tables (stats.md, stats.json) of a dataset in a PAP-12K layout.")
+    p = Parser(prog="pap dataset stats", description="The statistics figure (stats.png) and tables (stats.md, stats.json) of a dataset in a PAP-12K layout.")
     p.add_argument("dataset", type=Path, help="dataset folder (released layout or metadata.jsonl)")
     p.add_argument("--out", type=Path, help="output folder (default: ./stats_<dataset folder name>)")
     p.add_argument("--polar-deg", type=float, default=60.0, help="an object is polar when its mask reaches this latitude (default 60)")
-    p.add_argument("--workers", type=int, default=2, help="masks read in parallel")
+    p.add_argument("--workers", type=positive_int, default=2, help="masks read in parallel")
     return p
 
 
@@ -131,7 +131,7 @@ def run_stats_command(argv: list[str]) -> int:
 
 
 def annotate_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = Parser(
         prog="pap annotate",
         description="Phase 2 and review: a local web app to segment each queued object on its panorama (clicks and boxes, SAM-2 in a gaze view), "
         "accept/edit/reject its questions and save into DATASET in the PAP-12K layout; review mode approves or flags finished samples.",
@@ -142,11 +142,11 @@ def annotate_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", help="torch device for the segmenter")
     p.add_argument("--dtype", choices=["float32", "bfloat16", "float16"], help="torch dtype for the segmenter")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; any other address needs a token)")
-    p.add_argument("--port", type=int, default=8765)
+    p.add_argument("--port", type=port_number, default=8765, help="port to listen on (default 8765)")
     p.add_argument("--token", help="access token (default: none on 127.0.0.1, a random one printed at start elsewhere)")
     p.add_argument("--user", help="annotator name recorded in the logs when the browser gives none (default: the OS user)")
-    p.add_argument("--review-round", type=int, default=1, help="review round that review mode records (the paper did two)")
-    p.add_argument("--view-size", type=int, default=1024, help="side of the gaze view the segmenter sees (px)")
+    p.add_argument("--review-round", type=positive_int, default=1, help="review round that review mode records (the paper did two)")
+    p.add_argument("--view-size", type=positive_int, default=1024, help="side of the gaze view the segmenter sees (px)")
     return p
 
 

@@ -158,7 +158,8 @@ def find_panoramas(folder, scene_type: str | None = None) -> list[Panorama]:
     folder below ``folder`` (``bedroom/room1.jpg``, or the released layout
     ``bedroom/room1/room1.jpg``), else ``scene_type`` (default ``others``).
     ``scene_type`` given overrides the folders. Masks (``mask*.png``), hidden
-    folders and images that are not 2:1 are skipped.
+    folders and images that are not 2:1 or unreadable are skipped (the error
+    names them when nothing is left).
 
     Raises:
       ValueError: no such folder, no panorama, or two panoramas for one scene.
@@ -170,6 +171,7 @@ def find_panoramas(folder, scene_type: str | None = None) -> list[Panorama]:
 
     Image.MAX_IMAGE_PIXELS = None
     found: dict[str, Panorama] = {}
+    skipped: list[str] = []  # "name (why)", named when nothing is found
     for p in sorted(root.rglob("*")):
         rel = p.relative_to(root)
         if p.suffix not in IMAGE_SUFFIXES or not p.is_file() or p.name.lower().startswith("mask") or any(part.startswith(".") for part in rel.parts):
@@ -177,9 +179,11 @@ def find_panoramas(folder, scene_type: str | None = None) -> list[Panorama]:
         try:
             with Image.open(p) as im:
                 w, h = im.size
-        except OSError:
+        except OSError as e:
+            skipped.append(f"{rel} (unreadable: {e})")
             continue
         if w != 2 * h:
+            skipped.append(f"{rel} ({w}x{h}, not 2:1)")
             continue
         st = scene_type or (rel.parts[0] if len(rel.parts) > 1 else "others")
         pano = Panorama(p.resolve(), safe_name(st), safe_name(p.stem))
@@ -187,7 +191,8 @@ def find_panoramas(folder, scene_type: str | None = None) -> list[Panorama]:
             raise ValueError(f"two panoramas for scene {pano.key}: {found[pano.key].path} and {p}")
         found[pano.key] = pano
     if not found:
-        raise ValueError(f"no 2:1 panorama found under {root}")
+        shown = "; ".join(skipped[:5]) + (f"; and {len(skipped) - 5} more" if len(skipped) > 5 else "")
+        raise ValueError(f"no 2:1 panorama found under {root}" + (f"; skipped {len(skipped)} image(s): {shown}" if skipped else f" (no {'/'.join(sorted(IMAGE_SUFFIXES))} file)"))
     return sorted(found.values(), key=lambda x: (x.scene_type, x.scene_id))
 
 

@@ -341,6 +341,23 @@ def make_annotation_segmenter(spec: str, device: str | None = None, dtype: str |
     return make_segmenter(spec, device, dtype)
 
 
+def listen(host: str, port: int):
+    """A socket bound to ``host:port`` and listening (handed to uvicorn), or ValueError in one line.
+
+    Bound before any model loads, so a port in use is refused before anything
+    starts and before the address is printed.
+    """
+    import errno
+    import socket
+
+    try:
+        return socket.create_server((host, port), family=socket.AF_INET6 if ":" in host else socket.AF_INET)
+    except OSError as e:
+        if e.errno == errno.EADDRINUSE:
+            raise ValueError(f"--port {port}: address already in use on {host} (another server listens there; choose another --port)") from None
+        raise ValueError(f"--host {host} --port {port}: cannot listen there ({e.strerror or e})") from None
+
+
 def serve(args) -> int:
     """Run ``pap annotate`` until interrupted (see :func:`~pap_agent.datatools.cli.annotate_parser`)."""
     import uvicorn
@@ -353,16 +370,20 @@ def serve(args) -> int:
     token = args.token
     if token is None and not is_loopback(args.host):
         token = secrets.token_urlsafe(18)
-    segmenter = make_annotation_segmenter(args.segmenter, args.device, args.dtype)
-    app = create_app(args.dataset, segmenter=segmenter, candidates=candidates, token=token, user=args.user, review_round=args.review_round, view_size=args.view_size)
-    store: Store = app.state.store
-    rows = store.summaries()
-    host = f"[{args.host}]" if ":" in args.host else args.host
-    url = f"http://{host}:{args.port}/" + (f"?token={token}" if token else "")
-    print(f"pap annotate: {len(rows)} sample(s) in {store.root} ({sum(r['status'] == 'todo' for r in rows)} to do); open {url}", flush=True)
-    for s in store.skipped:
-        print(f"pap annotate: skipped {s}", flush=True)
-    uvicorn.run(app, host=args.host, port=args.port, log_level="warning")
+    sock = listen(args.host, args.port)
+    try:
+        segmenter = make_annotation_segmenter(args.segmenter, args.device, args.dtype)
+        app = create_app(args.dataset, segmenter=segmenter, candidates=candidates, token=token, user=args.user, review_round=args.review_round, view_size=args.view_size)
+        store: Store = app.state.store
+        rows = store.summaries()
+        host = f"[{args.host}]" if ":" in args.host else args.host
+        url = f"http://{host}:{args.port}/" + (f"?token={token}" if token else "")
+        print(f"pap annotate: {len(rows)} sample(s) in {store.root} ({sum(r['status'] == 'todo' for r in rows)} to do); open {url}", flush=True)
+        for s in store.skipped:
+            print(f"pap annotate: skipped {s}", flush=True)
+        uvicorn.Server(uvicorn.Config(app, host=args.host, port=args.port, log_level="warning")).run(sockets=[sock])
+    finally:
+        sock.close()
     return 0
 
 
