@@ -9,7 +9,7 @@ const S = {
   mode: "annotate", rows: [], progress: {}, scene: null, reviewRound: 1,
   id: null, item: null, version: 0, draft: null, questions: [],
   tool: "pos", viewer: null, image: null, mask: null, maskRev: -1,
-  drag: null, busy: false,
+  drag: null, busy: false, maskOpacity: $("#opacity").value / 100,
 };
 sessionStorage.setItem("pap-client", S.client);
 $("#annotator").value = localStorage.getItem("pap-annotator") || "";
@@ -78,7 +78,10 @@ const esc = (s) => String(s).replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&
 // ------------------------------------------------------------------ viewer
 function makeViewer() {
   S.viewer = OpenSeadragon({
-    element: $("#viewer"), showNavigationControl: false, wrapHorizontal: true, drawer: "html", // the canvas drawer drops a second image's wrapped tiles (OSD 6.1.1)
+    // The canvas drawer, never the HTML one: in OSD 6 a wrapped copy of a tile shares the tile's cache record
+    // (its key comes from the wrapped column), and the HTML drawer keeps one DOM element per record, so the
+    // element sits wherever the last copy was drawn (tile 1/0_0 at x 1.0..1.5, the left half black at Fit).
+    element: $("#viewer"), showNavigationControl: false, wrapHorizontal: true, drawer: "canvas",
     gestureSettingsMouse: { clickToZoom: false, dblClickToZoom: false, flickEnabled: false },
     zoomPerScroll: 1.25, animationTime: 0.35, maxZoomPixelRatio: 6, visibilityRatio: 0, imageLoaderLimit: 8,
     immediateRender: false, blendTime: 0.1, preserveImageSizeOnResize: true,
@@ -91,6 +94,8 @@ function makeViewer() {
   v.addHandler("canvas-release", onRelease);
   v.addHandler("update-viewport", drawMarks);
   v.addHandler("animation", drawMarks);
+  // The mask's opacity is applied tile by tile (see maskSource).
+  v.addHandler("tile-drawing", (e) => { if (e.tiledImage.source.isMask) e.context.globalAlpha *= S.maskOpacity; });
   $("#viewer").addEventListener("contextmenu", (e) => e.preventDefault());
 }
 
@@ -101,6 +106,14 @@ function pyramidSource(url) {
     minLevel: maxLevel - (it.levels - 1), maxLevel,
     getTileUrl: (level, x, y) => url(maxLevel - level, x, y),
   };
+}
+
+// The mask layer draws straight onto the canvas, like the panorama: the canvas drawer routes an upper image
+// with transparency or opacity < 1 through a scratch canvas that it clears and blends only inside the image's
+// own bounds (x 0..1), which drops every wrapped mask tile. So its tiles are declared opaque (their PNG alpha
+// still blends, drawImage keeps it) and its opacity is the tile-drawing handler's globalAlpha.
+function maskSource(url) {
+  return Object.assign(pyramidSource(url), { isMask: true, hasTransparency: () => false });
 }
 
 function openImage() {
@@ -114,8 +127,8 @@ function showMask() {
   const rev = S.draft.rev, id = S.id, old = S.mask;
   S.maskRev = rev;
   S.viewer.addTiledImage({
-    tileSource: pyramidSource((k, x, y) => `/api/items/${id}/draft/${S.client}/${rev}/${k}/${x}_${y}.png`),
-    opacity: $("#opacity").value / 100, x: 0, y: 0, width: 1,
+    tileSource: maskSource((k, x, y) => `/api/items/${id}/draft/${S.client}/${rev}/${k}/${x}_${y}.png`),
+    x: 0, y: 0, width: 1,
     success: (e) => {
       if (S.maskRev !== rev) { S.viewer.world.removeItem(e.item); return; }
       S.mask = e.item;
@@ -330,7 +343,7 @@ document.querySelectorAll("#modes button").forEach((b) => (b.onclick = () => {
 $("#undo").onclick = () => run("undo");
 $("#clear").onclick = () => run("clear");
 $("#home").onclick = () => S.viewer.viewport.goHome();
-$("#opacity").oninput = (e) => { if (S.mask) S.mask.setOpacity(e.target.value / 100); };
+$("#opacity").oninput = (e) => { S.maskOpacity = e.target.value / 100; S.viewer.forceRedraw(); };
 $("#add-q").onclick = () => { S.questions.push({ text: "", original: null, decision: "accepted", models: [] }); renderQuestions(); $("#questions li:last-child textarea").focus(); };
 $("#accept-all").onclick = () => { S.questions.forEach((q) => { if (q.decision === "pending") q.decision = "accepted"; }); renderQuestions(); };
 $("#save").onclick = () => write("save", { questions: S.questions, object: $("#object").value });
