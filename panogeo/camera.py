@@ -12,6 +12,7 @@ import numpy as np
 from jax import Array
 
 from . import _validation as V
+from . import peers
 from ._math import namespace
 from .conventions import (
     DEFAULT_FOV_CONVENTION,
@@ -116,6 +117,34 @@ class Camera:
         return cls.from_radians(
             rad(yaw), rad(pitch), rad(roll), rad(fov_x), rad(fov_y), width=width, height=height, convention=convention
         )
+
+    # Peer libraries' arguments (conventions in :mod:`panogeo.peers`).
+    @classmethod
+    def from_py360convert(cls, fov_deg, u_deg, v_deg, out_hw: tuple[int, int], in_rot_deg=0.0) -> "Camera":
+        """The camera of ``py360convert.e2p(e_img, fov_deg, u_deg, v_deg, out_hw, in_rot_deg)``; see :func:`panogeo.peers.from_py360convert`."""
+        return peers.from_py360convert(fov_deg, u_deg, v_deg, out_hw, in_rot_deg)
+
+    @classmethod
+    def from_pytorch360convert(cls, fov_deg, h_deg=0.0, v_deg=0.0, out_hw: tuple[int, int] = (512, 512), in_rot_deg=0.0) -> "Camera":
+        """The camera of ``pytorch360convert.e2p(e_img, fov_deg, h_deg, v_deg, out_hw, in_rot_deg)``; see :func:`panogeo.peers.from_pytorch360convert`."""
+        return peers.from_pytorch360convert(fov_deg, h_deg, v_deg, out_hw, in_rot_deg)
+
+    @classmethod
+    def from_equilib(cls, rots, *, fov_x: float, height: int, width: int, z_down: bool = False) -> "Camera":
+        """The camera of ``equilib.equi2pers(equi, rots, height, width, fov_x, z_down)``; see :func:`panogeo.peers.from_equilib`."""
+        return peers.from_equilib(rots, fov_x=fov_x, height=height, width=width, z_down=z_down)
+
+    def to_py360convert(self) -> dict:
+        """``py360convert.e2p`` keyword arguments for this camera; see :func:`panogeo.peers.to_py360convert`."""
+        return peers.to_py360convert(self)
+
+    def to_pytorch360convert(self) -> dict:
+        """``pytorch360convert.e2p`` keyword arguments for this camera; see :func:`panogeo.peers.to_pytorch360convert`."""
+        return peers.to_pytorch360convert(self)
+
+    def to_equilib(self, *, z_down: bool = False) -> dict:
+        """``equilib.equi2pers`` keyword arguments for this camera; see :func:`panogeo.peers.to_equilib`."""
+        return peers.to_equilib(self, z_down=z_down)
 
     @staticmethod
     def stack(cameras: Sequence["Camera"]) -> "Camera":
