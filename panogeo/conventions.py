@@ -7,7 +7,8 @@ planners); called with jax arrays or tracers it computes in ``jax.numpy``
 (jit/vmap/grad-safe, for the kernels). See :func:`namespace`.
 
 World frame
-    Right-handed coordinates as seen by a viewer at the sphere centre:
+    Coordinates as seen by a viewer at the sphere centre (a left-handed frame
+    when drawn; OpenCV and OpenGL frames in :mod:`panogeo.frames`):
     ``x`` points right (lon = +90 deg), ``y`` points up (north pole),
     ``z`` points forward (lon = 0, lat = 0).
 
