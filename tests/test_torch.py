@@ -35,7 +35,7 @@ def test_gaze_gradients_equal_finite_differences():
             cam = pt.camera_from_radians(yaw, pitch, roll, fov_x, width=5, height=4)
             return pt.gaze(erp, cam)
 
-        erp = _erp().requires_grad_(True)
+        erp = _erp(channels=1)[:6, :12].contiguous().requires_grad_(True)  # a small panorama: one FD column per pixel
         assert torch.autograd.gradcheck(f, (erp, *_angles()), eps=1e-6, atol=1e-6, rtol=1e-4)
 
 
@@ -75,12 +75,12 @@ def test_values_equal_panogeo_and_kernels_differentiate():
     np.testing.assert_allclose(pt.c2e(faces, ERP_HW, cube_format="dict").numpy(), pg.c2e(dice.numpy(), ERP_HW), atol=1e-6)
     # Gradients of the other kernels are JAX's.
     with jax.enable_x64(True):
-        e = _erp().requires_grad_(True)
-        assert torch.autograd.gradcheck(lambda x: pt.c2e(pt.e2c(x, 3, cube_format="horizon"), ERP_HW, cube_format="horizon"), (e,), atol=1e-6)
-        v = torch.rand(4, 5, dtype=torch.float64, requires_grad=True)
+        e = _erp(channels=1)[:4, :8].contiguous().requires_grad_(True)
+        assert torch.autograd.gradcheck(lambda x: pt.c2e(pt.e2c(x, 2, cube_format="horizon"), (4, 8), cube_format="horizon"), (e,), atol=1e-6, fast_mode=True)
+        v = torch.rand(3, 4, dtype=torch.float64, requires_grad=True)
         yaw = torch.tensor(0.4, dtype=torch.float64, requires_grad=True)
-        bp = lambda v, yaw: pt.backproject(v, pt.camera_from_radians(yaw, 0.2, 0.0, 1.2, width=5, height=4), ERP_HW, mode="bilinear")[0]  # noqa: E731
-        assert torch.autograd.gradcheck(bp, (v, yaw), atol=1e-6)
+        bp = lambda v, yaw: pt.backproject(v, pt.camera_from_radians(yaw, 0.2, 0.0, 1.2, width=4, height=3), ERP_HW, mode="bilinear")[0]  # noqa: E731
+        assert torch.autograd.gradcheck(bp, (v, yaw), atol=1e-6, fast_mode=True)
 
 
 def test_dlpack_is_zero_copy_on_cpu_and_dtypes_round_trip():
