@@ -6,19 +6,22 @@ TORCH ?= torch==2.13.0
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test demo bench clean chromium
+.PHONY: install test demo bench clean chromium docs
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q $(TORCH)
-	$(PY) -m pip install -q -e ".[agent,test,datatools,browser-test]"
+	$(PY) -m pip install -q -e ".[agent,test,datatools,browser-test,docs]"
 	touch $(STAMP)
 
 install: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest tests
+
+docs: $(STAMP)
+	$(PY) -m mkdocs build --strict --site-dir out/site
 
 demo: $(STAMP)
 	$(PY) -m pap_agent.demo --out out/demo

@@ -16,10 +16,14 @@ Three layers, as kornia composes its geometry:
   :func:`sample_erp`, :func:`crop_region`.
 
 The public API is flat and re-exported here; options of public functions are
-keyword-only.
+keyword-only. :mod:`panogeo.peers` turns py360convert's, pytorch360convert's
+and equilib's arguments into cameras (``Camera.from_py360convert`` ...),
+:mod:`panogeo.frames` converts to OpenCV's and OpenGL's frames, and
+:mod:`panogeo.torch` (imported only on request) runs the kernels on torch
+tensors with autograd.
 """
 
-from . import conventions, io, tiles
+from . import conventions, frames, io, peers, tiles
 from .backprojection import WindowedValues, backproject, backproject_window
 from .camera import Camera
 from .conventions import (
@@ -65,7 +69,7 @@ from .windows import ErpWindow, footprint_window, region_window
 __version__ = "0.1.0"
 
 __all__ = [
-    "conventions", "io", "tiles", "Camera", "DEFAULT_FOV_CONVENTION", "ErpWindow", "FovConvention", "Grid", "HardCriteria",
+    "conventions", "frames", "io", "peers", "tiles", "Camera", "DEFAULT_FOV_CONVENTION", "ErpWindow", "FovConvention", "Grid", "HardCriteria",
     "SphericalRegion", "WindowedValues", "angular_distance", "backproject", "backproject_window", "binarize", "c2e",
     "crop_region", "e2c", "erp_grid_lonlat", "erp_pixels_per_radian", "erp_row_solid_angles", "face_cameras",
     "faces_from_format", "faces_to_format", "focal_from_fov", "footprint_window", "fov_from_focal", "gaze",

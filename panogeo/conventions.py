@@ -88,8 +88,10 @@ FovConvention = Literal["edges", "centers"]
 """How a field of view relates to pixel positions (see the module docstring)."""
 
 DEFAULT_FOV_CONVENTION: FovConvention = "edges"
+"""The FoV convention of every constructor and kernel unless told otherwise: the FoV spans pixel edges."""
 
 FOV_CONVENTIONS: tuple[str, ...] = ("edges", "centers")
+"""Every accepted :data:`FovConvention` value."""
 
 
 def _asarray(x: Any, xp: ModuleType):

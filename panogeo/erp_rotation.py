@@ -33,7 +33,9 @@ def rotate_erp(erp, yaw=0.0, pitch=0.0, roll=0.0, *, rotation=None, mode: str = 
 
     Args:
       erp: ``(H, W)`` or ``(H, W, C)`` panorama, ``W == 2 H``.
-      yaw, pitch, roll: radians (ignored when ``rotation`` is given).
+      yaw: radians (ignored when ``rotation`` is given).
+      pitch: radians (ignored when ``rotation`` is given).
+      roll: radians (ignored when ``rotation`` is given).
       rotation: optional ``(3, 3)`` rotation matrix.
       mode: ``"bilinear"`` or ``"nearest"``.
 

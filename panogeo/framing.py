@@ -44,7 +44,8 @@ def view_shape(fov_x: float, fov_y: float, *, size: int, convention: FovConventi
     both requested FoVs.
 
     Args:
-      fov_x, fov_y: the FoVs to enclose, radians in (0, pi).
+      fov_x: the horizontal FoV to enclose, radians in (0, pi).
+      fov_y: the vertical FoV to enclose, radians in (0, pi).
       size: pixels along the longer side.
       convention: FoV convention of the view.
     """

@@ -155,7 +155,8 @@ def from_equilib(rots: Mapping[str, float] | Sequence[Mapping[str, float]], *, f
       rots: ``{"roll": r, "pitch": p, "yaw": y}`` in radians, or a list of
         them (a batch ``(N,)``, as equilib batches).
       fov_x: horizontal FoV in degrees (over pixel edges; square pixels).
-      height, width: view size.
+      height: view height in pixels.
+      width: view width in pixels.
       z_down: equilib's ``z_down``.
 
     Returns:

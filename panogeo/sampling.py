@@ -102,8 +102,9 @@ def sample_erp(erp, lon, lat, *, mode: str = "bilinear") -> Array:
 
     Args:
       erp: ``(H, W)`` or ``(H, W, C)`` image with ``W == 2 H``.
-      lon, lat: radians, broadcastable to a shape ``S``; any longitude is
-        wrapped, latitudes are clipped to ``[-pi/2, pi/2]``.
+      lon: longitudes in radians, broadcastable with ``lat`` to a shape ``S``;
+        any longitude is wrapped.
+      lat: latitudes in radians, clipped to ``[-pi/2, pi/2]``.
       mode: ``"bilinear"`` or ``"nearest"``.
 
     Returns:
@@ -131,7 +132,8 @@ def remap(erp, u, v, *, mode: str = "bilinear") -> Array:
 
     Args:
       erp: ``(H, W)`` or ``(H, W, C)`` panorama, ``W == 2 H``.
-      u, v: ERP columns in ``[-0.5, W - 0.5]`` and rows in ``[-0.5, H - 0.5]``, same shape ``S``.
+      u: ERP columns in ``[-0.5, W - 0.5]``, shape ``S``.
+      v: ERP rows in ``[-0.5, H - 0.5]``, shape ``S``.
       mode: ``"bilinear"`` or ``"nearest"``.
 
     Returns:

@@ -13,7 +13,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
-DIST_MODULES = {"pillow": "PIL", "opencv-python-headless": "cv2", "pytest-timeout": None, "pyequilib": "equilib"}
+DIST_MODULES = {"pillow": "PIL", "opencv-python-headless": "cv2", "pytest-timeout": None, "pyequilib": "equilib",
+                "mkdocs-material": "material"}
 AGENT_ONLY = ["cv2", "PIL", "torch", "transformers", "httpx", "tqdm", "markdown", "simplejpeg", "json_repair"]
 
 
@@ -42,7 +43,7 @@ def _imports(folder: Path) -> set[str]:
 
 INDIRECT = {"accelerate": "transformers' device_map", "scipy": "transformers' OWLv2 image processor"}
 """Runtime requirements the code reaches only through another package (declared, never imported)."""
-TEST_EXTRAS = ("test", "browser-test")
+TEST_EXTRAS = ("test", "browser-test", "docs")  # docs: the site is built by tests/test_docs.py
 TOOL_EXTRAS = ("bench", "all")
 
 

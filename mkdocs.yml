@@ -1,0 +1,58 @@
+site_name: panogeo
+site_description: Differentiable, batched JAX geometry for equirectangular panoramas
+repo_url: https://github.com/panogeo/panogeo
+docs_dir: docs
+exclude_docs: |
+  *.py
+theme:
+  name: material
+  features:
+    - content.code.copy
+    - navigation.sections
+markdown_extensions:
+  - admonition
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.highlight
+  - pymdownx.superfences
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [.]
+          options:
+            docstring_style: google
+            docstring_options:
+              warn_missing_types: false
+            show_source: false
+            show_root_heading: true
+            show_root_full_path: true
+            members_order: source
+            heading_level: 2
+            show_signature_annotations: true
+            separate_signature: true
+            merge_init_into_class: true
+nav:
+  - Home: index.md
+  - Coming from:
+      - py360convert: coming-from-py360convert.md
+      - pytorch360convert: coming-from-pytorch360convert.md
+      - equilib: coming-from-equilib.md
+  - PyTorch: torch.md
+  - OpenCV and OpenGL frames: frames.md
+  - API reference:
+      - Cameras and rotations: api/cameras.md
+      - Views and sampling: api/views.md
+      - Back-projection and windows: api/backprojection.md
+      - Cubemaps and rotation: api/cubemap.md
+      - Regions and planning: api/regions.md
+      - Masks: api/masks.md
+      - Spherical coordinates: api/spherical.md
+      - Conventions: api/conventions.md
+      - Peers: api/peers.md
+      - Frames: api/frames.md
+      - panogeo.torch: api/torch.md
+      - Modules (io, tiles): api/modules.md
