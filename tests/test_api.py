@@ -18,6 +18,9 @@ POSITIONAL_DATA = {
     "rotate_erp": {"yaw", "pitch", "roll"},
     "e2c": {"face_w"},
     "Grid.cells": {"indices"},
+    # The peers' own positional signatures (py360convert.e2p, pytorch360convert.e2p), angles and sizes.
+    "Camera.from_py360convert": {"in_rot_deg"},
+    "Camera.from_pytorch360convert": {"h_deg", "v_deg", "out_hw", "in_rot_deg"},
 }
 
 
