@@ -6,6 +6,11 @@ gaze views cover, and resampling to and from the views. Runs the presets
 detector on the ERP crop; no recursion; no margin; no chain of thought; the
 grid described in text), Hard and Normal, and writes a section of
 benchmarks/RESULTS.md.
+
+``--follow`` instead measures ``paper`` against ``best`` (``follow_mask``)
+under three routing error models (none, the paper's, and the harsh
+``0.5,1.0``: every cell holding less than half of the object is left out),
+with views per query, into the ``follow`` section.
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ from pap_agent import get_preset  # noqa: E402
 from pap_agent.eval.commands import oracle_factory  # noqa: E402
 from pap_agent.eval.dataset import load_dataset  # noqa: E402
 from pap_agent.eval.metrics import breakdown  # noqa: E402
-from pap_agent.eval.runner import run_eval, scores_of  # noqa: E402
+from pap_agent.eval.runner import run_eval, scores_of, unique_results  # noqa: E402
 from pap_agent.eval.synth import generate  # noqa: E402
 
 MARKER = "<!-- ceilings -->"
@@ -44,6 +49,38 @@ NOTES = {
 }
 
 
+FOLLOW_MARKER = "<!-- follow -->"
+FOLLOW_CONFIGS = {"paper": get_preset("paper"), "best": get_preset("best")}
+ERROR_MODELS = {"no routing error": "0,0", "paper's error model": None, "harsh (0.5,1.0)": "0.5,1.0"}  # None: --error
+
+
+def follow_table(samples, args, data) -> str:
+    """The ``follow`` section: paper vs best under three error models, with views per query."""
+    n_hard = None
+    lines = []
+    for ename, err in ERROR_MODELS.items():
+        err = err or args.error
+        for name, cfg in FOLLOW_CONFIGS.items():
+            run = args.work / f"follow_{args.height}_{name}_{err.replace(',', '_')}"
+            run_eval(samples, run, cfg, oracle_factory("all", err), progress=True)
+            scores = scores_of(run)[0]
+            b = breakdown(scores)
+            n_hard = b["hard"].n
+            views = [r.get("views", 0) for r in unique_results(run) if not r.get("errored")]
+            rounds = [r.get("follow_rounds", 0) for r in unique_results(run) if not r.get("errored")]
+            lines.append(
+                f"| {ename} (`{err}`) | `{name}` | {b['all'].giou:.2f} | {b['normal'].giou:.2f} | {b['hard'].giou:.2f} | {b['all'].ciou:.2f} | {b['normal'].ciou:.2f} | {b['hard'].ciou:.2f} "
+                f"| {sum(views) / max(1, len(views)):.2f} | {max(views, default=0)} | {sum(1 for r in rounds if r)} | {b['all'].failed} |"
+            )
+    head = [FOLLOW_MARKER, f"## Following the mask out of the view: `paper` against `best` on PAP-Synth ({args.scenes} scenes, {len(samples)} samples, {n_hard} Hard; ERP {2 * args.height}x{args.height})", "",
+            "GT oracle: the VLM answers from the GT with the error model named (a cell holding less than DROP of the object is left out with probability RATE), the detector and segmenter return the GT as each view sees it. "
+            f"`best` = `paper` + `follow_mask {get_preset('best').follow_mask}`. Views: images grounded per query (gaze views and follow views; each follow round is capped at 6 views like any gaze). "
+            f"Regenerate: `python benchmarks/synth_ceilings.py --follow --scenes {args.scenes} --height {args.height}`.", "",
+            "| routing error | preset | gIoU all | gIoU Normal | gIoU Hard | cIoU all | cIoU Normal | cIoU Hard | views / query | max views | queries followed | failed |",
+            "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    return "\n".join(head + lines) + "\n"
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--scenes", type=int, default=12)
@@ -51,11 +88,17 @@ def main(argv=None) -> None:
     ap.add_argument("--error", default="0.15,0.5", help="oracle VLM error model DROP_FRACTION,RATE")
     ap.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "pap_synth_ceilings")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "RESULTS.md")
+    ap.add_argument("--follow", action="store_true", help="measure paper against best (follow_mask) under three error models instead")
     args = ap.parse_args(argv)
     data = args.work / f"synth_{args.scenes}_{args.height}"
     if not (data / "synth_info.jsonl").is_file():
         generate(data, n_scenes=args.scenes, objects_per_scene=3, erp_hw=(args.height, 2 * args.height), seed=0)
     samples = load_dataset(data)
+    if args.follow:
+        section = follow_table(samples, args, data)
+        replace_section(args.out, FOLLOW_MARKER, section)
+        print(section)
+        return
     rows = []
     for i, (name, cfg) in enumerate(CONFIGS.items()):
         run = args.work / f"run_{args.height}_{i}_{args.error.replace(',', '_')}"

@@ -15,6 +15,10 @@ Three layers, as kornia composes its geometry:
   :func:`c2e`, :func:`e2c`, :func:`rotate_erp`, :func:`remap`,
   :func:`sample_erp`, :func:`crop_region`.
 
+Host planners on view masks: :func:`view_mask_region` (the spherical region
+a view mask covers) and :func:`view_border_contact` (where the view's
+border cuts it).
+
 The public API is flat and re-exported here; options of public functions are
 keyword-only.
 """
@@ -59,6 +63,7 @@ from .spherical import (
     vec_to_pixel,
     wrap_lon,
 )
+from .view_masks import view_border_contact, view_mask_region
 from .views import gaze, gaze_coordinates
 from .windows import ErpWindow, footprint_window, region_window
 
@@ -72,6 +77,6 @@ __all__ = [
     "gaze_coordinates", "hard_criteria", "image_center", "lonlat_to_pixel", "lonlat_to_vec", "mask_region",
     "matching_fov", "pixel_fraction", "pixel_to_lonlat", "pixel_to_vec", "region_cameras", "region_erp_width",
     "region_window", "remap", "rotate_erp", "rotation_from_ypr", "rotation_look_at", "sample_erp",
-    "solid_angle_fraction", "touches_both_borders", "union_regions", "vec_to_lonlat", "vec_to_pixel", "view_erp_width",
+    "solid_angle_fraction", "touches_both_borders", "union_regions", "vec_to_lonlat", "vec_to_pixel", "view_border_contact", "view_erp_width", "view_mask_region",
     "view_shape", "wrap_lon", "ypr_from_direction", "ypr_from_rotation",
 ]

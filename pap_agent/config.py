@@ -17,6 +17,10 @@ Every option is a field of :class:`PapConfig` with its help text, and a
     detections, three-mask argmax, failures excluded from the metrics.
 ``light``
     The paper with smaller routing images and views, for small GPUs.
+``best``
+    The paper with every improvement this project makes beyond it switched
+    on: ``follow_mask`` (a view whose mask its border cuts is re-gazed on the
+    mask's extent, up to :data:`BEST_FOLLOW_ROUNDS` rounds).
 """
 
 from __future__ import annotations
@@ -42,6 +46,7 @@ PointPairing = Literal["inside", "zip"]
 SegmentCrop = Literal["view", "detections"]
 Multimask = Literal["auto", "best", "single"]
 NoDetection = Literal["empty", "segment_center", "whole_view"]
+FollowPrompts = Literal["mask", "detector"]
 FailurePolicy = Literal["zero", "exclude"]
 
 
@@ -97,6 +102,9 @@ class PapConfig:
     segment_crop: SegmentCrop = _opt("view", "segmenter input: the whole view, or detections (a square crop around them, margin max(100 px, 20%): the authors)")
     multimask: Multimask = _opt("auto", "auto (one mask per box prompt, best of three for a lone point), best (always best of three: the authors) or single")
     on_no_detection: NoDetection = _opt("empty", "what to do when nothing is detected")
+    # --- Following the object out of the view (beyond the paper) ----------------------------------
+    follow_mask: int = _opt(0, "rounds of re-gazing a view whose mask its border cuts (0 = off; the views re-framed on the mask's extent, capped as gaze views)")
+    follow_prompts: FollowPrompts = _opt("mask", "prompts in the re-framed views: mask (the cut mask's box and an interior point) or detector (the detector again)")
     # --- Output and scoring --------------------------------------------------------------------
     erp_mode: Literal["nearest", "bilinear"] = _opt("nearest", "interpolation of the back-projected mask")
     failure_policy: FailurePolicy = _opt("zero", "how pap eval scores a failed sample by default: zero (IoU 0) or exclude (the authors' metric script)")
@@ -124,6 +132,7 @@ class PapConfig:
             (self.fov_convention in ("edges", "centers"), "fov_convention must be 'edges' or 'centers'"),
             (self.view_size >= 16, "view_size must be >= 16"),
             (self.max_boxes >= 0, "max_boxes must be >= 0 (0 = all)"),
+            (isinstance(self.follow_mask, int) and not isinstance(self.follow_mask, bool) and self.follow_mask >= 0, f"follow_mask must be a whole number of rounds >= 0 (0 = off), got {self.follow_mask!r}"),
             (0.0 <= self.detection_threshold <= 1.0, "detection_threshold must be in [0, 1]"),
             (
                 self.routing_prompt != "released" or ((self.grid_cols, self.grid_rows) == (4, 3) and self.chain_of_thought and self.grid_style != "text"),
@@ -188,6 +197,9 @@ PRESETS: dict[str, PapConfig] = {
     ),
     "light": PapConfig(preset="light", route_width=1280, sub_route_width=960, sub_route_height=640, view_size=800),
 }
+BEST_FOLLOW_ROUNDS = 3
+"""``follow_mask`` of the ``best`` preset (rounds of following a cut mask)."""
+PRESETS["best"] = PapConfig(preset="best", follow_mask=BEST_FOLLOW_ROUNDS)
 
 
 def get_preset(name: str, **overrides) -> PapConfig:

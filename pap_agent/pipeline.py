@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from pathlib import Path
 
@@ -10,15 +11,15 @@ import jax.numpy as jnp
 import numpy as np
 import panogeo as pg
 
-from .backends.base import Detector, Segmenter, ViewAware, VLM
+from .backends.base import Detections, Detector, Prompt, Segmenter, ViewAware, VLM, segment_views
 from .config import PapConfig, get_preset
-from .failures import Failure, FailureKind
+from .failures import Failure, FailureKind, backend_failure
 from .gazing import GazePlan, plan_gaze
 from .grounding import Grounding, ground_views
 from .imaging import PanoramaSource, as_source, resize
 from .routing import RoutingResult, route
+from .sphere_segmentation import FollowRound, carried_prompts, follow_object, gaze_source, merge_views
 
-GAZE_DETAIL = 1.25  # ERP samples per view pixel at the view centre (above 1: edges stay sharp too)
 
 
 @dataclasses.dataclass
@@ -44,6 +45,9 @@ class Prediction:
         stage failure); None whenever the mask is not empty.
       errors: every backend error met, even when the mask is not empty (an
         evaluation treats such a prediction as errored, not as a result).
+      follow: the rounds of ``follow_mask`` (the first is the gaze views
+        above; each later one holds the re-framed views, their
+        :class:`ViewResult` in ``groundings``); empty when it did not run.
     """
 
     mask: np.ndarray
@@ -55,6 +59,17 @@ class Prediction:
     timings: dict[str, float]
     failure: Failure | None
     errors: tuple[Failure, ...] = ()
+    follow: list[FollowRound] = dataclasses.field(default_factory=list)
+
+    @property
+    def follow_views(self) -> list[ViewResult]:
+        """The views the follow rounds added (their groundings), in order."""
+        return [v for r in self.follow[1:] for v in (r.groundings or []) if v is not None]
+
+    @property
+    def view_count(self) -> int:
+        """Images grounded for this query: the gaze views (or ERP images) and every follow view."""
+        return len(self.views) + len(self.follow_views)
 
     @property
     def errored(self) -> bool:
@@ -74,21 +89,35 @@ class Prediction:
             erp_size=[int(self.mask.shape[1]), int(self.mask.shape[0])],
             routing=self.routing.to_dict(),
             gaze=self.gaze.to_dict(),
-            views=[
-                dict(
-                    camera=None if v.camera is None else v.camera.to_dict(),
-                    erp_window=None if v.window is None else v.window.to_dict(),
-                    size=[int(v.image.shape[1]), int(v.image.shape[0])],
-                    grounding=v.grounding.to_dict(),
-                )
-                for v in self.views
-            ],
+            views=[_view_dict(v) for v in self.views],
+            follow=[_round_dict(r, k) for k, r in enumerate(self.follow)],
+            view_count=self.view_count,
             mask_pixels=int(self.mask.sum()),
             mask_pixel_fraction=float(self.mask.mean()),
             timings={k: round(t, 4) for k, t in self.timings.items()},
             failure=None if self.failure is None else self.failure.to_dict(),
             errors=[e.to_dict() for e in self.errors],
         )
+
+
+def _view_dict(v: ViewResult) -> dict:
+    return dict(
+        camera=None if v.camera is None else v.camera.to_dict(),
+        erp_window=None if v.window is None else v.window.to_dict(),
+        size=[int(v.image.shape[1]), int(v.image.shape[0])],
+        grounding=v.grounding.to_dict(),
+    )
+
+
+def _round_dict(r: FollowRound, k: int) -> dict:
+    """A follow round for trace.json: round 0 is the gaze views (listed under ``views``), later rounds carry their own."""
+    d = r.to_dict()
+    d["round"] = k
+    if k:
+        d["views"] = [dict(vd, grounding=None if v is None else v.grounding.to_dict()) for vd, v in zip(d["views"], r.groundings or [None] * len(r.cameras), strict=True)]
+    else:
+        d.pop("views")
+    return d
 
 
 def _announcer(detector, segmenter, sources: list[tuple], erp_hw: tuple[int, int]):
@@ -130,9 +159,50 @@ def _ground_routing_image(routing: RoutingResult, erp_hw: tuple[int, int], detec
     return ViewResult(img, None, window, g)
 
 
-def gaze_source(src: PanoramaSource, cameras: pg.Camera) -> np.ndarray:
-    """The coarsest decode whose angular resolution matches the views' centres (ERP px/radian >= focal)."""
-    return src.at_width(pg.view_erp_width(cameras, detail=GAZE_DETAIL))
+def _follow(src: PanoramaSource, views: list[ViewResult], mask: np.ndarray, plan: GazePlan, routing: RoutingResult, detector, segmenter, config: PapConfig) -> tuple[np.ndarray, list[FollowRound]]:
+    """``follow_mask``: re-gaze the views whose mask their border cuts (:func:`~pap_agent.sphere_segmentation.follow_object`)."""
+    h, w = src.shape
+    name = routing.object_name
+
+    def frame(region: pg.SphericalRegion) -> list[pg.Camera]:
+        cams = pg.region_cameras(region, margin=math.radians(config.margin_deg), size=config.view_size, max_fov=math.radians(config.max_fov_deg), convention=config.fov_convention)
+        return [cams[i] for i in range(cams.batch_shape[0])]
+
+    def segment(images: list[np.ndarray], cams: list[pg.Camera], prompts: list[list[Prompt]]):
+        announce = _announcer(detector, segmenter, [(c, None, im.shape[:2]) for c, im in zip(cams, images, strict=True)], (h, w))
+        if config.follow_prompts == "detector":
+            found = ground_views(images, name, routing.object_part, detector, segmenter, config, announce=announce)
+        else:
+            found = _segment_carried(images, prompts, name, segmenter, config, announce)
+        results = [ViewResult(im, c, None, g) for im, c, g in zip(images, cams, found, strict=True)]
+        return [g.mask for g in found], results
+
+    first = FollowRound(plan.region, [v.camera for v in views], [v.image for v in views], [v.grounding.prompts for v in views], [v.grounding.mask for v in views], list(views))
+    return follow_object(src, first, mask, frame=frame, prompts_for=carried_prompts, segment=segment, max_rounds=config.follow_mask + 1, regaze="touched", erp_mode=config.erp_mode)
+
+
+def _segment_carried(images: list[np.ndarray], prompts: list[list[Prompt]], name: str, segmenter, config: PapConfig, announce) -> list[Grounding]:
+    """The segmenter on each view with the prompts carried from the cut mask (no detector); failures recorded."""
+    t0 = time.perf_counter()
+    try:
+        if announce is None:
+            found = segment_views(segmenter, images, prompts, config.multimask)
+        else:
+            found = []
+            for i in range(len(images)):
+                announce(i, None)
+                found += segment_views(segmenter, [images[i]], [prompts[i]], config.multimask)
+        masks, failure = [m.any(axis=0) for m in found], [None] * len(images)
+    except Exception as e:  # a backend error is recorded for every view of the round
+        masks, failure = [np.zeros(im.shape[:2], bool) for im in images], [backend_failure("segmentation", e)] * len(images)
+    seconds = (time.perf_counter() - t0) / max(1, len(images))
+    out = []
+    for m, ps, f in zip(masks, prompts, failure, strict=True):
+        carried = Detections(boxes=[p.box for p in ps if p.box is not None], points=np.concatenate([p.points for p in ps]) if ps else np.zeros((0, 2)), query=f"{name} (carried from the cut mask)")
+        if f is None and not m.any():
+            f = Failure(FailureKind.EMPTY_MASK, "segmentation", f"the segmenter returned empty masks for {len(ps)} carried prompt(s)")
+        out.append(Grounding(m, carried, carried, ps, None, [], f, seconds))
+    return out
 
 
 def _final_failure(routing: RoutingResult, views: list[ViewResult], mask: np.ndarray) -> tuple[Failure | None, tuple[Failure, ...]]:
@@ -179,6 +249,7 @@ def predict(image, task: str, config: PapConfig | None = None, *, vlm: VLM, dete
     plan = plan_gaze(routing, config)
     mask = np.zeros((h, w), bool)
     views: list[ViewResult] = []
+    follow: list[FollowRound] = []
     if routing.failure is None:
         if plan.cameras is not None:
             source = src.full() if config.gaze_source == "full" else gaze_source(src, plan.cameras)
@@ -192,11 +263,12 @@ def predict(image, task: str, config: PapConfig | None = None, *, vlm: VLM, dete
             views = [ViewResult(images[i], cams[i], None, found[i]) for i in range(n)]
             timings["grounding"] = time.perf_counter() - t
             t = time.perf_counter()
-            for v in views:
-                if v.grounding.mask.any():
-                    res = pg.backproject_window(v.grounding.mask, v.camera, (h, w), mode=config.erp_mode)
-                    res.window.paste(res.values, out=mask, where=res.values)
+            merge_views([v.grounding.mask for v in views], cams, (h, w), config.erp_mode, out=mask)
             timings["backprojection"] = time.perf_counter() - t
+            if config.follow_mask and mask.any():
+                t = time.perf_counter()
+                mask, follow = _follow(src, views, mask, plan, routing, detector, segmenter, config)
+                timings["follow"] = time.perf_counter() - t
         elif plan.region is not None:
             view, crop_mask = _ground_erp_window(src, plan.region, config.view_size, routing, detector, segmenter, config)
             views.append(view)
@@ -207,8 +279,8 @@ def predict(image, task: str, config: PapConfig | None = None, *, vlm: VLM, dete
             views.append(view)
             mask = resize(view.grounding.mask, w, h)  # nearest, as the authors' metric resizes
             timings["grounding"] = time.perf_counter() - t
-    failure, errors = _final_failure(routing, views, mask)
-    return Prediction(mask, task, config, routing, plan, views, timings, failure, errors)
+    failure, errors = _final_failure(routing, views + [v for r in follow[1:] for v in (r.groundings or []) if v is not None], mask)
+    return Prediction(mask, task, config, routing, plan, views, timings, failure, errors, follow)
 
 
 def save_prediction(pred: Prediction, image, out_dir) -> dict[str, Path]:

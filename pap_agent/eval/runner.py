@@ -202,7 +202,7 @@ def _evaluate_one(sample: Sample, run_dir: Path, config: PapConfig, factory: Bac
         return errored_record(sample, key, Failure(FailureKind.BACKEND_ERROR, "pipeline", f"{type(e).__name__}: {e}"), time.perf_counter() - t0)
     crit = pg.hard_criteria(gt)
     rec = _base_record(sample, key)
-    rec.update(hard=crit.hard, object_name=pred.object_name, cells=list(pred.routing.cells), errors=[f.to_dict() for f in pred.errors])
+    rec.update(hard=crit.hard, object_name=pred.object_name, cells=list(pred.routing.cells), errors=[f.to_dict() for f in pred.errors], views=pred.view_count, follow_rounds=max(0, len(pred.follow) - 1))
     if pred.errored:  # a backend error, even with a non-empty mask (it may be incomplete): not a result
         first = pred.failure if pred.failure is not None and pred.failure.is_error else pred.errors[0]
         return dict(rec, errored=True, failure=first.to_dict(), gt_pixels=int(gt.sum()), pred_pixels=int(pred.mask.sum()), seconds=round(time.perf_counter() - t0, 3))
