@@ -3,7 +3,10 @@
 The trace figure reads top to bottom: the task and the outcome, a legend,
 each routing round as the VLM saw it (chosen cells outlined), the panorama
 with each view's footprint (numbered) and the predicted mask, then one
-captioned tile per view (camera yaw / pitch / FoV, what the detector found).
+captioned tile per view (camera yaw / pitch / FoV, what the detector found),
+then each ``follow_mask`` round: which views cut the mask (and on which
+sides), the region framed again, the mask before (grey) and after with the
+new views' footprints, and the new views with the prompts they were given.
 The mask colour is picked per figure to stand out on the object it covers
 and is always drawn with a dark halo (:func:`~pap_agent.imaging.draw_mask`).
 """
@@ -194,13 +197,13 @@ def _view_caption(i: int, n: int, v) -> list[tuple[str, tuple[int, int, int], in
     return lines
 
 
-def _view_rows(pred, mask_color) -> list[np.ndarray]:
+def _view_rows(views, mask_color) -> list[np.ndarray]:
     """Rows of captioned view tiles separated by gutters."""
-    n = len(pred.views)
+    n = len(views)
     cols = 3 if n >= 3 else 2  # a lone view takes half the width, not a full-width square
     tile_w = (FIG_WIDTH - (cols + 1) * GUTTER) // cols
     tiles = []
-    for i, v in enumerate(pred.views, 1):
+    for i, v in enumerate(views, 1):
         img = np.array(_fit(_draw_detections(v.image, v.grounding, mask_color), tile_w))
         img[[0, -1], :] = img[:, [0, -1]] = 150  # a thin grey frame keeps neighbouring views apart
         tiles.append((text_band(_view_caption(i, n, v), tile_w), img))
@@ -221,12 +224,53 @@ def _view_rows(pred, mask_color) -> list[np.ndarray]:
 def _outcome_line(pred) -> tuple[str, tuple[int, int, int]]:
     frac = 100 * float(pred.mask.mean())
     cells = list(pred.routing.cells)
-    head = f"Object '{pred.object_name or '-'}', cells {cells}, {len(pred.views)} view(s); mask {int(pred.mask.sum()):,} px ({frac:.2f}% of the panorama)"
+    follow = f" (+{len(pred.follow_views)} following the mask)" if pred.follow_views else ""
+    head = f"Object '{pred.object_name or '-'}', cells {cells}, {len(pred.views)} view(s){follow}; mask {int(pred.mask.sum()):,} px ({frac:.2f}% of the panorama)"
     if pred.failure is not None:
         return f"{head}. FAILED: {pred.failure}", FAIL_TEXT
     if pred.errors:
         return f"{head}. Backend error(s), the mask may be incomplete: {pred.errors[0]}", FAIL_TEXT
     return head, TEXT
+
+
+BEFORE = (150, 150, 150)  # the mask before a follow round
+
+
+def _cut_text(touched: dict) -> str:
+    return ", ".join(f"view {i + 1} ({'/'.join(sides)})" for i, sides in sorted(touched.items()))
+
+
+def _follow_panels(pred, small: np.ndarray, mask_color) -> list[np.ndarray]:
+    """One block per follow round: what was cut, the region framed again, the mask before and after, the new views."""
+    if not pred.follow:
+        return []
+    panels: list[np.ndarray] = []
+    first = pred.follow[0]
+    if len(pred.follow) == 1:
+        return [text_band([(f"Follow the mask (follow_mask {pred.config.follow_mask}): {first.stop}.", TEXT, 20, False)])]
+    for k in range(1, len(pred.follow)):
+        prev, rnd = pred.follow[k - 1], pred.follow[k]
+        reg = rnd.region.to_degrees()
+        lon_max = (reg["lon_max"] + 180) % 360 - 180 if rnd.region.lon_width < 2 * np.pi - 1e-9 else reg["lon_max"]
+        seam = " across the seam" if rnd.region.crosses_seam else ""
+        where = f"lon {reg['lon_min']:.0f}° to {lon_max:.0f}°{seam}, lat {reg['lat_min']:.0f}° to {reg['lat_max']:.0f}°"
+        head = (f"Follow round {k}: the border of {_cut_text(prev.touched)} of the {'gaze views' if k == 1 else f'round {k - 1} views'} cut the mask; "
+                f"framed again on the mask's extent pushed past the cut ({where}): {len(rnd.cameras)} new view(s). "
+                f"Mask {int(rnd.mask_before.sum()):,} -> {int(rnd.mask_after.sum()):,} px at {rnd.mask_after.shape[1]} px wide.")
+        lines = [(head, TEXT, 20, False), ("Grey: the mask before this round; coloured: after it; yellow: the new views (numbers match the tiles below).", (90, 90, 90), 16, False)]
+        if rnd.stop:
+            lines.append((f"Stopped: {rnd.stop}.", TEXT, 18, True))
+        elif rnd.touched:
+            lines.append((f"Still cut: {_cut_text(rnd.touched)}.", TEXT, 18, False))
+        panels.append(text_band(lines))
+        cov, anchors = _footprints(small, pg.Camera.stack(rnd.cameras), [])
+        cov = draw_mask(cov, rnd.mask_before, BEFORE, alpha=0.5, thickness=2)
+        cov = draw_mask(cov, rnd.mask_after & ~resize(rnd.mask_before, rnd.mask_after.shape[1], rnd.mask_after.shape[0]), mask_color, alpha=0.5, thickness=2)
+        panels.append(_label_points(cov, anchors))
+        shown = [v for v in (rnd.groundings or []) if v is not None]
+        if shown:
+            panels += _view_rows(shown, mask_color)
+    return panels
 
 
 def trace_figure(pred, erp: np.ndarray) -> np.ndarray:
@@ -254,7 +298,8 @@ def trace_figure(pred, erp: np.ndarray) -> np.ndarray:
     panels.append(cov)
     if pred.views:
         panels.append(text_band([("Views: what the detector and the segmenter saw", TEXT, 20, True)]))
-        panels += _view_rows(pred, mask_color)
+        panels += _view_rows(pred.views, mask_color)
+    panels += _follow_panels(pred, small, mask_color)
     gap = np.full((GUTTER, FIG_WIDTH, 3), 255, np.uint8)
     out = []
     for p in panels:

@@ -38,7 +38,7 @@ def seam_prediction():
 def test_views_are_separated_by_gutters(seam_prediction):
     pred, _ = seam_prediction
     assert len(pred.views) >= 2
-    (row,) = _view_rows(pred, (0, 230, 255))[:1]
+    (row,) = _view_rows(pred.views, (0, 230, 255))[:1]
     tile_w = (FIG_WIDTH - 4 * GUTTER) // 3
     for j in range(1, min(3, len(pred.views))):  # the white band between tile j-1 and tile j
         x = GUTTER + j * (tile_w + GUTTER) - GUTTER
