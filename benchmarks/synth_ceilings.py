@@ -51,7 +51,7 @@ NOTES = {
 
 FOLLOW_MARKER = "<!-- follow -->"
 FOLLOW_CONFIGS = {"paper": get_preset("paper"), "best": get_preset("best")}
-ERROR_MODELS = {"no routing error": "0,0", "paper's error model": None, "harsh (0.5,1.0)": "0.5,1.0"}  # None: --error
+ERROR_MODELS = {"none": "0,0", "the paper's (--error)": None, "harsh": "0.5,1.0"}  # None: --error
 
 
 def follow_table(samples, args, data) -> str:
