@@ -51,12 +51,6 @@ PYTORCH360CONVERT_DEFECTS = "samples with u in (W - 1, W - 0.5] or [-0.5, 0), v 
 """Where pytorch360convert's view differs from py360convert's (ERP coordinates ``(u, v)`` of the sample)."""
 
 
-def _camera_cls():
-    from .camera import Camera  # camera.py delegates here: import at call time
-
-    return Camera
-
-
 def _fov_pair(fov_deg) -> tuple[Any, Any]:
     if isinstance(fov_deg, (tuple, list)):
         if len(fov_deg) != 2:
@@ -82,8 +76,11 @@ def _value(a):
 # ---------------------------------------------------------------------------
 
 
-def from_py360convert(fov_deg, u_deg, v_deg, out_hw: tuple[int, int], in_rot_deg=0.0) -> "Camera":
-    """The camera of ``py360convert.e2p(e_img, fov_deg, u_deg, v_deg, out_hw, in_rot_deg)``.
+def from_py360convert(fov_deg, u_deg, v_deg, out_hw: tuple[int, int], in_rot_deg=0.0) -> dict:
+    """``Camera.from_degrees`` arguments for ``py360convert.e2p(e_img, fov_deg, u_deg, v_deg, out_hw, in_rot_deg)``.
+
+    :meth:`panogeo.Camera.from_py360convert` builds the camera from them (this
+    module never imports :mod:`panogeo.camera`, which calls into it).
 
     Args:
       fov_deg: a FoV in degrees for both axes, or ``(h_fov_deg, v_fov_deg)``.
@@ -93,12 +90,13 @@ def from_py360convert(fov_deg, u_deg, v_deg, out_hw: tuple[int, int], in_rot_deg
       in_rot_deg: in-plane rotation in degrees.
 
     Returns:
-      A camera with convention ``"centers"``; arrays for the angles give a
-      batch (py360convert itself takes one view per call).
+      ``dict(yaw, pitch, roll, fov_x, fov_y, width, height, convention="centers")``
+      (degrees); arrays for the angles give a batch (py360convert itself takes
+      one view per call).
     """
     h, w = _hw("out_hw", out_hw)
     h_fov, v_fov = _fov_pair(fov_deg)
-    return _camera_cls().from_degrees(u_deg, v_deg, in_rot_deg, h_fov, v_fov, width=w, height=h, convention="centers")
+    return dict(yaw=u_deg, pitch=v_deg, roll=in_rot_deg, fov_x=h_fov, fov_y=v_fov, width=w, height=h, convention="centers")
 
 
 def _centers_fov(camera: "Camera") -> tuple[Any, Any]:
@@ -120,8 +118,8 @@ def to_py360convert(camera: "Camera") -> dict:
     return dict(fov_deg=_centers_fov(c), u_deg=deg(c.yaw), v_deg=deg(c.pitch), out_hw=(c.height, c.width), in_rot_deg=deg(c.roll))
 
 
-def from_pytorch360convert(fov_deg, h_deg=0.0, v_deg=0.0, out_hw: tuple[int, int] = (512, 512), in_rot_deg=0.0) -> "Camera":
-    """The camera of ``pytorch360convert.e2p(e_img, fov_deg, h_deg, v_deg, out_hw, in_rot_deg)`` (its defaults too).
+def from_pytorch360convert(fov_deg, h_deg=0.0, v_deg=0.0, out_hw: tuple[int, int] = (512, 512), in_rot_deg=0.0) -> dict:
+    """``Camera.from_degrees`` arguments for ``pytorch360convert.e2p(e_img, fov_deg, h_deg, v_deg, out_hw, in_rot_deg)`` (its defaults too).
 
     pytorch360convert shares py360convert's geometry (``h_deg`` is ``u_deg``);
     see :func:`from_py360convert`.
@@ -148,8 +146,8 @@ def _equilib_sign(z_down: bool) -> float:
 
 
 def from_equilib(rots: Mapping[str, float] | Sequence[Mapping[str, float]], *, fov_x: float, height: int, width: int,
-                 z_down: bool = False) -> "Camera":
-    """The camera of ``equilib.equi2pers(equi, rots, height=, width=, fov_x=, z_down=)``.
+                 z_down: bool = False) -> dict:
+    """``Camera.from_degrees`` arguments for ``equilib.equi2pers(equi, rots, height=, width=, fov_x=, z_down=)``.
 
     Args:
       rots: ``{"roll": r, "pitch": p, "yaw": y}`` in radians, or a list of
@@ -160,7 +158,8 @@ def from_equilib(rots: Mapping[str, float] | Sequence[Mapping[str, float]], *, f
       z_down: equilib's ``z_down``.
 
     Returns:
-      A camera with convention ``"edges"``. Its view differs from equilib's
+      ``dict(yaw, pitch, roll, fov_x, width, height, convention="edges")``
+      (degrees), for :meth:`panogeo.Camera.from_equilib`. Its view differs from equilib's
       by equilib's half-pixel principal point and one-pixel ERP offsets
       (:data:`EQUILIB_VIEW_OFFSET`, :data:`EQUILIB_ERP_OFFSET`).
     """
@@ -173,8 +172,8 @@ def from_equilib(rots: Mapping[str, float] | Sequence[Mapping[str, float]], *, f
     if not many:
         roll, pitch, yaw = roll[0], pitch[0], yaw[0]
     s = _equilib_sign(z_down)
-    return _camera_cls().from_degrees(np.rad2deg(s * yaw), np.rad2deg(s * pitch), np.rad2deg(roll), fov_x,
-                                      width=width, height=height, convention="edges")
+    return dict(yaw=np.rad2deg(s * yaw), pitch=np.rad2deg(s * pitch), roll=np.rad2deg(roll), fov_x=fov_x,
+                width=width, height=height, convention="edges")
 
 
 def to_equilib(camera: "Camera", *, z_down: bool = False) -> dict:

@@ -1,4 +1,4 @@
-"""The packages' import graphs have no cycle, lazy imports inside functions included."""
+"""The packages' import graphs have no cycle, lazy imports inside functions included (imports for type checking only are not imports at run time)."""
 
 import pytest
 
@@ -7,7 +7,7 @@ grimp = pytest.importorskip("grimp")
 
 @pytest.mark.parametrize("package", ["panogeo", "pap_agent"])
 def test_no_import_cycle(package):
-    graph = grimp.build_graph(package, cache_dir=None)
+    graph = grimp.build_graph(package, cache_dir=None, exclude_type_checking_imports=True)
     cycles = []
     for importer in sorted(graph.modules):
         for imported in sorted(graph.find_modules_directly_imported_by(importer)):
