@@ -60,9 +60,24 @@ def _add_config_flags(p: argparse.ArgumentParser) -> None:
 
 
 def config_from_args(args: argparse.Namespace) -> PapConfig:
-    """The preset named by ``--preset`` with every given option flag applied."""
+    """The preset named by ``--preset`` with every given option flag applied.
+
+    ``--grounder`` (a method as the grounding stage) brings that method's own
+    SAM-2 call, ``--point-pairing zip --multimask best``, unless those flags are given.
+    """
     overrides = {f.name: getattr(args, f.name) for f in dataclasses.fields(PapConfig) if f.name != "preset" and getattr(args, f.name, None) is not None}
+    if getattr(args, "grounder", None):
+        overrides.setdefault("point_pairing", "zip")
+        overrides.setdefault("multimask", "best")
     return get_preset(args.preset, **overrides)
+
+
+def _add_method_flags(p: argparse.ArgumentParser) -> None:
+    from .methods import GROUNDER_NAMES, METHOD_NAMES
+
+    g = p.add_argument_group("method")
+    g.add_argument("--method", choices=METHOD_NAMES, default="pap", help="pap (default), or a perspective baseline run on the ERP as the paper's appendix runs it (official code step by step; the README's methods table)")
+    g.add_argument("--grounder", choices=GROUNDER_NAMES, help="PAP with this method as its grounding stage: its boxes and points on each gaze view, then SAM-2; its model from --detector-base-url/--detector-model or --detector qwen:PATH")
 
 
 def _add_model_flags(p: argparse.ArgumentParser) -> None:
@@ -92,6 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--task", required=True, help='the task, e.g. "I want to sit down"')
     p.add_argument("--out", type=Path, required=True, help="output folder (created; files in it are replaced)")
     p.add_argument("--preset", choices=sorted(PRESETS), default="paper", help="option preset (default: paper)")
+    _add_method_flags(p)
     _add_model_flags(p)
     _add_config_flags(p)
     e = sub.add_parser("eval", help="evaluate on a dataset (also: pap eval merge | score | report | synth)", description="Run the pipeline on every sample of DATASET (PAP-12K layout or metadata.jsonl), appending results to --out; the same command again resumes and redoes errored samples. Subcommands: 'pap eval merge SHARDS... --out DIR', 'pap eval score RUN_DIR', 'pap eval report RUN_DIR', 'pap eval synth OUT'.")
@@ -109,6 +125,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--max-errors", type=nonnegative_int, default=20, help="stop after this many samples in a row hit a backend error (default: 20; 0: never stop)")
     e.add_argument("--allow-mismatch", action="store_true", help="continue a run folder made with other options, backends, dataset, versions or code (recorded in run.json; reports flag the run as mixed)")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_method_flags(e)
     _add_model_flags(e)
     _add_config_flags(e)
     d = sub.add_parser("demo", help="run the pipeline on a generated panorama with oracle/stand-in models")
@@ -133,21 +150,24 @@ def _predict(args) -> int:
         erp.check()  # a truncated or corrupt file fails here, before any model loads
     except ValueError as e:
         raise ArgError(f"IMAGE {e}") from None
-    preflight.check_model_args(args)
-    vlm, detector, segmenter = preflight.build_backends(args)
+    from .methods import get_method
 
-    from .pipeline import predict
+    method = preflight.check_method_args(args)
+    needs = get_method(method).needs
+    preflight.check_model_args(args, need_vlm="vlm" in needs, need_detector="detector" in needs)
+    vlm, detector, segmenter = preflight.build_backends(args, need_vlm="vlm" in needs, need_detector="detector" in needs)
+
     from .trace import write_outputs
 
     try:
-        pred = predict(erp, args.task, config, vlm=vlm, detector=detector, segmenter=segmenter)
+        pred = get_method(method).predict(erp, args.task, config, vlm=vlm, detector=detector, segmenter=segmenter)
     except ValueError as e:  # the image failed to decode at another scale
         raise ArgError(f"IMAGE {e}") from None
     try:
         paths = write_outputs(pred, erp, args.out)
     except OSError as e:
         raise ArgError(f"--out {args.out}: cannot write the outputs ({e})") from None
-    print(f"object: {pred.object_name or '-'}  cells: {list(pred.routing.cells)}  views: {len(pred.views)}  mask pixels: {int(pred.mask.sum())}")
+    print(f"method: {method}  object: {pred.object_name or '-'}  cells: {list(pred.cells)}  views: {len(getattr(pred, 'views', []))}  mask pixels: {int(pred.mask.sum())}")
     for k, v in paths.items():
         print(f"{k}: {v}")
     if pred.errors:

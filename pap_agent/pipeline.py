@@ -66,6 +66,11 @@ class Prediction:
         """The object the VLM named (empty when routing failed)."""
         return self.routing.object_name
 
+    @property
+    def cells(self) -> tuple[int, ...]:
+        """The grid cells routing chose."""
+        return tuple(self.routing.cells)
+
     def trace(self) -> dict:
         """Everything that happened, JSON-friendly (no pixel data)."""
         return dict(

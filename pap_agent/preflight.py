@@ -148,8 +148,30 @@ def check_device(device: str | None) -> None:
         raise ArgError(f"--device {device}: unsupported device type {d.type!r} (use cpu, cuda, cuda:N or mps)")
 
 
-def check_model_args(args, need_vlm: bool = True, need_grounding: bool = True) -> None:
-    """Every model flag of ``pap predict`` / ``pap eval``: one VLM source, known specs, folders, URLs, device."""
+def check_method_args(args) -> str:
+    """``--method`` and ``--grounder`` go together (a grounder is PAP's stage); returns the method's name."""
+    method = getattr(args, "method", None) or "pap"
+    grounder = getattr(args, "grounder", None)
+    if grounder and method != "pap":
+        raise ArgError(f"--grounder {grounder}: is PAP's grounding stage; it does not combine with --method {method}")
+    if grounder:
+        if args.detector and split_spec(args.detector)[0] != "qwen":
+            raise ArgError(f"--detector {args.detector}: with --grounder {grounder} the detector is the grounder's model: qwen:PATH in process, or --detector-base-url URL --detector-model NAME")
+        if not args.detector and not args.detector_base_url:
+            raise ArgError(f"--grounder {grounder}: needs its model: --detector-base-url URL --detector-model NAME (served), or --detector qwen:PATH")
+        if not args.detector and args.detector_model == REX_OMNI_MODEL:
+            raise ArgError(f"--grounder {grounder}: --detector-model is still {REX_OMNI_MODEL}; give the name of the {grounder} model on --detector-base-url")
+    return method
+
+
+REX_OMNI_MODEL = "IDEA-Research/Rex-Omni"
+
+
+def check_model_args(args, need_vlm: bool = True, need_grounding: bool = True, need_detector: bool = True) -> None:
+    """Every model flag of ``pap predict`` / ``pap eval``: one VLM source, known specs, folders, URLs, device.
+
+    ``need_detector=False``: a method that uses no detector (the flags are not checked).
+    """
     if need_vlm:
         given = [f for f, v in (("--scripted-vlm", args.scripted_vlm), ("--vlm", args.vlm), ("--vlm-base-url", args.vlm_base_url)) if v]
         if not given:
@@ -172,7 +194,13 @@ def check_model_args(args, need_vlm: bool = True, need_grounding: bool = True) -
             check_url("--vlm-base-url", args.vlm_base_url)
             if not args.vlm_model:
                 raise ArgError("--vlm-base-url needs --vlm-model (the model name on that server)")
-    if need_grounding:
+    grounder = getattr(args, "grounder", None)
+    if need_grounding and need_detector and grounder:
+        if args.detector:
+            check_spec("--detector", args.detector, VLM_KINDS)
+        else:
+            check_url("--detector-base-url", args.detector_base_url)
+    if need_grounding and need_detector and not grounder:
         kind, _ = check_spec("--detector", detector_spec(args), DETECTOR_KINDS)
         if kind == "rex-omni-http":
             url = args.detector_base_url or args.vlm_base_url
@@ -180,6 +208,7 @@ def check_model_args(args, need_vlm: bool = True, need_grounding: bool = True) -
                 raise ArgError("--detector rex-omni-http needs a server: --detector-base-url URL (or --vlm-base-url)")
             if args.detector_base_url:
                 check_url("--detector-base-url", args.detector_base_url)
+    if need_grounding:
         check_spec("--segmenter", segmenter_spec(args), SEGMENTER_KINDS)
     check_device(args.device)
 
@@ -199,7 +228,22 @@ def file_sha256(path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def describe_backends(args, need_vlm: bool = True, need_grounding: bool = True) -> dict:
+def _detector_entry(args) -> dict:
+    """The detector's run.json entry (with ``--grounder``: the grounder's model)."""
+    grounder = getattr(args, "grounder", None)
+    if grounder:
+        if args.detector:
+            return dict(kind=f"{grounder} grounder, qwen", model=split_spec(args.detector)[1], dtype=args.dtype)
+        return dict(kind=f"{grounder} grounder, openai-http", base_url=public_url(args.detector_base_url), model=args.detector_model)
+    kind, arg = split_spec(detector_spec(args))
+    if kind == "rex-omni-http":
+        return dict(kind=kind, base_url=public_url(args.detector_base_url or args.vlm_base_url), model=args.detector_model)
+    if kind == "color":
+        return dict(kind=kind, rgb=arg)
+    return dict(kind=kind, model=arg, dtype=args.dtype)
+
+
+def describe_backends(args, need_vlm: bool = True, need_grounding: bool = True, need_detector: bool = True) -> dict:
     """The backends the model flags ask for, as recorded in run.json: kinds, model ids, server URLs, dtypes; no keys."""
     out: dict[str, dict] = {}
     if need_vlm:
@@ -210,14 +254,9 @@ def describe_backends(args, need_vlm: bool = True, need_grounding: bool = True) 
             out["vlm"] = dict(kind=kind, model=arg, dtype=args.dtype)
         else:
             out["vlm"] = dict(kind="openai-http", base_url=public_url(args.vlm_base_url), model=args.vlm_model, json_schema=bool(args.vlm_json_schema))
+    if need_grounding and need_detector:
+        out["detector"] = _detector_entry(args)
     if need_grounding:
-        kind, arg = split_spec(detector_spec(args))
-        if kind == "rex-omni-http":
-            out["detector"] = dict(kind=kind, base_url=public_url(args.detector_base_url or args.vlm_base_url), model=args.detector_model)
-        elif kind == "color":
-            out["detector"] = dict(kind=kind, rgb=arg)
-        else:
-            out["detector"] = dict(kind=kind, model=arg, dtype=args.dtype)
         kind, arg = split_spec(segmenter_spec(args))
         out["segmenter"] = dict(kind=kind) if kind == "box" else dict(kind=kind, model=arg, dtype=args.dtype)
     return out
@@ -235,8 +274,11 @@ def probe_server(client, flag: str) -> None:
         raise ArgError(f"{flag} {public_url(client.base_url)}: cannot reach the server ({e})") from None
 
 
-def build_backends(args, need_vlm: bool = True) -> tuple:
+def build_backends(args, need_vlm: bool = True, need_detector: bool = True) -> tuple:
     """``(vlm, detector, segmenter)`` from checked model flags: servers probed first, then models loaded.
+
+    ``need_detector=False``: no detector (None); with ``--grounder`` the detector is
+    that method answering on each view (:class:`~pap_agent.methods.grounder.GrounderDetector`).
 
     Images travel losslessly (PNG): the pipeline itself applies the config's
     ``vlm_image_encoding`` before the VLM sees an image, so every backend gets
@@ -254,8 +296,10 @@ def build_backends(args, need_vlm: bool = True) -> tuple:
         return OpenAIChatClient(url, model, api_key_env=args.vlm_api_key_env, timeout=args.vlm_timeout, retries=args.vlm_retries)
 
     vlm_client = client(args.vlm_base_url, args.vlm_model) if need_vlm and args.vlm_base_url else None
-    det_url = args.detector_base_url or args.vlm_base_url
-    det_client = client(det_url, args.detector_model) if det_url and detector_spec(args) == "rex-omni-http" else None
+    grounder = getattr(args, "grounder", None)
+    det_url = args.detector_base_url or (None if grounder else args.vlm_base_url)
+    http_detector = need_detector and (detector_spec(args) == "rex-omni-http" if not grounder else not args.detector)
+    det_client = client(det_url, args.detector_model) if det_url and http_detector else None
     if vlm_client is not None:
         probe_server(vlm_client, "--vlm-base-url")
     if det_client is not None and (vlm_client is None or det_url != args.vlm_base_url):
@@ -279,7 +323,16 @@ def build_backends(args, need_vlm: bool = True) -> tuple:
         else:
             vlm = OpenAIVLM(vlm_client, json_schema=ROUTING_JSON_SCHEMA if args.vlm_json_schema else None)
     det = detector_spec(args)
-    detector = load("--detector", det, lambda: make_detector(det, args.device, args.dtype, http_client=det_client))
+    if not need_detector:
+        detector = None
+    elif grounder:
+        from .methods import get_method
+        from .methods.grounder import GrounderDetector
+
+        model = OpenAIVLM(det_client) if det_client is not None else load("--detector", args.detector, lambda: make_vlm(args.detector, args.device, args.dtype))
+        detector = GrounderDetector(get_method(grounder), model)
+    else:
+        detector = load("--detector", det, lambda: make_detector(det, args.device, args.dtype, http_client=det_client))
     seg = segmenter_spec(args)
     segmenter = load("--segmenter", seg, lambda: make_segmenter(seg, args.device, args.dtype))
     return vlm, detector, segmenter

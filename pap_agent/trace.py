@@ -265,17 +265,22 @@ def trace_figure(pred, erp: np.ndarray) -> np.ndarray:
 def write_outputs(pred, image, out_dir: Path) -> dict[str, Path]:
     """Write ``mask.png`` (ERP size, 0/255), ``overlay.png`` (at most 4096 px wide), ``trace.json`` and ``trace.png``.
 
-    ``image`` is the panorama (array, path or :class:`PanoramaSource`).
+    ``image`` is the panorama (array, path or :class:`PanoramaSource`). A
+    baseline method's prediction (:class:`~pap_agent.methods.MethodPrediction`)
+    has no routing or views: no ``trace.png``.
     """
     src = as_source(image)
     erp = src.at_width(min(4096, src.width))
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = dict(mask=out_dir / "mask.png", overlay=out_dir / "overlay.png", trace=out_dir / "trace.json", figure=out_dir / "trace.png")
+    if not hasattr(pred, "views"):
+        del paths["figure"]
     write_image(paths["mask"], pred.mask)
     write_image(paths["overlay"], draw_mask(erp, pred.mask, contrast_color(erp, pred.mask), alpha=0.45, thickness=max(2, erp.shape[1] // 1000)))
     tmp = paths["trace"].with_suffix(".json.tmp")
     tmp.write_text(json.dumps(pred.trace(), indent=2))
     tmp.replace(paths["trace"])
-    write_image(paths["figure"], trace_figure(pred, erp))
+    if "figure" in paths:
+        write_image(paths["figure"], trace_figure(pred, erp))
     return paths

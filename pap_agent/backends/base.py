@@ -154,6 +154,24 @@ class Prompt:
         return dict(box=None if self.box is None else self.box.round(2).tolist(), points=self.points.round(2).tolist(), labels=self.labels.tolist())
 
 
+@dataclasses.dataclass(frozen=True)
+class ChatRequest:
+    """How a method's official code asks its VLM: decoding, token budget, message order, image encoding.
+
+    Attributes:
+      max_tokens: new tokens at most (``max_tokens`` over HTTP, ``max_new_tokens`` in process).
+      temperature: 0 for greedy decoding; None leaves sampling to the server's or
+        checkpoint's defaults (``generation_config.json``); > 0 samples.
+      text_first: the text before the image in the user turn (default: image first).
+      image_encoding: how the image travels (:mod:`.encoding`).
+    """
+
+    max_tokens: int
+    temperature: float | None = 0.0
+    text_first: bool = False
+    image_encoding: str = "png"
+
+
 @runtime_checkable
 class VLM(Protocol):
     """A vision-language model answering one image + prompt."""

@@ -12,13 +12,14 @@ positions.
 
 from __future__ import annotations
 
+import copy
 import json
 from typing import Sequence
 
 import numpy as np
 
 from . import rex_omni
-from .base import Detections
+from .base import ChatRequest, Detections
 from .encoding import parse_image_encoding, roundtrip
 from .hf_common import checkpoint_file, inference, load_model, pil_image_processor, rgb_images, to_model
 
@@ -56,23 +57,24 @@ class QwenInputs:
         self.image_token = getattr(self.tokenizer, "image_token", None) or "<|image_pad|>"
         self.image_token_id = self.tokenizer.convert_tokens_to_ids(self.image_token)
 
-    def messages(self, n_images: int, prompt: str, system: str | None) -> list[dict]:
-        """Chat messages: an optional system turn, then one user turn with the images in order, then the text."""
-        content = [{"type": "image"} for _ in range(n_images)] + [{"type": "text", "text": prompt}]
+    def messages(self, n_images: int, prompt: str, system: str | None, text_first: bool = False) -> list[dict]:
+        """Chat messages: an optional system turn, then one user turn with the images in order, then the text (or the text first)."""
+        images, text = [{"type": "image"} for _ in range(n_images)], [{"type": "text", "text": prompt}]
+        content = text + images if text_first else images + text
         return ([{"role": "system", "content": system}] if system is not None else []) + [{"role": "user", "content": content}]
 
-    def text(self, n_images: int, prompt: str, system: str | None) -> str:
+    def text(self, n_images: int, prompt: str, system: str | None, text_first: bool = False) -> str:
         """The chat-template rendering with the generation prompt (image placeholders not yet expanded)."""
-        return self.tokenizer.apply_chat_template(self.messages(n_images, prompt, system), chat_template=self.chat_template, tokenize=False, add_generation_prompt=True)
+        return self.tokenizer.apply_chat_template(self.messages(n_images, prompt, system, text_first), chat_template=self.chat_template, tokenize=False, add_generation_prompt=True)
 
-    def __call__(self, images: Sequence[np.ndarray], prompt: str, system: str | None = None) -> dict:
+    def __call__(self, images: Sequence[np.ndarray], prompt: str, system: str | None = None, text_first: bool = False) -> dict:
         """``input_ids``, ``attention_mask``, ``mm_token_type_ids`` ``(1, L)`` and ``pixel_values``, ``image_grid_thw``."""
         import torch
 
         vision = self.image_processor(images=list(images), return_tensors="pt")
         grid = vision["image_grid_thw"]
         merge = self.image_processor.merge_size
-        parts = self.text(len(images), prompt, system).split(self.image_token)
+        parts = self.text(len(images), prompt, system, text_first).split(self.image_token)
         if len(parts) != len(images) + 1:
             raise ValueError(f"the chat template rendered {len(parts) - 1} image placeholders for {len(images)} images")
         text = parts[0] + "".join(self.image_token * (int(g.prod()) // merge**2) + p for g, p in zip(grid, parts[1:], strict=True))
@@ -108,6 +110,7 @@ class QwenVL:
     """
 
     gpu_dtype = "bfloat16"
+    transport = "in-process"
 
     def __init__(self, name_or_path: str, device: str | None = None, dtype: str | None = None, *, max_new_tokens: int = 1024, min_pixels: int | None = None, max_pixels: int | None = None, image_encoding: str = "png", skip_special_tokens: bool = True, generation: dict | None = None):
         parse_image_encoding(image_encoding)
@@ -118,6 +121,24 @@ class QwenVL:
         self.image_encoding = image_encoding
         self.skip_special_tokens = skip_special_tokens
         self.generation = dict(generation or {})
+        self.text_first = False
+        self.sampling: dict = {"do_sample": False}
+
+    def with_request(self, request: ChatRequest) -> "QwenVL":
+        """The same loaded model asked as ``request`` says (a method's official settings); shares the weights.
+
+        Temperature 0 is greedy, None leaves ``do_sample`` and the rest to the
+        checkpoint's ``generation_config.json`` (``model.generate`` with no
+        sampling arguments), above 0 samples at that temperature.
+        """
+        parse_image_encoding(request.image_encoding)
+        out = copy.copy(self)
+        out.max_new_tokens = request.max_tokens
+        out.image_encoding = request.image_encoding
+        out.text_first = request.text_first
+        t = request.temperature
+        out.sampling = {} if t is None else ({"do_sample": False} if t == 0 else {"do_sample": True, "temperature": float(t)})
+        return out
 
     def chat(self, image: np.ndarray, prompt: str, *, system: str | None = None) -> str:
         """Answer ``prompt`` about one ``(H, W, 3)`` uint8 RGB image."""
@@ -126,9 +147,9 @@ class QwenVL:
     def chat_many(self, images: Sequence[np.ndarray], prompt: str, *, system: str | None = None) -> str:
         """Answer ``prompt`` about several images given in order in one user turn (images first, then the text)."""
         images = [roundtrip(im, self.image_encoding) for im in rgb_images(images)]
-        batch = to_model(self.inputs(images, prompt, system), self.model)
+        batch = to_model(self.inputs(images, prompt, system, self.text_first), self.model)
         with inference(self.model):
-            out = self.model.generate(**batch, max_new_tokens=self.max_new_tokens, do_sample=False, **self.generation)
+            out = self.model.generate(**batch, max_new_tokens=self.max_new_tokens, **self.sampling, **self.generation)
         new = out[0, batch["input_ids"].shape[1] :]
         return self.tokenizer.decode(new, skip_special_tokens=self.skip_special_tokens, clean_up_tokenization_spaces=False)
 

@@ -11,7 +11,7 @@ import httpx
 import numpy as np
 
 from . import rex_omni
-from .base import BackendError, Detections
+from .base import BackendError, ChatRequest, Detections
 from .encoding import image_data_url, parse_image_encoding
 
 
@@ -84,9 +84,10 @@ def image_part(image: np.ndarray, encoding: str) -> dict:
     return {"type": "image_url", "image_url": {"url": image_data_url(image, encoding)}}
 
 
-def user_turn(images: Sequence[np.ndarray], text: str, encoding: str, system: str | None = None) -> list[dict]:
-    """Messages: an optional system turn, then one user turn holding the images in order and then the text."""
-    content = [image_part(im, encoding) for im in images] + [{"type": "text", "text": text}]
+def user_turn(images: Sequence[np.ndarray], text: str, encoding: str, system: str | None = None, *, text_first: bool = False) -> list[dict]:
+    """Messages: an optional system turn, then one user turn holding the images in order and then the text (or the text first)."""
+    parts, txt = [image_part(im, encoding) for im in images], [{"type": "text", "text": text}]
+    content = txt + parts if text_first else parts + txt
     return ([] if system is None else [{"role": "system", "content": system}]) + [{"role": "user", "content": content}]
 
 
@@ -98,13 +99,20 @@ class OpenAIVLM:
       json_schema: constrain the answer (vLLM / SGLang ``response_format``).
     """
 
-    def __init__(self, client: OpenAIChatClient, *, temperature: float = 0.0, max_tokens: int = 1024, json_schema: dict | None = None, image_encoding: str = "png"):
+    transport = "http"
+
+    def __init__(self, client: OpenAIChatClient, *, temperature: float | None = 0.0, max_tokens: int = 1024, json_schema: dict | None = None, image_encoding: str = "png", text_first: bool = False):
         parse_image_encoding(image_encoding)
         self.client = client
         self.image_encoding = image_encoding
-        self.params = dict(temperature=temperature, max_tokens=max_tokens)
+        self.text_first = text_first
+        self.params = dict(max_tokens=max_tokens) if temperature is None else dict(temperature=temperature, max_tokens=max_tokens)
         if json_schema is not None:
             self.params["response_format"] = {"type": "json_schema", "json_schema": {"name": "routing", "schema": json_schema}}
+
+    def with_request(self, request: ChatRequest) -> "OpenAIVLM":
+        """The same server and model asked as ``request`` says (a method's official settings; no schema)."""
+        return OpenAIVLM(self.client, temperature=request.temperature, max_tokens=request.max_tokens, image_encoding=request.image_encoding, text_first=request.text_first)
 
     def chat(self, image: np.ndarray, prompt: str, *, system: str | None = None) -> str:
         """Answer ``prompt`` about one ``(H, W, 3)`` uint8 RGB image."""
@@ -112,7 +120,7 @@ class OpenAIVLM:
 
     def chat_many(self, images: Sequence[np.ndarray], prompt: str, *, system: str | None = None) -> str:
         """Answer ``prompt`` about several images sent in order in one user turn (images first, then the text)."""
-        return self.client.complete(user_turn(images, prompt, self.image_encoding, system), **self.params)
+        return self.client.complete(user_turn(images, prompt, self.image_encoding, system, text_first=self.text_first), **self.params)
 
 
 class RexOmniHTTPDetector:

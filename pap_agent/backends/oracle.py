@@ -103,3 +103,55 @@ class GroundTruthView:
         h, w = image.shape[:2]
         m = np.zeros((h, w), bool) if self.view_mask is None or self.view_mask.shape != (h, w) else self.view_mask
         return np.repeat(m[None], len(prompts), axis=0)
+
+
+ANSWER_FORMATS = ("box_point", "a4_agent")
+
+
+class AnswerOracle:
+    """A VLM that answers in a method's own format from the GT as the image it is sent shows it.
+
+    ``"box_point"``: ``<answer>[{"bbox_2d": [...], "point_2d": [...]}]</answer>``
+    (VisionReasoner, Affordance-R1) in pixels of the sent image; ``"a4_agent"``:
+    A4-Agent's thinker JSON (``object_part``, a normalised ``part_bbox`` and
+    ``key_points``). The box is the visible GT's tight box, the point the
+    centre of one of its pixels. View-aware: told which view or ERP resize the
+    next image is (:class:`~pap_agent.backends.base.ViewAware`), it reads the GT
+    as that image sees it, resized to the image's size; untold, the image is
+    taken for the whole ERP.
+    """
+
+    def __init__(self, gt_mask: np.ndarray, object_name: str, fmt: str = "box_point"):
+        if fmt not in ANSWER_FORMATS:
+            raise ValueError(f"fmt must be one of {ANSWER_FORMATS}, got {fmt!r}")
+        self.view = GroundTruthView(gt_mask)
+        self.name = object_name
+        self.fmt = fmt
+
+    def on_view(self, camera, window, image_hw, erp_hw, *, crop=None) -> None:
+        self.view.on_view(camera, window, image_hw, erp_hw, crop=crop)
+
+    def visible(self, h: int, w: int) -> np.ndarray:
+        """The GT as an ``(h, w)`` image of the current view (or of the whole ERP) shows it."""
+        from ..imaging import resize
+
+        m = self.view.view_mask if self.view.view_mask is not None else self.view.gt
+        return m if m.shape == (h, w) else resize(m, w, h)
+
+    def chat(self, image: np.ndarray, prompt: str, *, system: str | None = None) -> str:
+        h, w = image.shape[:2]
+        m = self.visible(h, w)
+        box = mask_box(m)
+        if box is None:
+            items, point = [], None
+        else:
+            ys, xs = np.nonzero(m)
+            i = len(ys) // 2
+            point = [int(xs[i]), int(ys[i])]  # a pixel of the object; its index is its image coordinate less 0.5
+            items = [dict(bbox_2d=[int(v) for v in box], point_2d=point)]
+        if self.fmt == "box_point":
+            return f"<think>Oracle answer from the ground truth.</think><answer>{json.dumps(items)}</answer>"
+        b = [0.0, 0.0, 0.0, 0.0] if box is None else [round(float(box[0]) / w, 3), round(float(box[1]) / h, 3), round(float(box[2]) / w, 3), round(float(box[3]) / h, 3)]
+        p = [[0.5, 0.5]] if point is None else [[round((point[0] + 0.5) / w, 3), round((point[1] + 0.5) / h, 3)]]
+        answer = dict(task="", object_name=self.name, object_part=self.name, part_bbox=b, key_points=p)
+        return f"### Thinking\nOracle answer from the ground truth.\n### Output\n{json.dumps(answer)}"

@@ -154,17 +154,42 @@ ORACLE_BACKENDS = dict(
 )
 
 
-def oracle_factory(mode: str, error: str, real=None):
-    """Backends per sample: oracles built from the GT, the object name and the config's grid, or the shared real ones."""
+def oracle_backends(method: str = "pap", grounder: str | None = None) -> dict:
+    """The oracle entries of a run's backends for ``method`` (and a grounder inside PAP)."""
+    if method == "pap" and not grounder:
+        return ORACLE_BACKENDS
+    answers = {"a4-agent": "A4-Agent's thinker JSON from the GT (object_part = the object's name)"}.get(method, "<answer> JSON: the GT's box and a point of it in pixels of the image sent")
+    out = dict(ORACLE_BACKENDS, vlm=dict(kind=f"oracle-{method}-format", answers=answers)) if method != "pap" else dict(ORACLE_BACKENDS)
+    if grounder:
+        out["detector"] = dict(kind=f"oracle-{grounder}-format", answers="<answer> JSON: the GT's box and a point of it as each gaze view, resized to 840x840, shows it")
+    return out
+
+
+def oracle_factory(mode: str, error: str, real=None, method: str = "pap", grounder: str | None = None):
+    """Backends per sample: oracles built from the GT, the object name and the config's grid, or the shared real ones.
+
+    A baseline ``method`` gets an oracle VLM answering in its own format
+    (:class:`~pap_agent.backends.oracle.AnswerOracle`); with ``grounder`` and
+    ``mode="all"`` the grounding stage is that method answering from the GT in each view.
+    """
     from ..backends import GroundTruthView, OracleVLM
+    from ..backends.oracle import AnswerOracle
 
     drop_fraction, drop_rate = parse_oracle_error(error)
 
     def factory(sample, gt, config):
         name = sample.object.replace("_", " ")
-        vlm = OracleVLM.for_config(gt, name, config, small_fraction=ORACLE_SMALL_FRACTION, drop_fraction=drop_fraction, drop_rate=drop_rate, seed=int(sample.sample_id[-6:], 16))
+        if method == "pap":
+            vlm = OracleVLM.for_config(gt, name, config, small_fraction=ORACLE_SMALL_FRACTION, drop_fraction=drop_fraction, drop_rate=drop_rate, seed=int(sample.sample_id[-6:], 16))
+        else:
+            vlm = AnswerOracle(gt, name, "a4_agent" if method == "a4-agent" else "box_point")
         if mode == "all":
             view = GroundTruthView(gt)
+            if grounder:
+                from ..methods import get_method
+                from ..methods.grounder import GrounderDetector
+
+                return vlm, GrounderDetector(get_method(grounder), AnswerOracle(gt, name, "box_point")), view
             return vlm, view, view
         return vlm, real[1], real[2]
 
@@ -189,8 +214,13 @@ def run_command(args, config, build_backends) -> int:
     except ValueError as e:
         raise ArgError(str(e)) from None
     check_run_folder(args.out, root)
+    from ..methods import get_method
+    from ..preflight import check_method_args
+
+    method = get_method(check_method_args(args))
+    need_vlm, need_detector = "vlm" in method.needs and args.oracle == "none", "detector" in method.needs
     if args.oracle != "all":
-        check_model_args(args, need_vlm=args.oracle == "none")
+        check_model_args(args, need_vlm=need_vlm, need_detector=need_detector)
     elif args.detector or args.segmenter or args.vlm or args.vlm_base_url or args.scripted_vlm:
         print("pap: warning: --oracle all answers from the ground truth; the model flags are ignored", file=sys.stderr)
     try:
@@ -200,12 +230,14 @@ def run_command(args, config, build_backends) -> int:
         raise ArgError(f"{args.dataset}: {e}") from None
     if not samples:
         raise ArgError(f"--shard {args.shard}: selects no samples of the {len(everything)} in {args.dataset}")
-    backends = ORACLE_BACKENDS if args.oracle == "all" else describe_backends(args, need_vlm=args.oracle == "none")
+    oracles = oracle_backends(method.name, args.grounder)
+    backends = oracles if args.oracle == "all" else describe_backends(args, need_vlm=need_vlm, need_detector=need_detector)
     if args.oracle == "vlm":
-        backends = dict(backends, vlm=ORACLE_BACKENDS["vlm"])
+        backends = dict(backends, vlm=oracles["vlm"])
     from .runner import default_identity, prepare_run_dir
 
-    identity = default_identity(config, samples, backends=backends, oracle=oracle, dataset=provenance.dataset_fingerprint(everything, root))
+    method_identity = method.identity() if not args.grounder else dict(method.identity(), grounder=args.grounder, grounder_method=get_method(args.grounder).identity())
+    identity = default_identity(config, samples, backends=backends, oracle=oracle, dataset=provenance.dataset_fingerprint(everything, root), method=method_identity)
     selection = dict(dataset=str(root), shard=args.shard, limit=args.limit, scene_types=args.scene_types, fraction=args.fraction, seed=args.seed, samples=len(samples))
     invocation = dict(selection=selection, workers=args.workers, device=args.device, vlm_timeout=args.vlm_timeout, vlm_retries=args.vlm_retries, git_dirty=provenance.git_state()["dirty"])
     try:  # the run folder is checked before any model loads (written only once the run starts)
@@ -217,12 +249,12 @@ def run_command(args, config, build_backends) -> int:
         first = next(iter(invalid.items()))
         print(f"pap: warning: {len(invalid)} of {len(samples)} samples have unusable files and are recorded as errored (first: {first[0]}: {first[1].message})", file=sys.stderr)
     if args.oracle == "all":
-        factory = oracle_factory("all", args.oracle_error)
+        factory = oracle_factory("all", args.oracle_error, method=method.name, grounder=args.grounder)
     else:
-        real = build_backends(args, need_vlm=args.oracle == "none")
-        factory = oracle_factory("vlm", args.oracle_error, real) if args.oracle == "vlm" else (lambda sample, gt, cfg: real)
+        real = build_backends(args, need_vlm=need_vlm, need_detector=need_detector)
+        factory = oracle_factory("vlm", args.oracle_error, real, method=method.name) if args.oracle == "vlm" else (lambda sample, gt, cfg: real)
     try:
-        outcome = run_eval(samples, args.out, config, factory, identity=identity, invocation=invocation, allow_mismatch=args.allow_mismatch, invalid=invalid, workers=args.workers, max_errors=args.max_errors, progress=not args.no_progress)
+        outcome = run_eval(samples, args.out, config, factory, identity=identity, invocation=invocation, allow_mismatch=args.allow_mismatch, invalid=invalid, workers=args.workers, max_errors=args.max_errors, progress=not args.no_progress, method=method)
     except KeyboardInterrupt:
         done = {r["sample_id"] for r in unique_results(args.out) if not r.get("errored")}
         print(f"pap: interrupted: {sum(s.sample_id in done for s in samples)} of {len(samples)} samples have results in {args.out}; the same command resumes", file=sys.stderr)

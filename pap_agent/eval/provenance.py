@@ -2,6 +2,7 @@
 
 A run's *identity* is everything that decides its results:
 
+- ``method``: the method (``pap``, or a baseline and its official constants: :mod:`pap_agent.methods`);
 - ``config``: every pipeline option (:class:`~pap_agent.config.PapConfig`);
 - ``backends``: the VLM, detector and segmenter as specs, model ids, server
   URLs (without credentials) and dtypes; never an API key;
@@ -115,7 +116,7 @@ def identity_differences(old: dict, new: dict) -> list[str]:
     return out
 
 
-_GROUPS = ("backends", "oracle", "config", "dataset", "versions", "git")
+_GROUPS = ("method", "backends", "oracle", "config", "dataset", "versions", "git")
 
 
 _ROLES = ("vlm", "detector", "segmenter")
@@ -130,7 +131,7 @@ def _importance(diff: str) -> tuple:
     key = diff.split(":", 1)[0]
     parts = key.split(".")
     role = _ROLES.index(parts[1]) if parts[0] == "backends" and len(parts) > 1 and parts[1] in _ROLES else 0
-    return (_GROUPS.index(parts[0]) if parts[0] in _GROUPS else len(_GROUPS), role, parts[-1] not in ("kind", "mode", "model", "preset"), key)
+    return (_GROUPS.index(parts[0]) if parts[0] in _GROUPS else len(_GROUPS), role, parts[-1] not in ("kind", "mode", "model", "preset", "name"), key)
 
 
 class RunMismatch(ValueError):

@@ -58,6 +58,17 @@ def _oracle_text(oracle: dict) -> str:
     return f"{mode} ({who} answer from the ground truth; {err})"
 
 
+def _method_text(identity: dict) -> str:
+    """The run's method for people: ``pap``, or a baseline with the image size it was sent."""
+    m = identity.get("method") or {"name": "pap (no method recorded: a run from before methods)"}
+    text = str(m.get("name", "?"))
+    if m.get("size"):
+        text += f" (the ERP resized to {m['size']}x{m['size']})" if isinstance(m["size"], int) else f" (the ERP resized to {m['size']})"
+    if m.get("grounder"):
+        text += f", grounding by {m['grounder']} in the gaze views"
+    return text
+
+
 def header_facts(run_dir: Path, info: dict, records: list[dict], fp: str, egp: str, fp_src: str, egp_src: str) -> dict:
     """The facts of :func:`run_header` as data: banners and ``(label, text)`` rows."""
     identity = info.get("identity") or {}
@@ -91,6 +102,7 @@ def header_facts(run_dir: Path, info: dict, records: list[dict], fp: str, egp: s
     code = f"commit {commit[:10] if commit else 'unknown (not a git checkout)'}{' with uncommitted changes' if dirty else ''}; " + ", ".join(f"{k} {versions[k]}" for k in ("python", "panogeo", "jax", "torch", "transformers") if versions.get(k))
     rows = [
         ("run", str(run_dir)),
+        ("method", _method_text(identity)),
         ("preset", str(config.get("preset", "?"))),
         ("overrides of the preset", ", ".join(f"{k}={v!r} (preset: {b!r})" for k, (v, b) in overrides.items()) or "none"),
         ("VLM", backends["vlm"]),

@@ -184,7 +184,7 @@ def _read_gt(sample: Sample, erp_hw: tuple[int, int]) -> np.ndarray:
     return gt
 
 
-def _evaluate_one(sample: Sample, run_dir: Path, config: PapConfig, factory: BackendFactory, sources: _SourceCache, key: str) -> dict:
+def _evaluate_one(sample: Sample, run_dir: Path, config: PapConfig, factory: BackendFactory, sources: _SourceCache, key: str, method=None) -> dict:
     t0 = time.perf_counter()
     try:
         src = sources.get(sample.image)
@@ -197,12 +197,15 @@ def _evaluate_one(sample: Sample, run_dir: Path, config: PapConfig, factory: Bac
         return errored_record(sample, key, Failure(FailureKind.IMAGE_UNUSABLE, "gt", str(e)), time.perf_counter() - t0)
     try:
         vlm, detector, segmenter = factory(sample, gt, config)
-        pred = predict(src, sample.question, config, vlm=vlm, detector=detector, segmenter=segmenter)
+        if method is None:
+            pred = predict(src, sample.question, config, vlm=vlm, detector=detector, segmenter=segmenter)
+        else:
+            pred = method.predict(src, sample.question, config, vlm=vlm, detector=detector, segmenter=segmenter)
     except Exception as e:  # noqa: BLE001 - a crash outside the stages (factory, a bug): not a result
         return errored_record(sample, key, Failure(FailureKind.BACKEND_ERROR, "pipeline", f"{type(e).__name__}: {e}"), time.perf_counter() - t0)
     crit = pg.hard_criteria(gt)
     rec = _base_record(sample, key)
-    rec.update(hard=crit.hard, object_name=pred.object_name, cells=list(pred.routing.cells), errors=[f.to_dict() for f in pred.errors])
+    rec.update(hard=crit.hard, object_name=pred.object_name, cells=list(pred.cells), errors=[f.to_dict() for f in pred.errors])
     if pred.errored:  # a backend error, even with a non-empty mask (it may be incomplete): not a result
         first = pred.failure if pred.failure is not None and pred.failure.is_error else pred.errors[0]
         return dict(rec, errored=True, failure=first.to_dict(), gt_pixels=int(gt.sum()), pred_pixels=int(pred.mask.sum()), seconds=round(time.perf_counter() - t0, 3))
@@ -220,9 +223,10 @@ def _evaluate_one(sample: Sample, run_dir: Path, config: PapConfig, factory: Bac
     return rec
 
 
-def default_identity(config: PapConfig, samples: list[Sample], backends: dict | None = None, oracle: dict | None = None, dataset: dict | None = None) -> dict:
-    """The identity of a run (:mod:`.provenance`): config, backends, oracle, dataset, package versions, git commit."""
+def default_identity(config: PapConfig, samples: list[Sample], backends: dict | None = None, oracle: dict | None = None, dataset: dict | None = None, method: dict | None = None) -> dict:
+    """The identity of a run (:mod:`.provenance`): method, config, backends, oracle, dataset, package versions, git commit."""
     return dict(
+        method=method or {"name": "pap"},
         config=config.to_dict(),
         backends=backends or {"vlm": {"kind": "unrecorded (library call)"}, "detector": {"kind": "unrecorded"}, "segmenter": {"kind": "unrecorded"}},
         oracle=oracle or {"mode": "none"},
@@ -300,6 +304,7 @@ def run_eval(
     workers: int = 1,
     max_errors: int = 0,
     progress: bool = True,
+    method=None,
 ) -> RunOutcome:
     """Evaluate ``samples`` into ``run_dir``, skipping those that already have a result there.
 
@@ -317,6 +322,7 @@ def run_eval(
       workers: samples in flight (threads); >1 only pays off with HTTP backends.
       max_errors: stop after this many backend errors in a row (0: never).
       progress: show a progress bar with ETA and the running gIoU.
+      method: a :class:`~pap_agent.methods.Method` (default: the PAP pipeline).
 
     Returns:
       A :class:`RunOutcome` over ``samples``.
@@ -350,7 +356,7 @@ def run_eval(
         if sample.sample_id in invalid:
             rec = errored_record(sample, key, invalid[sample.sample_id])
         else:
-            rec = _evaluate_one(sample, run_dir, config, factory, sources, key)
+            rec = _evaluate_one(sample, run_dir, config, factory, sources, key, method)
         if not writer.write(rec):
             return
         with lock:
