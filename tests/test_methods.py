@@ -325,23 +325,29 @@ def test_grounder_flags_are_checked_before_anything_runs(tmp_path, capsys):
 
 # ----------------------------------------------------------------------------------------------- in process
 
-def test_in_process_qwen25vl_gets_what_the_reference_processor_makes(tmp_path, monkeypatch):
-    pytest.importorskip("torch")
-    pytest.importorskip("transformers")
+def tiny_qwen_recording(tmp_path, monkeypatch):
+    """``(folder, vlm, calls)``: a tiny Qwen2.5-VL in process whose ``generate`` records its non-tensor arguments, then runs 2 tokens."""
     from pap_agent.backends.hf_qwen import QwenVL
     from tests import tiny_models
-    from tests.test_hf_backends import QWEN_OFFICIAL, intensity_mad, reference_qwen_processor, run_captured
 
-    folder = str(tiny_models.tiny_qwen_vl(tmp_path / "vr", "qwen2_5_vl"))
+    folder = str(tiny_models.tiny_qwen_vl(tmp_path / "qwen", "qwen2_5_vl"))
     vlm = QwenVL(folder, max_new_tokens=3)
-    calls = []
-    original = vlm.model.generate
+    calls, original = [], vlm.model.generate
 
     def generate(**kw):  # what the method asks for; then a short run (a tiny model never ends on its own)
         calls.append({k: v for k, v in kw.items() if not hasattr(v, "shape")})
         return original(**dict(kw, max_new_tokens=2))
 
     monkeypatch.setattr(vlm.model, "generate", generate)
+    return folder, vlm, calls
+
+
+def test_in_process_qwen25vl_gets_what_the_reference_processor_makes(tmp_path, monkeypatch):
+    pytest.importorskip("torch")
+    pytest.importorskip("transformers")
+    from tests.test_hf_backends import QWEN_OFFICIAL, intensity_mad, reference_qwen_processor, run_captured
+
+    folder, vlm, calls = tiny_qwen_recording(tmp_path, monkeypatch)
     erp = panorama(h=420)
     method = get_method("vision-reasoner")
     pred, outer, (vis_args, vis_kwargs), _ = run_captured(vlm, lambda: method.predict(erp, TASK, vlm=vlm, segmenter=BoxSegmenter()))
@@ -360,3 +366,39 @@ def test_in_process_qwen25vl_gets_what_the_reference_processor_makes(tmp_path, m
     pixels = vis_kwargs.get("hidden_states", vis_args[0] if vis_args else None)
     p = QWEN_OFFICIAL["qwen2_5_vl"]["patch_size"]
     assert intensity_mad(pixels.numpy().reshape(len(pixels), 3, 2 * p * p), ref["pixel_values"].numpy().reshape(len(pixels), 3, 2 * p * p), QWEN_OFFICIAL["qwen2_5_vl"]["image_std"], 1, "vision-reasoner pixel_values") == 0.0
+
+
+def test_in_process_a4_agent_asks_as_its_local_server(tmp_path, monkeypatch):
+    pytest.importorskip("torch")
+    pytest.importorskip("transformers")
+    from pap_agent.backends.encoding import roundtrip
+    from pap_agent.methods.a4_agent import thinker_template
+    from tests.test_hf_backends import reference_qwen_processor, run_captured
+
+    folder, vlm, calls = tiny_qwen_recording(tmp_path, monkeypatch)
+    erp = panorama(h=300)
+    pred, outer, _, _ = run_captured(vlm, lambda: get_method("a4-agent").predict(erp, "sit", vlm=vlm, detector=None, segmenter=BoxSegmenter()))
+    assert pred.failure is not None  # a random model's answer
+    # qwen_2_5vl_server.py:82: model.generate(**inputs, max_new_tokens=1280): sampling from the checkpoint's generation config
+    assert calls == [{"max_new_tokens": 1280}]
+    # LocalInterface: the image as a PIL JPEG (default quality 75, model_utils.py:205), then the text (qwen_2_5vl_server.py:55-58)
+    image = roundtrip(np.asarray(Image.fromarray(erp).resize((2000, 1000), Image.LANCZOS)), "jpeg:75")
+    proc = reference_qwen_processor(folder, "qwen2_5_vl", monkeypatch)
+    messages = [{"role": "user", "content": [{"type": "image"}, {"type": "text", "text": thinker_template().replace("TASK", "sit")}]}]
+    ref = proc(text=[proc.apply_chat_template(messages, add_generation_prompt=True, tokenize=False)], images=[image], return_tensors="pt")
+    np.testing.assert_array_equal(outer["input_ids"].numpy(), ref["input_ids"].numpy())
+
+
+def test_cli_predict_with_a_method_writes_the_mask_on_the_panorama(server, tmp_path):
+    from pap_agent.cli import main
+
+    Image.fromarray(panorama(h=200)).save(tmp_path / "pano.png")
+    server.script = [("ok", box_answer([{"bbox_2d": [420, 0, 840, 420], "point_2d": [600, 200]}]))]
+    out = tmp_path / "out"
+    assert main(["predict", str(tmp_path / "pano.png"), "--task", "sit", "--out", str(out), "--method", "affordance-r1", "--vlm-base-url", server.url, "--vlm-model", "ar1", "--segmenter", "box"]) == 0
+    mask = np.asarray(Image.open(out / "mask.png")) > 127
+    assert mask.shape == (200, 400) and mask[:100, 200:].all() and not mask[100:].any() and not mask[:, :200].any()
+    trace = json.loads((out / "trace.json").read_text())
+    assert trace["method"] == "affordance-r1" and trace["sent_size"] == [840, 840] and not (out / "trace.png").exists()
+    server.script = [("ok", "<answer>oops</answer>")]
+    assert main(["predict", str(tmp_path / "pano.png"), "--task", "sit", "--out", str(out), "--method", "affordance-r1", "--vlm-base-url", server.url, "--vlm-model", "ar1", "--segmenter", "box"]) == 1

@@ -40,7 +40,7 @@ import numpy as np
 
 from ..backends.base import ChatRequest, Detections, Prompt
 from ..failures import Failure, FailureKind, backend_failure
-from .base import MethodPrediction, announce_whole, empty_mask_failure, mask_on_erp, ordered_box, segment_union, send_image, with_request
+from .base import MethodPrediction, announce_whole, ordered_box, segment_onto_erp, send_image, with_request
 
 PROMPT_FILE = "a4_agent_thinker_base.md"
 
@@ -142,14 +142,7 @@ class A4AgentMethod:
         if not len(boxes) or not len(points):
             out.failure = Failure(FailureKind.NOTHING_DETECTED, "detection", f"Rex-Omni gave {len(boxes)} box(es) and {len(points)} point(s) for {out.object_name!r}; the official spotter needs both (agent.py:66-68)")
             return out
-        out.prompts = spotter_prompts(boxes, points)
-        mask, error = segment_union(segmenter, sent, out.prompts)
-        if error is not None:
-            out.failure, out.errors = error, (error,)
-            return out
-        out.mask = mask_on_erp(mask, erp_hw)
-        out.failure = empty_mask_failure(out.mask, len(out.prompts))
-        return out
+        return segment_onto_erp(out, segmenter, sent, spotter_prompts(boxes, points), erp_hw)
 
 
 METHOD = A4AgentMethod()

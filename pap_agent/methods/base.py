@@ -140,9 +140,17 @@ def segment_union(segmenter, image: np.ndarray, prompts: list[Prompt]) -> tuple[
     return masks.reshape(-1, *image.shape[:2]).any(axis=0), None
 
 
-def empty_mask_failure(mask: np.ndarray, n_prompts: int) -> Failure | None:
-    """EMPTY_MASK when the segmenter gave nothing for the prompts."""
-    return None if mask.any() else Failure(FailureKind.EMPTY_MASK, "segmentation", f"the segmenter returned empty masks for {n_prompts} prompt(s)")
+def segment_onto_erp(out: "MethodPrediction", segmenter, image: np.ndarray, prompts: list[Prompt], erp_hw: tuple[int, int]) -> "MethodPrediction":
+    """``out`` with the union of ``prompts``' masks in ``image`` (the sent image) put onto the panorama, or the failure."""
+    out.prompts = prompts
+    mask, error = segment_union(segmenter, image, prompts)
+    if error is not None:
+        out.failure, out.errors = error, (error,)
+        return out
+    out.mask = mask_on_erp(mask, erp_hw)
+    if not out.mask.any():
+        out.failure = Failure(FailureKind.EMPTY_MASK, "segmentation", f"the segmenter returned empty masks for {len(prompts)} prompt(s)")
+    return out
 
 
 def ordered_box(box) -> np.ndarray:

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..backends.base import ChatRequest, Detections, Prompt
 from ..failures import Failure, FailureKind, backend_failure
-from .base import MethodPrediction, announce_whole, empty_mask_failure, mask_on_erp, ordered_box, segment_union, send_image, with_request
+from .base import MethodPrediction, announce_whole, ordered_box, segment_onto_erp, send_image, with_request
 
 ANSWER = re.compile(r"<answer>\s*(.*?)\s*</answer>", re.DOTALL)
 """The official parsers' expression (both repositories)."""
@@ -123,11 +123,4 @@ class BoxPointMethod:
         out.detections = det.to_dict()
         if out.failure is not None:
             return out
-        out.prompts = box_point_prompts(det.boxes, det.points)
-        mask, error = segment_union(segmenter, sent, out.prompts)
-        if error is not None:
-            out.failure, out.errors = error, (error,)
-            return out
-        out.mask = mask_on_erp(mask, erp_hw)
-        out.failure = empty_mask_failure(out.mask, len(out.prompts))
-        return out
+        return segment_onto_erp(out, segmenter, sent, box_point_prompts(det.boxes, det.points), erp_hw)
