@@ -154,14 +154,21 @@ def check_method_args(args) -> str:
     grounder = getattr(args, "grounder", None)
     if grounder and method != "pap":
         raise ArgError(f"--grounder {grounder}: is PAP's grounding stage; it does not combine with --method {method}")
-    if grounder:
-        if args.detector and split_spec(args.detector)[0] != "qwen":
-            raise ArgError(f"--detector {args.detector}: with --grounder {grounder} the detector is the grounder's model: qwen:PATH in process, or --detector-base-url URL --detector-model NAME")
-        if not args.detector and not args.detector_base_url:
-            raise ArgError(f"--grounder {grounder}: needs its model: --detector-base-url URL --detector-model NAME (served), or --detector qwen:PATH")
-        if not args.detector and args.detector_model == REX_OMNI_MODEL:
-            raise ArgError(f"--grounder {grounder}: --detector-model is still {REX_OMNI_MODEL}; give the name of the {grounder} model on --detector-base-url")
     return method
+
+
+def check_grounder_model(args, grounder: str) -> None:
+    """The grounder's model: ``--detector qwen:PATH``, or ``--detector-base-url`` with the served name in ``--detector-model``."""
+    if args.detector and split_spec(args.detector)[0] != "qwen":
+        raise ArgError(f"--detector {args.detector}: with --grounder {grounder} the detector is the grounder's model: qwen:PATH in process, or --detector-base-url URL --detector-model NAME")
+    if not args.detector and not args.detector_base_url:
+        raise ArgError(f"--grounder {grounder}: needs its model: --detector-base-url URL --detector-model NAME (served), or --detector qwen:PATH")
+    if not args.detector and args.detector_model == REX_OMNI_MODEL:
+        raise ArgError(f"--grounder {grounder}: --detector-model is still {REX_OMNI_MODEL}; give the name of the {grounder} model on --detector-base-url")
+    if args.detector:
+        check_spec("--detector", args.detector, VLM_KINDS)
+    else:
+        check_url("--detector-base-url", args.detector_base_url)
 
 
 REX_OMNI_MODEL = "IDEA-Research/Rex-Omni"
@@ -196,10 +203,7 @@ def check_model_args(args, need_vlm: bool = True, need_grounding: bool = True, n
                 raise ArgError("--vlm-base-url needs --vlm-model (the model name on that server)")
     grounder = getattr(args, "grounder", None)
     if need_grounding and need_detector and grounder:
-        if args.detector:
-            check_spec("--detector", args.detector, VLM_KINDS)
-        else:
-            check_url("--detector-base-url", args.detector_base_url)
+        check_grounder_model(args, grounder)
     if need_grounding and need_detector and not grounder:
         kind, _ = check_spec("--detector", detector_spec(args), DETECTOR_KINDS)
         if kind == "rex-omni-http":

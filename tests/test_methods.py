@@ -314,7 +314,8 @@ def test_grounder_flags_are_checked_before_anything_runs(tmp_path, capsys):
 
     pano = tmp_path / "p.png"
     Image.fromarray(panorama(h=64)).save(pano)
-    base = ["predict", str(pano), "--task", "sit", "--out", str(tmp_path / "o"), "--scripted-vlm", str(pano)]
+    (tmp_path / "answers.json").write_text(json.dumps(["no answer"]))
+    base = ["predict", str(pano), "--task", "sit", "--out", str(tmp_path / "o"), "--scripted-vlm", str(tmp_path / "answers.json")]
     assert main(base + ["--grounder", "vision-reasoner"]) == 2
     assert "--grounder vision-reasoner: needs its model" in capsys.readouterr().err
     assert main(base + ["--grounder", "vision-reasoner", "--detector-base-url", "http://127.0.0.1:9/v1"]) == 2
@@ -402,3 +403,20 @@ def test_cli_predict_with_a_method_writes_the_mask_on_the_panorama(server, tmp_p
     assert trace["method"] == "affordance-r1" and trace["sent_size"] == [840, 840] and not (out / "trace.png").exists()
     server.script = [("ok", "<answer>oops</answer>")]
     assert main(["predict", str(tmp_path / "pano.png"), "--task", "sit", "--out", str(out), "--method", "affordance-r1", "--vlm-base-url", server.url, "--vlm-model", "ar1", "--segmenter", "box"]) == 1
+
+
+@pytest.mark.parametrize("extra", [["--method", "vision-reasoner"], ["--method", "a4-agent"], ["--grounder", "affordance-r1"]])
+def test_cli_oracle_rows_answer_in_the_method_format(tmp_path, capsys, extra):
+    from pap_agent.cli import main
+    from pap_agent.eval.runner import read_run_info, unique_results
+
+    data = _synth(tmp_path)
+    run = tmp_path / "run"
+    assert main(["eval", str(data), "--out", str(run), "--oracle", "all", "--limit", "3", "--no-progress", *extra]) == 0
+    recs = unique_results(run)
+    assert len(recs) == 3 and not any(r["failed"] for r in recs) and np.mean([r["iou"] for r in recs]) > 0.8
+    identity = read_run_info(run)["identity"]
+    assert identity["backends"]["vlm"]["kind"] == ("oracle" if extra[0] == "--grounder" else f"oracle-{extra[1]}-format")
+    if extra[0] == "--grounder":
+        assert identity["method"]["grounder"] == "affordance-r1" and identity["config"]["point_pairing"] == "zip"
+        assert "grounding by affordance-r1 in the gaze views" in capsys.readouterr().out
