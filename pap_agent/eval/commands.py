@@ -136,17 +136,6 @@ ORACLE_BACKENDS = dict(
 )
 
 
-def oracle_backends(method: str = "pap", grounder: str | None = None) -> dict:
-    """The oracle entries of a run's backends for ``method`` (and a grounder inside PAP)."""
-    if method == "pap" and not grounder:
-        return ORACLE_BACKENDS
-    answers = {"a4-agent": "A4-Agent's thinker JSON from the GT (object_part = the object's name)"}.get(method, "<answer> JSON: the GT's box and a point of it in pixels of the image sent")
-    out = dict(ORACLE_BACKENDS, vlm=dict(kind=f"oracle-{method}-format", answers=answers)) if method != "pap" else dict(ORACLE_BACKENDS)
-    if grounder:
-        out["detector"] = dict(kind=f"oracle-{grounder}-format", answers="<answer> JSON: the GT's box and a point of it as each gaze view, resized to 840x840, shows it")
-    return out
-
-
 def oracle_factory(mode: str, error: str, real=None, method: str = "pap", grounder: str | None = None):
     """Backends per sample: oracles built from the GT, the object name and the config's grid, or the shared real ones.
 
@@ -155,7 +144,7 @@ def oracle_factory(mode: str, error: str, real=None, method: str = "pap", ground
     ``mode="all"`` the grounding stage is that method answering from the GT in each view.
     """
     from ..backends import GroundTruthView, OracleVLM
-    from ..backends.oracle import AnswerOracle
+    from ..methods.oracles import answer_oracle, grounder_oracle
 
     drop_fraction, drop_rate = parse_oracle_error(error)
 
@@ -164,15 +153,10 @@ def oracle_factory(mode: str, error: str, real=None, method: str = "pap", ground
         if method == "pap":
             vlm = OracleVLM.for_config(gt, name, config, small_fraction=ORACLE_SMALL_FRACTION, drop_fraction=drop_fraction, drop_rate=drop_rate, seed=int(sample.sample_id[-6:], 16))
         else:
-            vlm = AnswerOracle(gt, name, "a4_agent" if method == "a4-agent" else "box_point")
+            vlm = answer_oracle(gt, name, method)
         if mode == "all":
             view = GroundTruthView(gt)
-            if grounder:
-                from ..methods import get_method
-                from ..methods.grounder import GrounderDetector
-
-                return vlm, GrounderDetector(get_method(grounder), AnswerOracle(gt, name, "box_point")), view
-            return vlm, view, view
+            return vlm, grounder_oracle(gt, name, grounder) if grounder else view, view
         return vlm, real[1], real[2]
 
     return factory
@@ -212,7 +196,9 @@ def run_command(args, config, build_backends) -> int:
         raise ArgError(f"{args.dataset}: {e}") from None
     if not samples:
         raise ArgError(f"--shard {args.shard}: selects no samples of the {len(everything)} in {args.dataset}")
-    oracles = oracle_backends(method.name, args.grounder)
+    from ..methods.oracles import oracle_backends
+
+    oracles = oracle_backends(ORACLE_BACKENDS, method.name, args.grounder)
     backends = oracles if args.oracle == "all" else describe_backends(args, need_vlm=need_vlm, need_detector=need_detector)
     if args.oracle == "vlm":
         backends = dict(backends, vlm=oracles["vlm"])
