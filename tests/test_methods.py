@@ -181,6 +181,8 @@ def test_cli_eval_records_typed_failures_and_refuses_to_resume_another_method(se
     assert main(args[:5] + ["affordance-r1"] + args[6:]) == 2
     assert '"affordance-r1" (now)' in capsys.readouterr().err
     assert main(args) == 0  # the same method resumes
+    assert main(["eval", "report", str(run)]) == 0
+    assert "| method | vision-reasoner (the ERP resized to 840x840) |" in (run / "report.md").read_text()
 
 
 # ----------------------------------------------------------------------------------------------- A4-Agent
