@@ -42,6 +42,16 @@ ROWS = {  # label: (method, grounder, config)
 }
 
 
+NOTES = (
+    "VisionReasoner and Affordance-R1 send the same 840x840 image and the oracle reads neither prompt: their rows are equal by construction. "
+    "The segmenter oracle returns the GT whatever its prompts, so a `--grounder` row equals `pap` whenever the method's answer in every view "
+    "finds the object (here always): it shows that the gaze geometry is the method's too, not what the method's boxes cost (that needs real models). "
+    "Per sample (4 scenes, 2976 px high): the resize of the whole ERP and back costs each normal object 2-6 IoU points at its border and the one "
+    "tiny object (0.002% of the pixels) 46 points at 840x840, 32 at 2000x1000; cIoU, dominated by the huge objects, barely moves. "
+    "PAP's only loss is one huge object (IoU 0.905)."
+)
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--scenes", type=int, default=4)
@@ -49,6 +59,7 @@ def main(argv=None) -> None:
     ap.add_argument("--error", default="0.15,0.5", help="PAP's oracle routing error model DROP_FRACTION,RATE")
     ap.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "pap_synth_methods")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "RESULTS.md")
+    ap.add_argument("--reuse", action="store_true", help="score the run folders already in --work without running them again")
     args = ap.parse_args(argv)
     data = args.work / f"synth_{args.scenes}_{args.height}"
     if not (data / "synth_info.jsonl").is_file():
@@ -57,7 +68,8 @@ def main(argv=None) -> None:
     rows = []
     for i, (label, (method, grounder, cfg)) in enumerate(ROWS.items()):
         run = args.work / f"run_{args.height}_{i}_{args.error.replace(',', '_')}"
-        run_eval(samples, run, cfg, oracle_factory("all", args.error, method=method, grounder=grounder), method=get_method(method), progress=True)
+        if not (args.reuse and (run / "results.jsonl").is_file()):
+            run_eval(samples, run, cfg, oracle_factory("all", args.error, method=method, grounder=grounder), method=get_method(method), progress=True)
         rows.append((label, breakdown(scores_of(run)[0])))
     n_hard = rows[0][1]["hard"].n
     lines = [MARKER, f"## Baselines on PAP-Synth: what each method's geometry costs ({args.scenes} scenes, {len(samples)} samples, {n_hard} Hard; ERP {2 * args.height}x{args.height})", "",
@@ -67,6 +79,7 @@ def main(argv=None) -> None:
              "| method | gIoU all | gIoU Normal | gIoU Hard | cIoU all | cIoU Normal | cIoU Hard | failed |", "|---|---:|---:|---:|---:|---:|---:|---:|"]
     for label, b in rows:
         lines.append(f"| {label} | {b['all'].giou:.2f} | {b['normal'].giou:.2f} | {b['hard'].giou:.2f} | {b['all'].ciou:.2f} | {b['normal'].ciou:.2f} | {b['hard'].ciou:.2f} | {b['all'].failed} |")
+    lines += ["", NOTES]
     section = "\n".join(lines) + "\n"
     replace_section(args.out, MARKER, section)
     print(section)
