@@ -48,7 +48,7 @@ NOTES = (
     "finds the object (here always): it shows that the gaze geometry is the method's too, not what the method's boxes cost (that needs real models). "
     "Per sample (4 scenes, 2976 px high): the resize of the whole ERP and back costs each normal object 2-6 IoU points at its border and the one "
     "tiny object (0.002% of the pixels) 46 points at 840x840, 32 at 2000x1000; cIoU, dominated by the huge objects, barely moves. "
-    "PAP's only loss is one huge object (IoU 0.905)."
+    "PAP's only sample below IoU 0.99 is a huge object (0.905)."
 )
 
 
