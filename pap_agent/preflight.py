@@ -149,11 +149,19 @@ def check_device(device: str | None) -> None:
 
 
 def check_method_args(args) -> str:
-    """``--method`` and ``--grounder`` go together (a grounder is PAP's stage); returns the method's name."""
+    """``--method`` and ``--grounder`` go together (a grounder is PAP's stage); returns the method's name.
+
+    A baseline without ``--segmenter`` gets its official SAM-2 checkpoint (set in ``args``).
+    """
+    from .methods import get_method
+
     method = getattr(args, "method", None) or "pap"
     grounder = getattr(args, "grounder", None)
     if grounder and method != "pap":
         raise ArgError(f"--grounder {grounder}: is PAP's grounding stage; it does not combine with --method {method}")
+    official = getattr(get_method(method), "segmenter", None)
+    if official and not args.segmenter:
+        args.segmenter = official
     return method
 
 

@@ -422,3 +422,17 @@ def test_cli_oracle_rows_answer_in_the_method_format(tmp_path, capsys, extra):
     if extra[0] == "--grounder":
         assert identity["method"]["grounder"] == "affordance-r1" and identity["config"]["point_pairing"] == "zip"
         assert "grounding by affordance-r1 in the gaze views" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("method, checkpoint", [("vision-reasoner", "facebook/sam2-hiera-large"), ("affordance-r1", "facebook/sam2-hiera-large"), ("a4-agent", "facebook/sam2.1-hiera-large"), ("pap", "facebook/sam2.1-hiera-large")])
+def test_a_baseline_gets_its_official_sam2_checkpoint_by_default(method, checkpoint):
+    # evaluation_segmentation.py:24, evaluation_aff_r1.py:18, agent.py:200; PAP: the registry's default
+    from pap_agent.cli import build_parser
+    from pap_agent.preflight import check_method_args, describe_backends
+
+    args = build_parser().parse_args(["eval", "data", "--out", "run", "--method", method, "--vlm-base-url", "http://127.0.0.1:9/v1", "--vlm-model", "m"])
+    check_method_args(args)
+    assert describe_backends(args)["segmenter"]["model"] == checkpoint
+    args = build_parser().parse_args(["eval", "data", "--out", "run", "--method", method, "--segmenter", "sam2:mine"])
+    check_method_args(args)
+    assert describe_backends(args, need_vlm=False)["segmenter"]["model"] == "mine"

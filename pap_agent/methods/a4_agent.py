@@ -106,6 +106,7 @@ class A4AgentMethod:
         ("in-process", ChatRequest(max_tokens=1280, temperature=None, text_first=False, image_encoding="jpeg:75")),
     )
     needs: tuple[str, ...] = ("vlm", "detector", "segmenter")
+    segmenter: str = "sam2:facebook/sam2.1-hiera-large"  # agent.py:200, the default --segmenter
 
     def prompt(self, task: str) -> str:
         """The thinker prompt: the template with ``TASK`` replaced (``agent.py:254``)."""

@@ -75,6 +75,7 @@ class BoxPointMethod:
       request: decoding (same over HTTP and in process).
       size: the square side the image is resized to (the training resolution).
       facts: where each constant is in the official repository (README table, run identity).
+      segmenter: the official SAM-2 checkpoint, ``--segmenter``'s default for the method.
     """
 
     name: str
@@ -85,6 +86,7 @@ class BoxPointMethod:
     size: int = 840
     facts: tuple[tuple[str, str], ...] = ()
     needs: tuple[str, ...] = ("vlm", "segmenter")
+    segmenter: str = "sam2:facebook/sam2-hiera-large"  # the official SAM-2 checkpoint (the default --segmenter)
 
     def prompt(self, task: str) -> str:
         """The filled template (``str.format``, as the official code fills it)."""
