@@ -1,11 +1,13 @@
-"""Make docs/img/annotate.png: the annotation app in headless Chromium, one click on a seam-split object.
+"""Make docs/img/annotate.png and annotate_fit.png: the annotation app in headless Chromium, one click on a seam-split object.
 
 A PAP-Synth panorama (4096x2048), its QA queue from a scripted proposer, the
 model-free colour-fill segmenter (no weights needed; with SAM-2 the app looks
-the same). The view is panned so the seam runs through the middle, the object
-split by it is clicked once, and the page is captured. Run from the repo root:
+the same). The view is panned so the seam runs through the middle, zoomed in,
+the object split by it is clicked once, and the page is captured
+(annotate.png); then **Fit** shows the whole panorama with the mask at both of
+its edges (annotate_fit.png). Run from the repo root:
 
-    python docs/make_annotate_screenshot.py [--out docs/img/annotate.png]
+    python docs/make_annotate_screenshot.py [--out docs/img/annotate.png] [--fit-out docs/img/annotate_fit.png]
 """
 
 from __future__ import annotations
@@ -46,7 +48,8 @@ class Proposer:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("docs/img/annotate.png"))
+    ap.add_argument("--out", type=Path, default=Path("docs/img/annotate.png"), help="the zoomed view, seam in the middle")
+    ap.add_argument("--fit-out", type=Path, default=Path("docs/img/annotate_fit.png"), help="the whole panorama (Fit)")
     args = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="pap_annotate_shot_"))
     synth = generate(work / "synth", n_scenes=6, objects_per_scene=4, erp_hw=(2048, 4096), seed=7)
@@ -100,9 +103,15 @@ def main() -> None:
         time.sleep(1.5)
         args.out.parent.mkdir(parents=True, exist_ok=True)
         page.screenshot(path=str(args.out))
+        page.click("#home")  # Fit: the whole panorama, the mask at its left and right edges
+        time.sleep(1.0)
+        page.wait_for_function("window.app.ready()", timeout=60000)
+        time.sleep(0.5)
+        args.fit_out.parent.mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(args.fit_out))
         browser.close()
     shutil.rmtree(work, ignore_errors=True)
-    print(f"wrote {args.out}")
+    print(f"wrote {args.out} and {args.fit_out}")
 
 
 if __name__ == "__main__":
