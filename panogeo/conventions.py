@@ -7,7 +7,8 @@ planners); called with jax arrays or tracers it computes in ``jax.numpy``
 (jit/vmap/grad-safe, for the kernels). See :func:`namespace`.
 
 World frame
-    Right-handed coordinates as seen by a viewer at the sphere centre:
+    Coordinates as seen by a viewer at the sphere centre (a left-handed frame
+    when drawn; OpenCV and OpenGL frames in :mod:`panogeo.frames`):
     ``x`` points right (lon = +90 deg), ``y`` points up (north pole),
     ``z`` points forward (lon = 0, lat = 0).
 
@@ -87,8 +88,10 @@ FovConvention = Literal["edges", "centers"]
 """How a field of view relates to pixel positions (see the module docstring)."""
 
 DEFAULT_FOV_CONVENTION: FovConvention = "edges"
+"""The FoV convention of every constructor and kernel unless told otherwise: the FoV spans pixel edges."""
 
 FOV_CONVENTIONS: tuple[str, ...] = ("edges", "centers")
+"""Every accepted :data:`FovConvention` value."""
 
 
 def _asarray(x: Any, xp: ModuleType):

@@ -74,6 +74,8 @@ class MethodPrediction:
     detections: dict | None = None
 
     cells: tuple[int, ...] = ()  # no grid routing
+    follow: tuple = ()  # no follow_mask rounds
+    view_count: int = 0  # no gaze view: the whole ERP, resized
 
     @property
     def errored(self) -> bool:
