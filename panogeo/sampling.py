@@ -60,6 +60,27 @@ def _gather(flat: Array, index: Array) -> Array:
     return jnp.take(flat, index, axis=0, mode="clip")
 
 
+def _erp_bilinear_taps(v0: Array, u0: Array, height: int, width: int) -> tuple[Array, Array, Array, Array]:
+    """Flat indices of the four bilinear taps of cells with top-left pixel (``v0``, ``u0``), ``v0`` in ``[-1, H - 1]`` and ``u0`` in ``[-1, W - 1]``.
+
+    The same pixels as :func:`_erp_flat_index` of each tap, with the seam and pole tests shared by
+    the taps: this runs once per output pixel and is a large part of a view's cost.
+    """
+    c0 = jnp.where(u0 < 0, u0 + width, u0)
+    c1 = jnp.where(c0 >= width - 1, 0, c0 + 1)
+    north = v0 < 0  # the top tap row is row -1: row 0, half a turn away
+    south = v0 >= height - 1  # the bottom tap row is row H: row H - 1, half a turn away
+    half = width // 2
+
+    def turned(c):
+        return jnp.where(c >= half, c - half, c + half)
+
+    top = jnp.where(north, 0, v0) * width
+    bottom = jnp.where(south, height - 1, v0 + 1) * width
+    return (top + jnp.where(north, turned(c0), c0), top + jnp.where(north, turned(c1), c1),
+            bottom + jnp.where(south, turned(c0), c0), bottom + jnp.where(south, turned(c1), c1))
+
+
 def sample_erp_uv(erp: Array, u: Array, v: Array, mode: str = "bilinear") -> Array:
     """Sample an ERP image at pixel coordinates ``(u, v)`` = (column, row).
 
@@ -71,7 +92,8 @@ def sample_erp_uv(erp: Array, u: Array, v: Array, mode: str = "bilinear") -> Arr
 
     Returns:
       ``(*S)`` or ``(*S, C)`` array of ``erp.dtype``. Differentiable in
-      ``erp``, ``u`` and ``v`` (bilinear).
+      ``erp``, ``u`` and ``v`` (bilinear). Coordinates outside the ranges
+      read some pixel of the image (never out of bounds).
     """
     h, w = erp.shape[:2]
     flat = erp.reshape((h * w,) + erp.shape[2:])
@@ -84,16 +106,15 @@ def sample_erp_uv(erp: Array, u: Array, v: Array, mode: str = "bilinear") -> Arr
     v0f = jnp.floor(v)
     fu = u - u0f
     fv = v - v0f
-    u0 = u0f.astype(jnp.int32)
-    v0 = v0f.astype(jnp.int32)
+    i00, i01, i10, i11 = _erp_bilinear_taps(v0f.astype(jnp.int32), u0f.astype(jnp.int32), h, w)
     if erp.ndim == 3:
         fu, fv = fu[..., None], fv[..., None]
 
-    def tap(dr, dc):
-        return _gather(flat, _erp_flat_index(v0 + dr, u0 + dc, h, w)).astype(cdt)
+    def tap(index):
+        return _gather(flat, index).astype(cdt)
 
-    top = tap(0, 0) * (1 - fu) + tap(0, 1) * fu
-    bottom = tap(1, 0) * (1 - fu) + tap(1, 1) * fu
+    top = tap(i00) * (1 - fu) + tap(i01) * fu
+    bottom = tap(i10) * (1 - fu) + tap(i11) * fu
     return cast_back(top * (1 - fv) + bottom * fv, erp.dtype)
 
 
@@ -119,7 +140,8 @@ def sample_erp(erp, lon, lat, *, mode: str = "bilinear") -> Array:
     return sample_erp_uv(erp, lon_to_u(lon, w), lat_to_v(lat, h), mode)
 
 
-_sample_erp_uv_jit = jax.jit(sample_erp_uv, static_argnames=("mode",))
+sample_erp_uv_jit = jax.jit(sample_erp_uv, static_argnames=("mode",))
+"""The jitted :func:`sample_erp_uv` (``mode`` static): the sampling kernel of :func:`remap` and of the chunked views."""
 
 
 def remap(erp, u, v, *, mode: str = "bilinear") -> Array:
@@ -143,7 +165,7 @@ def remap(erp, u, v, *, mode: str = "bilinear") -> Array:
     u, v = jnp.asarray(u), jnp.asarray(v)
     if u.shape != v.shape:
         raise ValueError(f"u and v must have the same shape, got {u.shape} and {v.shape}")
-    return _sample_erp_uv_jit(jnp.asarray(erp), u, v, mode=mode)
+    return sample_erp_uv_jit(jnp.asarray(erp), u, v, mode=mode)
 
 
 def sample_planar(img: Array, x: Array, y: Array, mode: str = "bilinear") -> Array:

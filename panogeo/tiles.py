@@ -23,11 +23,16 @@ import numpy as np
 TILE = 128
 """Tile side in pixels."""
 
-TILES_PER_CALL = (32,)
-"""Tiles computed per kernel call: full calls of the largest size, then the rest in calls of the next sizes.
+TILES_PER_CALL = (8,)
+"""Tiles (or chunks) computed per kernel call: full calls of the largest size, then the rest in calls of the next sizes.
 
-One size (the last call of a job padded) means one compile per panorama size, dtype and mode: every
-compile costs about as much as a query (``benchmarks/compile_counts.py``), padding at most 31 tiles."""
+One size means one compile per panorama size, dtype and mode, padding at most 7 tiles per job. Small
+calls beat large ones in wall time on this project's loaded 2-core machine (issue 19: 8 against 64
+chunks, one 1024x1024 view 1.6-1.9x faster, about the same CPU time): calls dispatched
+asynchronously run side by side and their intermediates stay in cache."""
+
+CHUNK = TILE * TILE
+"""Pixels per chunk of a view: the views' kernel computes runs of pixels in row-major order (see :class:`ChunkPlan`)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -58,6 +63,101 @@ class TilePlan:
         """``(tile indices, real count)`` of each kernel call; see :func:`split_calls`."""
         return split_calls(self.size)
 
+
+
+@dataclasses.dataclass(frozen=True)
+class ChunkPlan:
+    """Runs of :data:`CHUNK` pixels covering ``items`` images of one ``shape``, each in row-major order.
+
+    A kernel call computes a batch of chunks, each one image's pixels ``start .. start + CHUNK - 1``
+    (flat, row-major), so the calls' outputs laid end to end are the images themselves: no tile
+    reordering on the host, and the padding is only the end of each image's last chunk.
+
+    Attributes:
+      item: ``(n,)`` int32, the image each chunk belongs to.
+      origin: ``(n, 2)`` int32, (row, column) of the chunk's first pixel in its image.
+      shape: the images' ``(height, width)``.
+      per_item: chunks per image.
+    """
+
+    item: np.ndarray
+    origin: np.ndarray
+    shape: tuple[int, int]
+    per_item: int
+    chunk: int = CHUNK
+
+    @property
+    def size(self) -> int:
+        """Number of chunks."""
+        return len(self.item)
+
+    def calls(self) -> list[tuple[np.ndarray, int]]:
+        """``(chunk indices, real count)`` of each kernel call; see :func:`split_calls`."""
+        return split_calls(self.size)
+
+
+def plan_chunks(items: int, shape: tuple[int, int], chunk: int = CHUNK) -> ChunkPlan:
+    """Cover ``items`` images of ``(height, width)`` pixels with runs of ``chunk`` pixels."""
+    h, w = (int(a) for a in shape)
+    per_item = math.ceil(h * w / chunk)
+    start = np.arange(per_item, dtype=np.int64) * chunk
+    return ChunkPlan(
+        item=np.repeat(np.arange(items), per_item).astype(np.int32),
+        origin=np.tile(np.stack([start // w, start % w], -1), (items, 1)).astype(np.int32),
+        shape=(h, w),
+        per_item=per_item,
+        chunk=chunk,
+    )
+
+
+def chunk_rows_cols(origin, width, chunk: int):
+    """(row, column) int32 of ``chunk`` consecutive pixels of a row-major image ``width`` wide, from ``origin`` (row, column) on (jax, traceable).
+
+    The row offset comes from a float estimate (a multiply per pixel, no vector integer division)
+    corrected by one step each way; exact while ``width + chunk < 2**24``.
+    """
+    import jax.numpy as jnp
+
+    k = origin[1] + jnp.arange(chunk, dtype=jnp.int32)  # flat index from the start of the origin's row
+    w = jnp.asarray(width).astype(jnp.int32)
+    q = jnp.floor(k.astype(jnp.float32) * (1.0 / w.astype(jnp.float32))).astype(jnp.int32)
+    r = k - q * w
+    q, r = jnp.where(r < 0, q - 1, q), jnp.where(r < 0, r + w, r)
+    q, r = jnp.where(r >= w, q + 1, q), jnp.where(r >= w, r - w, r)
+    return origin[0] + q, r
+
+
+def run_chunks(kernel, plan: ChunkPlan, *per_chunk: np.ndarray) -> list[np.ndarray]:
+    """Run ``kernel`` over every call of ``plan``; one array ``(items, height, width, ...)`` per kernel output.
+
+    Args:
+      kernel: called with each ``per_chunk`` array indexed by a call's chunks; returns an array
+        or a tuple of arrays ``(K, chunk, ...)``.
+      plan: the chunk plan.
+      per_chunk: arrays with a leading axis of ``plan.size``.
+
+    Returns:
+      Numpy arrays, each written once from the kernel outputs (a zero-copy view of them when one
+      call covers the job and the images fill their chunks exactly).
+    """
+    calls = plan.calls()
+    # Dispatch every call before reading any result back, so the device never waits for the host.
+    results = [kernel(*(a[idx] for a in per_chunk)) for idx, _ in calls]
+    n_items, (h, w) = plan.size // plan.per_item, plan.shape
+    outs = []
+    for k in range(len(results[0]) if isinstance(results[0], tuple) else 1):
+        parts = [np.asarray(r[k] if isinstance(r, tuple) else r) for r in results]
+        tail = parts[0].shape[2:]
+        if len(parts) == 1:
+            flat = parts[0].reshape((-1,) + tail)[: plan.size * plan.chunk]
+        else:
+            flat = np.empty((plan.size * plan.chunk,) + tail, parts[0].dtype)
+            for part, (idx, count) in zip(parts, calls, strict=True):
+                first = int(idx[0]) * plan.chunk
+                flat[first : first + count * plan.chunk] = part[:count].reshape((-1,) + tail)
+        per_item = flat.reshape((n_items, plan.per_item * plan.chunk) + tail)
+        outs.append(per_item[:, : h * w].reshape((n_items, h, w) + tail))
+    return outs
 
 
 def plan_tiles(shapes, tile: int = TILE) -> TilePlan:

@@ -7,10 +7,10 @@ number of cameras: the image is shared, never copied per view.
 
 Two paths compute the same pixels with the same primitives:
 
-- concrete cameras (outside ``jit``/``vmap``/``grad``): views are computed on
-  fixed-size tiles (:mod:`panogeo.tiles`), so the kernel compiles a bounded
-  number of times per panorama size whatever the view sizes; the result is
-  assembled on the host and returned as a numpy array;
+- concrete cameras (outside ``jit``/``vmap``/``grad``): views are computed in
+  fixed-size chunks of row-major pixels (:mod:`panogeo.tiles`), so the kernel
+  compiles a bounded number of times per panorama size whatever the view
+  sizes; the chunks laid end to end are the views (returned as numpy);
 - traced cameras or panoramas: one jitted computation at the camera's size,
   vmapped over the camera batch, returning a jax array (differentiable).
 """
@@ -22,25 +22,31 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import Array
+from jax import Array, lax
 
 from . import _validation as V
 from .camera import Camera, is_concrete, tile_params
-from .conventions import axis_center, focal_from_fov, lat_to_v, lon_to_u, plane_rays, rotation_from_ypr, unproject, vec_to_lonlat
-from .sampling import sample_erp_uv
-from .tiles import TILE, plan_tiles, run_tiles
+from .conventions import axis_center, camera_to_world, focal_from_fov, lat_to_v, lon_to_u, rotation_from_ypr, unproject, vec_to_lonlat
+from .sampling import sample_erp_uv, sample_erp_uv_jit
+from .tiles import CHUNK, chunk_rows_cols, plan_chunks, run_chunks
 
 
 def view_uv(yaw, pitch, roll, fov_x, fov_y, width, height, convention: str, xs, ys, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
-    """ERP coordinates ``(u, v)``, each ``(len(ys), len(xs))``, of view pixels at columns ``xs`` and rows ``ys``.
+    """ERP coordinates ``(u, v)`` of view pixels at columns ``xs`` and rows ``ys`` (broadcast against each other).
 
-    The single formula of a view's sampling map; ``width``/``height`` (the
-    view size) may be static ints or traced values.
+    The single formula of a view's sampling map: ``xs`` ``(1, w)`` and ``ys`` ``(h, 1)`` give the
+    grid, equal-shaped ``xs`` and ``ys`` any list of pixels (the chunked kernel), with the same
+    arithmetic per pixel. ``width``/``height`` (the view size) may be static ints or traced values.
     """
     fx = focal_from_fov(fov_x, width, convention=convention)
     fy = focal_from_fov(fov_y, height, convention=convention)
     tx, ty = unproject(xs, ys, fx, fy, axis_center(width), axis_center(height))
-    lon, lat = vec_to_lonlat(plane_rays(rotation_from_ypr(yaw, pitch, roll), tx, ty))
+    tx, ty = jnp.broadcast_arrays(tx, ty)
+    r = rotation_from_ypr(yaw, pitch, roll)
+    # The rotation and focal terms are per view: the barrier keeps XLA from recomputing their
+    # trigonometry inside the per-pixel loop.
+    r = lax.optimization_barrier(r)
+    lon, lat = vec_to_lonlat(camera_to_world(r, jnp.stack([tx, ty, jnp.ones_like(tx)], -1)))
     return lon_to_u(lon, erp_hw[1]), lat_to_v(lat, erp_hw[0])
 
 
@@ -48,15 +54,13 @@ def _camera_uv(c: Camera, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
     """``(u, v)`` of every pixel of one unbatched (traced) camera, each ``(height, width)``."""
     dt = jnp.result_type(c.fov_x, c.fov_y)
     return view_uv(c.yaw, c.pitch, c.roll, c.fov_x, c.fov_y, c.width, c.height, c.convention,
-                   jnp.arange(c.width, dtype=dt), jnp.arange(c.height, dtype=dt), erp_hw)
+                   jnp.arange(c.width, dtype=dt)[None, :], jnp.arange(c.height, dtype=dt)[:, None], erp_hw)
 
 
-def _tile_uv(p: Array, origin: Array, tile: int, convention: str, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
-    """``(u, v)`` of one ``tile x tile`` tile at ``origin`` (row, column) of a view with parameters ``p`` (see ``tile_params``)."""
-    ar = jnp.arange(tile, dtype=jnp.int32)
-    xs = (origin[1] + ar).astype(p.dtype)
-    ys = (origin[0] + ar).astype(p.dtype)
-    return view_uv(p[0], p[1], p[2], p[3], p[4], p[5], p[6], convention, xs, ys, erp_hw)
+def _chunk_uv(p: Array, origin: Array, chunk: int, convention: str, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
+    """``(u, v)``, each ``(chunk,)``, of ``chunk`` row-major pixels from ``origin`` of a view with parameters ``p`` (see ``tile_params``)."""
+    rows, cols = chunk_rows_cols(origin, p[5], chunk)
+    return view_uv(p[0], p[1], p[2], p[3], p[4], p[5], p[6], convention, cols.astype(p.dtype), rows.astype(p.dtype), erp_hw)
 
 
 def _map_cameras(fn, camera: Camera):
@@ -81,23 +85,28 @@ def _gaze(erp: Array, camera: Camera, mode: str) -> Array:
     return _map_cameras(lambda c: sample_erp_uv(erp, *_camera_uv(c, hw), mode), camera)
 
 
-@partial(jax.jit, static_argnames=("erp_hw", "tile", "convention"))
-def _uv_tiles(params, origins, erp_hw, tile, convention):
-    return jax.vmap(lambda p, o: jnp.stack(_tile_uv(p, o, tile, convention, erp_hw), axis=-1))(params, origins)
+@partial(jax.jit, static_argnames=("erp_hw", "chunk", "convention"))
+def _uv_chunks(params, origins, erp_hw, chunk, convention):
+    """``(u, v)``, each ``(K, chunk)``, of ``K`` chunks of views."""
+    return jax.vmap(lambda p, o: _chunk_uv(p, o, chunk, convention, erp_hw))(params, origins)
 
 
-@partial(jax.jit, static_argnames=("tile", "mode", "convention"))
-def _gaze_tiles(erp, params, origins, tile, mode, convention):
-    hw = erp.shape[:2]
-    return jax.vmap(lambda p, o: sample_erp_uv(erp, *_tile_uv(p, o, tile, convention, hw), mode))(params, origins)
+def _gaze_chunks(erp, params, origins, chunk, mode, convention):
+    """``(K, chunk[, C])`` view pixels of ``K`` chunks: the map kernel, then the sampling kernel.
+
+    Two compiled kernels, not one: in a single XLA module the per-pixel map is fused into the
+    per-channel sampling loop and recomputed for every tap and channel (about twice the time).
+    """
+    u, v = _uv_chunks(params, origins, erp.shape[:2], chunk, convention)
+    return sample_erp_uv_jit(erp, u, v, mode=mode)
 
 
-def _tiled(camera: Camera, kernel) -> np.ndarray:
-    """Run a per-tile view kernel over every view of a concrete camera; ``(*B, h, w, ...)`` numpy."""
+def _chunked(camera: Camera, kernel):
+    """Run a per-chunk view kernel over every view of a concrete camera; ``(*B, h, w, ...)`` numpy per kernel output."""
     params = tile_params(camera)
-    plan = plan_tiles([(camera.height, camera.width)] * len(params))
-    (views,) = run_tiles(kernel, plan, params[plan.item], plan.origin, stacked=True)
-    return views.reshape(camera.batch_shape + views.shape[1:])
+    plan = plan_chunks(len(params), (camera.height, camera.width))
+    outs = [o.reshape(camera.batch_shape + o.shape[1:]) for o in run_chunks(kernel, plan, params[plan.item], plan.origin)]
+    return outs[0] if len(outs) == 1 else tuple(outs)
 
 
 def gaze_coordinates(camera: Camera, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
@@ -117,9 +126,8 @@ def gaze_coordinates(camera: Camera, erp_hw: tuple[int, int]) -> tuple[Array, Ar
     V.check_instance("camera", camera, Camera, "panogeo.Camera")
     hw = V.check_erp_hw("erp_hw", erp_hw)
     if is_concrete(camera):
-        kernel = partial(_uv_tiles, erp_hw=hw, tile=TILE, convention=camera.convention)
-        uv = _tiled(camera, kernel)  # (*B, h, w, 2)
-        return uv[..., 0], uv[..., 1]
+        kernel = partial(_uv_chunks, erp_hw=hw, chunk=CHUNK, convention=camera.convention)
+        return _chunked(camera, kernel)
     return _gaze_uv(camera, hw)
 
 
@@ -149,7 +157,7 @@ def gaze(erp, camera: Camera, *, mode: str = "bilinear") -> Array:
     V.check_instance("camera", camera, Camera, "panogeo.Camera")
     if is_concrete(camera) and V.is_concrete(erp):
         e = jnp.asarray(erp)
-        return _tiled(camera, partial(_gaze_tiles, e, tile=TILE, mode=mode, convention=camera.convention))
+        return _chunked(camera, partial(_gaze_chunks, e, chunk=CHUNK, mode=mode, convention=camera.convention))
     return _gaze(jnp.asarray(erp), camera, mode)
 
 

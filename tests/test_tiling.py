@@ -45,7 +45,7 @@ def test_compiles_are_bounded_by_the_call_sizes():
     """New view and window sizes reuse the compiled tile kernels: at most one compile per call size."""
     erp = RNG.integers(0, 255, (64, 128, 3)).astype(np.uint8)
     hw = (64, 128)
-    before_g = views._gaze_tiles._cache_size()
+    before_g = views._uv_chunks._cache_size()
     before_b = backprojection._backproject_tiles._cache_size()
     for k in range(14):
         width, height = int(RNG.integers(8, 300)), int(RNG.integers(8, 300))
@@ -54,5 +54,5 @@ def test_compiles_are_bounded_by_the_call_sizes():
         pg.backproject_window(np.ones((height, width), bool), cam, hw)
     # The kernels are keyed on the panorama, dtype, mode and the number of tiles per call only; back-projection
     # also on its view buffer, padded to 2**17, 2**19, ... pixels (here all 2**17).
-    assert views._gaze_tiles._cache_size() - before_g <= len(tiles.TILES_PER_CALL)
+    assert views._uv_chunks._cache_size() - before_g <= len(tiles.TILES_PER_CALL)
     assert backprojection._backproject_tiles._cache_size() - before_b <= len(tiles.TILES_PER_CALL)
