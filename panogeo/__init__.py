@@ -19,9 +19,10 @@ The public API is flat and re-exported here; options of public functions are
 keyword-only.
 """
 
-from . import conventions, io, tiles
+from . import compile_cache, conventions, io, tiles
 from .backprojection import WindowedValues, backproject, backproject_window
 from .camera import Camera
+from .compile_cache import disable_compilation_cache, enable_compilation_cache
 from .conventions import (
     DEFAULT_FOV_CONVENTION,
     FovConvention,
@@ -65,9 +66,9 @@ from .windows import ErpWindow, footprint_window, region_window
 __version__ = "0.1.0"
 
 __all__ = [
-    "conventions", "io", "tiles", "Camera", "DEFAULT_FOV_CONVENTION", "ErpWindow", "FovConvention", "Grid", "HardCriteria",
+    "compile_cache", "conventions", "io", "tiles", "Camera", "DEFAULT_FOV_CONVENTION", "ErpWindow", "FovConvention", "Grid", "HardCriteria",
     "SphericalRegion", "WindowedValues", "angular_distance", "backproject", "backproject_window", "binarize", "c2e",
-    "crop_region", "e2c", "erp_grid_lonlat", "erp_pixels_per_radian", "erp_row_solid_angles", "face_cameras",
+    "crop_region", "disable_compilation_cache", "e2c", "enable_compilation_cache", "erp_grid_lonlat", "erp_pixels_per_radian", "erp_row_solid_angles", "face_cameras",
     "faces_from_format", "faces_to_format", "focal_from_fov", "footprint_window", "fov_from_focal", "gaze",
     "gaze_coordinates", "hard_criteria", "image_center", "lonlat_to_pixel", "lonlat_to_vec", "mask_region",
     "matching_fov", "pixel_fraction", "pixel_to_lonlat", "pixel_to_vec", "region_cameras", "region_erp_width",

@@ -86,6 +86,10 @@ def _add_model_flags(p: argparse.ArgumentParser) -> None:
 def build_parser() -> argparse.ArgumentParser:
     """The ``pap`` argument parser (predict, eval, demo)."""
     ap = Parser(prog="pap", description="Panoramic affordance prediction (PAP) on equirectangular panoramas. Data tools: pap dataset qa | stats, pap annotate (each with --help).", epilog=__doc__.split("\n\n", 2)[2], formatter_class=argparse.RawDescriptionHelpFormatter)
+    from .compile_cache import HELP as CACHE_HELP
+
+    ap.add_argument("--compilation-cache", metavar="DIR", help=CACHE_HELP)  # taken off any command line before parsing
+    ap.add_argument("--no-compilation-cache", action="store_true", help="see --compilation-cache")
     sub = ap.add_subparsers(dest="command", required=True, parser_class=Parser)
     p = sub.add_parser("predict", help="predict the affordance mask for one panorama and task", description="Predict the affordance mask of TASK in the ERP panorama IMAGE and write mask.png, overlay.png, trace.json and trace.png into --out.")
     p.add_argument("image", type=Path, help="equirectangular (2:1) panorama")
@@ -160,6 +164,11 @@ def _predict(args) -> int:
 
 
 def _dispatch(argv: list[str]) -> int:
+    from . import compile_cache
+
+    argv, cache = compile_cache.pop_options(argv)
+    if argv and argv[0] not in ("-h", "--help"):
+        compile_cache.apply(cache)  # before the first kernel compiles
     if argv and argv[0] in ("dataset", "annotate"):  # the data tools (pap_agent/datatools, where installed)
         from .datatools.cli import main as datatools_main
 

@@ -8,6 +8,8 @@ from pathlib import Path
 # Tests never touch the network: model code loads only what the tests saved.
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
+# `pap` commands run in-process must not write JAX's compilation cache into the user's cache folder.
+os.environ.setdefault("PANOGEO_COMPILATION_CACHE", "off")
 
 import pytest
 
