@@ -22,6 +22,7 @@ side), ``"list"`` (6 arrays), ``"dict"`` (keys ``"FRBLUD"``), ``"dice"``
 
 from __future__ import annotations
 
+import functools
 from functools import partial
 
 import jax
@@ -42,9 +43,9 @@ from .conventions import (
     unproject,
     world_to_camera,
 )
-from .sampling import cast_back, compute_dtype
+from .sampling import blend_taps, erp_taps
 from .spherical import erp_grid_lonlat
-from .views import gaze
+from .views import gaze, gaze_coordinates
 
 FACE_KEYS = "FRBLUD"
 FACE_YAW_PITCH_DEG = ((0, 0), (90, 0), (180, 0), (-90, 0), (0, 90), (0, -90))
@@ -122,7 +123,17 @@ def e2c(erp, face_w: int = 256, *, mode: str = "bilinear", cube_format: str = "d
       convention: FoV convention of the 90-degree faces.
     """
     V.check_positive_int("face_w", face_w)
-    return faces_to_format(gaze(erp, face_cameras(face_w, convention=convention), mode=mode), cube_format=cube_format)
+    V.check_erp_image("erp", erp)
+    V.check_mode(mode)
+    V.check_dtype_for_mode("erp", erp.dtype, mode)
+    if not V.is_concrete(erp):
+        return faces_to_format(gaze(erp, face_cameras(face_w, convention=convention), mode=mode), cube_format=cube_format)
+    # The face cameras never change: their map is computed once (the views' kernels) and kept.
+    e = jnp.asarray(erp)
+    hw = e.shape[:2]
+    taps = _sampler(_cached_e2c_map, _cached_e2c_map.__wrapped__, 6 * face_w * face_w, face_w, hw, mode, convention)
+    faces = _blend(e.reshape((hw[0] * hw[1],) + e.shape[2:]), *taps)
+    return faces_to_format(faces, cube_format=cube_format)
 
 
 def _face_geometry(face_w: int, convention: str, dtype):
@@ -142,10 +153,9 @@ def _face_lookup(d: Array, face_w: int, convention: str):
     return face, x, y
 
 
-@partial(jax.jit, static_argnames=("erp_hw", "mode", "convention"))
-def _c2e(faces: Array, erp_hw, mode: str, convention: str) -> Array:
-    fw = faces.shape[1]
-    flat = faces.reshape((6 * fw * fw,) + faces.shape[3:])
+def _c2e_taps(face_w: int, erp_hw, mode: str, convention: str):
+    """Where :func:`c2e` reads the stacked faces (flat ``(6 * w * w, ...)``): ``(indices, weights)`` per ERP pixel, as :func:`~panogeo.sampling.erp_taps`."""
+    fw = face_w
     lon, lat = erp_grid_lonlat(erp_hw)
     d = lonlat_to_vec(lon, lat)
     face, x, y = _face_lookup(d, fw, convention)
@@ -160,19 +170,46 @@ def _c2e(faces: Array, erp_hw, mode: str, convention: str) -> Array:
         face_i = jnp.where(off, f2, face_i)
         col = jnp.where(off, jnp.clip(jnp.round(x2), 0, fw - 1), col)
         row = jnp.where(off, jnp.clip(jnp.round(y2), 0, fw - 1), row)
-        return jnp.take(flat, (face_i * fw + row.astype(jnp.int32)) * fw + col.astype(jnp.int32), axis=0)
+        return (face_i * fw + row.astype(jnp.int32)) * fw + col.astype(jnp.int32)
 
     if mode == "nearest":
-        return texel(face, jnp.round(x), jnp.round(y))
-    cdt = compute_dtype(faces.dtype)
+        return (texel(face, jnp.round(x), jnp.round(y)),), ()
     x0, y0 = jnp.floor(x), jnp.floor(y)
-    fx, fy = (x - x0).astype(cdt), (y - y0).astype(cdt)
-    if faces.ndim == 4:
-        fx, fy = fx[..., None], fy[..., None]
-    t = lambda dc, dr: texel(face, x0 + dc, y0 + dr).astype(cdt)  # noqa: E731
-    top = t(0, 0) * (1 - fx) + t(1, 0) * fx
-    bottom = t(0, 1) * (1 - fx) + t(1, 1) * fx
-    return cast_back(top * (1 - fy) + bottom * fy, faces.dtype)
+    return tuple(texel(face, x0 + dc, y0 + dr) for dr, dc in ((0, 0), (0, 1), (1, 0), (1, 1))), (x - x0, y - y0)
+
+
+@partial(jax.jit, static_argnames=("erp_hw", "mode", "convention"))
+def _c2e(faces: Array, erp_hw, mode: str, convention: str) -> Array:
+    """Every ERP pixel in one kernel: the path under jit/vmap/grad."""
+    fw = faces.shape[1]
+    flat = faces.reshape((6 * fw * fw,) + faces.shape[3:])
+    return blend_taps(flat, *_c2e_taps(fw, erp_hw, mode, convention))
+
+
+_c2e_map = jax.jit(_c2e_taps, static_argnums=(0, 1, 2, 3))
+_blend = jax.jit(blend_taps)
+
+CACHED_MAP_PIXELS = 1 << 22
+"""Largest output (pixels) whose sampling map :func:`e2c` / :func:`c2e` keep between calls (about 100 MB for bilinear)."""
+
+
+@functools.lru_cache(maxsize=4)
+def _cached_c2e_map(face_w: int, erp_hw, mode: str, convention: str):
+    return _c2e_map(face_w, erp_hw, mode, convention)
+
+
+@functools.lru_cache(maxsize=4)
+def _cached_e2c_map(face_w: int, erp_hw, mode: str, convention: str):
+    u, v = gaze_coordinates(face_cameras(face_w, convention=convention), erp_hw)
+    return _erp_taps_jit(jnp.asarray(u), jnp.asarray(v), erp_hw, mode)
+
+
+_erp_taps_jit = jax.jit(erp_taps, static_argnames=("erp_hw", "mode"))
+
+
+def _sampler(cached, compute, n_pixels: int, *key):
+    """The sampling map for ``key``: kept between calls (like py360convert's samplers) when small enough."""
+    return cached(*key) if n_pixels <= CACHED_MAP_PIXELS else compute(*key)
 
 
 def c2e(cubemap, erp_hw: tuple[int, int], *, mode: str = "bilinear", cube_format: str = "dice", convention: FovConvention = "centers") -> Array:
@@ -195,6 +232,12 @@ def c2e(cubemap, erp_hw: tuple[int, int], *, mode: str = "bilinear", cube_format
     V.check_mode(mode)
     faces = faces_from_format(cubemap, cube_format=cube_format)
     V.check_dtype_for_mode("cubemap", faces.dtype, mode)
-    return _c2e(faces, hw, mode, convention)
+    if not V.is_concrete(faces):
+        return _c2e(faces, hw, mode, convention)
+    # Concrete faces: the map (face, texel and weights of every ERP pixel) is a kernel of its own,
+    # kept for the next call; the per-call work is the gather and blend alone.
+    fw = faces.shape[1]
+    taps = _sampler(_cached_c2e_map, _c2e_map, hw[0] * hw[1], fw, hw, mode, convention)
+    return _blend(faces.reshape((6 * fw * fw,) + faces.shape[3:]), *taps)
 
 

@@ -81,6 +81,41 @@ def _erp_bilinear_taps(v0: Array, u0: Array, height: int, width: int) -> tuple[A
             bottom + jnp.where(south, turned(c0), c0), bottom + jnp.where(south, turned(c1), c1))
 
 
+def erp_taps(u: Array, v: Array, erp_hw: tuple[int, int], mode: str = "bilinear", dtype=jnp.float32) -> tuple[tuple[Array, ...], tuple[Array, ...]]:
+    """Where :func:`sample_erp_uv` reads: ``(indices, weights)`` of the taps at ``(u, v)``.
+
+    ``indices`` are flat pixel indices (one array for ``"nearest"``, four for ``"bilinear"``: top
+    left, top right, bottom left, bottom right) and ``weights`` the column and row fractions
+    ``(fu, fv)`` in ``dtype`` (none for ``"nearest"``). Kept, they are a precomputed sampler
+    (:func:`blend_taps`), which is how :func:`panogeo.e2c` and :func:`panogeo.c2e` reuse a map.
+    """
+    h, w = erp_hw
+    if mode == "nearest":
+        return (_erp_flat_index(jnp.floor(v + 0.5).astype(jnp.int32), jnp.floor(u + 0.5).astype(jnp.int32), h, w),), ()
+    u = u.astype(dtype)
+    v = v.astype(dtype)
+    u0f = jnp.floor(u)
+    v0f = jnp.floor(v)
+    return _erp_bilinear_taps(v0f.astype(jnp.int32), u0f.astype(jnp.int32), h, w), (u - u0f, v - v0f)
+
+
+def blend_taps(flat: Array, indices: tuple[Array, ...], weights: tuple[Array, ...]) -> Array:
+    """Read ``flat`` (``(L,)`` or ``(L, C)``) at taps from :func:`erp_taps` and blend them; the result has ``flat``'s dtype."""
+    if not weights:
+        return _gather(flat, indices[0])
+    cdt = compute_dtype(flat.dtype)
+    fu, fv = (a.astype(cdt) for a in weights)
+    if flat.ndim == 2:
+        fu, fv = fu[..., None], fv[..., None]
+
+    def tap(index):
+        return _gather(flat, index).astype(cdt)
+
+    top = tap(indices[0]) * (1 - fu) + tap(indices[1]) * fu
+    bottom = tap(indices[2]) * (1 - fu) + tap(indices[3]) * fu
+    return cast_back(top * (1 - fv) + bottom * fv, flat.dtype)
+
+
 def sample_erp_uv(erp: Array, u: Array, v: Array, mode: str = "bilinear") -> Array:
     """Sample an ERP image at pixel coordinates ``(u, v)`` = (column, row).
 
@@ -97,25 +132,7 @@ def sample_erp_uv(erp: Array, u: Array, v: Array, mode: str = "bilinear") -> Arr
     """
     h, w = erp.shape[:2]
     flat = erp.reshape((h * w,) + erp.shape[2:])
-    if mode == "nearest":
-        return _gather(flat, _erp_flat_index(jnp.floor(v + 0.5).astype(jnp.int32), jnp.floor(u + 0.5).astype(jnp.int32), h, w))
-    cdt = compute_dtype(erp.dtype)
-    u = u.astype(cdt)
-    v = v.astype(cdt)
-    u0f = jnp.floor(u)
-    v0f = jnp.floor(v)
-    fu = u - u0f
-    fv = v - v0f
-    i00, i01, i10, i11 = _erp_bilinear_taps(v0f.astype(jnp.int32), u0f.astype(jnp.int32), h, w)
-    if erp.ndim == 3:
-        fu, fv = fu[..., None], fv[..., None]
-
-    def tap(index):
-        return _gather(flat, index).astype(cdt)
-
-    top = tap(i00) * (1 - fu) + tap(i01) * fu
-    bottom = tap(i10) * (1 - fu) + tap(i11) * fu
-    return cast_back(top * (1 - fv) + bottom * fv, erp.dtype)
+    return blend_taps(flat, *erp_taps(u, v, (h, w), mode, compute_dtype(erp.dtype)))
 
 
 def sample_erp(erp, lon, lat, *, mode: str = "bilinear") -> Array:

@@ -56,3 +56,32 @@ def test_compiles_are_bounded_by_the_call_sizes():
     # also on its view buffer, padded to 2**17, 2**19, ... pixels (here all 2**17).
     assert views._uv_chunks._cache_size() - before_g <= len(tiles.TILES_PER_CALL)
     assert backprojection._backproject_tiles._cache_size() - before_b <= len(tiles.TILES_PER_CALL)
+
+
+def test_shared_bilinear_taps_read_the_pixels_of_each_tap():
+    """The seam and pole tests shared by the four taps give each tap's own pixel (rows -1..H, columns -1..W)."""
+    from panogeo import sampling
+
+    for h in (4, 6, 50):
+        w = 2 * h
+        v0, u0 = (jax.numpy.asarray(a.ravel()) for a in np.meshgrid(np.arange(-1, h), np.arange(-1, w), indexing="ij"))
+        shared = sampling._erp_bilinear_taps(v0, u0, h, w)
+        each = [sampling._erp_flat_index(v0 + dr, u0 + dc, h, w) for dr in (0, 1) for dc in (0, 1)]
+        for a, b in zip(shared, each, strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+@pytest.mark.parametrize("mode", ["nearest", "bilinear"])
+def test_cubemaps_with_kept_maps_equal_the_kernels_at_full_size(mode):
+    """e2c's kept map gives the face views' pixels; c2e's kept map the one-kernel (traced-path) pixels."""
+    from panogeo import cubemap
+
+    erp = RNG.integers(0, 255, ERP_HW + (3,)).astype(np.uint8)
+    faces = pg.e2c(erp, 40, mode=mode, cube_format="list")
+    np.testing.assert_array_equal(np.stack([np.asarray(f) for f in faces]), pg.gaze(erp, pg.face_cameras(40), mode=mode))
+    cube = np.stack([np.asarray(f) for f in faces])
+    kept = np.asarray(pg.c2e(list(cube), ERP_HW, mode=mode, cube_format="list"))
+    np.testing.assert_array_equal(kept, np.asarray(pg.c2e(list(cube), ERP_HW, mode=mode, cube_format="list")))  # from the kept map
+    full = np.asarray(cubemap._c2e(jax.numpy.asarray(cube), ERP_HW, mode, "centers"))
+    diff = np.abs(kept.astype(int) - full.astype(int))
+    assert diff.max() <= 1 and (diff > 0).mean() < 1e-3
