@@ -28,17 +28,28 @@ ROOT = Path(__file__).resolve().parent
 
 def median_ms(fn, repeat: int, warmup: int = 3) -> tuple[float, float]:
     """``(cold, warm)`` ms: the first call (compiles included) and the median of ``repeat`` calls after ``warmup``."""
-    t = time.perf_counter()
-    jax.block_until_ready(fn())
-    cold = time.perf_counter() - t
-    for _ in range(warmup - 1):
-        jax.block_until_ready(fn())
-    times = []
-    for _ in range(repeat):
+    return measure({"x": fn}, repeat, warmup)["x"]
+
+
+def measure(fns: dict, repeat: int, warmup: int = 3) -> dict:
+    """``{name: (cold, warm)}`` ms for each function, the timed calls interleaved round-robin.
+
+    Interleaving puts every library through the same moments of a noisy machine, so the ratios of
+    one run are comparable even when the absolute times drift.
+    """
+    cold, times = {}, {k: [] for k in fns}
+    for k, fn in fns.items():
         t = time.perf_counter()
         jax.block_until_ready(fn())
-        times.append(time.perf_counter() - t)
-    return cold * 1e3, statistics.median(times) * 1e3
+        cold[k] = time.perf_counter() - t
+        for _ in range(warmup - 1):
+            jax.block_until_ready(fn())
+    for _ in range(repeat):
+        for k, fn in fns.items():
+            t = time.perf_counter()
+            jax.block_until_ready(fn())
+            times[k].append(time.perf_counter() - t)
+    return {k: (cold[k] * 1e3, statistics.median(times[k]) * 1e3) for k in fns}
 
 
 def peers():
@@ -79,7 +90,11 @@ def cv2_map_for(cams: pg.Camera, erp_hw):
     return u.astype(np.float32), np.asarray(v).astype(np.float32)
 
 
-def bench_views(P, repeat):
+FLOOR = "cv2.remap (precomputed map)"
+"""The floor: OpenCV sampling with the same map computed beforehand (what any implementation pays)."""
+
+
+def bench_views(P, repeat, before=None):
     rows = []
     rng = np.random.default_rng(0)
     erp8 = rng.integers(0, 255, (1000, 2000, 3)).astype(np.uint8)
@@ -89,56 +104,69 @@ def bench_views(P, repeat):
         cams = pg.Camera.from_degrees(yaws, 10.0, 0.0, 90.0, width=1024, height=1024)
         for dtype, erp in (("float32", erpf), ("uint8", erp8)):
             case = f"e2p 2000x1000 -> {n_views} x 1024x1024 ({dtype})"
-            res = {}
+            fns = {}
             e_j = jax.device_put(erp)
-            res["panogeo"] = median_ms(lambda: pg.gaze(e_j, cams), repeat)
+            fns["panogeo"] = lambda e_j=e_j, cams=cams: pg.gaze(e_j, cams)
+            if before is not None:
+                cams_b = before.Camera.from_degrees(yaws, 10.0, 0.0, 90.0, width=1024, height=1024)
+                fns["panogeo before"] = lambda e_j=e_j, cams_b=cams_b: before.gaze(e_j, cams_b)
             map_u, map_v = (jax.device_put(m) for m in pg.gaze_coordinates(cams, erp.shape[:2]))  # the map stays on the device
-            res["panogeo (precomputed map)"] = median_ms(lambda: pg.remap(e_j, map_u, map_v), repeat)
+            fns["panogeo remap (precomputed map)"] = lambda e_j=e_j, map_u=map_u, map_v=map_v: pg.remap(e_j, map_u, map_v)
             if "py360convert" in P:
                 m = P["py360convert"]
-                res["py360convert (cached map)"] = median_ms(lambda: [m.e2p(erp, 90, y, 10, (1024, 1024)) for y in yaws], repeat)
+                fns["py360convert (cached map)"] = lambda m=m, erp=erp, yaws=yaws: [m.e2p(erp, 90, y, 10, (1024, 1024)) for y in yaws]
             if "pytorch360convert" in P and dtype == "float32":
                 torch, m = P["pytorch360convert"]
                 t = torch.from_numpy(erp)
-                res["pytorch360convert"] = median_ms(
-                    lambda: [m.e2p(t, 90, float(y), 10, (1024, 1024), channels_first=False) for y in yaws], repeat
-                )
-            if "equilib" in P:
+                fns["pytorch360convert"] = lambda m=m, t=t, yaws=yaws: [m.e2p(t, 90, float(y), 10, (1024, 1024), channels_first=False) for y in yaws]
+            if "equilib" in P and n_views == 1:  # seconds per view: one view only
                 m = P["equilib"]
                 chw = np.ascontiguousarray(erp.transpose(2, 0, 1))
                 rots = [dict(roll=0.0, pitch=-math.radians(10), yaw=math.radians(y)) for y in yaws]
-                res["equilib (numpy)"] = median_ms(
-                    lambda: [m.equi2pers(chw, r, 1024, 1024, 90.0) for r in rots], max(2, repeat // 3)
-                )
+                fns["equilib (numpy)"] = lambda m=m, chw=chw, rots=rots: [m.equi2pers(chw, r, 1024, 1024, 90.0) for r in rots]
             if "cv2" in P:
                 cv2 = P["cv2"]
                 mu, mv = cv2_map_for(cams, erp.shape[:2])
                 mu, mv = mu.reshape(-1, 1024, 1024), mv.reshape(-1, 1024, 1024)
-                res["cv2.remap (precomputed map)"] = median_ms(
-                    lambda: [cv2.remap(erp, mu[i], mv[i], cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP) for i in range(n_views)],
-                    repeat,
-                )
-            rows.append((case, res))
+                fns[FLOOR] = lambda cv2=cv2, erp=erp, mu=mu, mv=mv, n=n_views: [
+                    cv2.remap(erp, mu[i], mv[i], cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP) for i in range(n)]
+            rows.append((case, measure(fns, repeat if n_views == 1 else max(3, repeat // 2))))
     return rows
 
 
-def bench_cubemap(P, repeat):
+def bench_cubemap(P, repeat, before=None):
     rng = np.random.default_rng(1)
-    erp = rng.integers(0, 255, (1000, 2000, 3)).astype(np.uint8)
-    res = {"panogeo": median_ms(lambda: pg.e2c(erp, 512, cube_format="horizon"), repeat)}
-    if "py360convert" in P:
-        res["py360convert (cached map)"] = median_ms(lambda: P["py360convert"].e2c(erp, 512, cube_format="horizon"), repeat)
-    if "pytorch360convert" in P:
-        torch, m = P["pytorch360convert"]
-        t = torch.from_numpy(erp.astype(np.float32))
-        res["pytorch360convert (float32)"] = median_ms(lambda: m.e2c(t, 512, cube_format="horizon", channels_first=False), repeat)
-    if "cv2" in P:
-        cv2 = P["cv2"]
-        mu, mv = cv2_map_for(pg.face_cameras(512), erp.shape[:2])
-        res["cv2.remap (precomputed map)"] = median_ms(
-            lambda: [cv2.remap(erp, mu[i], mv[i], cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP) for i in range(6)], repeat
-        )
-    return [("e2c 2000x1000 -> 6 faces of 512 (uint8)", res)]
+    erp8 = rng.integers(0, 255, (1000, 2000, 3)).astype(np.uint8)
+    rows = []
+    for dtype, erp in (("uint8", erp8), ("float32", erp8.astype(np.float32) / 255)):
+        fns = {"panogeo": lambda erp=erp: pg.e2c(erp, 512, cube_format="horizon")}
+        if before is not None:
+            fns["panogeo before"] = lambda erp=erp: before.e2c(erp, 512, cube_format="horizon")
+        if "py360convert" in P:
+            fns["py360convert (cached map)"] = lambda erp=erp: P["py360convert"].e2c(erp, 512, cube_format="horizon")
+        if "pytorch360convert" in P and dtype == "float32":
+            torch, m = P["pytorch360convert"]
+            t = torch.from_numpy(erp)
+            fns["pytorch360convert"] = lambda m=m, t=t: m.e2c(t, 512, cube_format="horizon", channels_first=False)
+        if "cv2" in P:
+            cv2 = P["cv2"]
+            mu, mv = cv2_map_for(pg.face_cameras(512), erp.shape[:2])
+            fns[FLOOR] = lambda cv2=cv2, erp=erp, mu=mu, mv=mv: [
+                cv2.remap(erp, mu[i], mv[i], cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP) for i in range(6)]
+        rows.append((f"e2c 2000x1000 -> 6 faces of 512 ({dtype})", measure(fns, repeat)))
+    for dtype, erp in (("uint8", erp8), ("float32", erp8.astype(np.float32) / 255)):
+        dice = np.asarray(pg.e2c(erp, 512, cube_format="dice"))
+        fns = {"panogeo": lambda dice=dice: pg.c2e(dice, (1000, 2000))}
+        if before is not None:
+            fns["panogeo before"] = lambda dice=dice: before.c2e(dice, (1000, 2000))
+        if "py360convert" in P:
+            fns["py360convert (cached map)"] = lambda dice=dice: P["py360convert"].c2e(dice, 1000, 2000, cube_format="dice")
+        if "pytorch360convert" in P and dtype == "float32":
+            torch, m = P["pytorch360convert"]
+            t = torch.from_numpy(dice)
+            fns["pytorch360convert"] = lambda m=m, t=t: m.c2e(t, 1000, 2000, cube_format="dice", channels_first=False)
+        rows.append((f"c2e 6 faces of 512 -> 2000x1000 ({dtype})", measure(fns, max(3, repeat // 2))))
+    return rows
 
 
 def authors_backproject(mask, cam: pg.Camera, erp_hw, cv2):
@@ -161,44 +189,65 @@ def compact_to_full(res: pg.WindowedValues) -> np.ndarray:
     return res.window.paste(res.values)
 
 
-def bench_backprojection(P, repeat):
+def bench_backprojection(P, repeat, before=None):
     erp_hw = (5952, 11904)
     yy, xx = np.mgrid[0:1200, 0:1200]
     mask = (xx - 600) ** 2 / 400**2 + (yy - 650) ** 2 / 300**2 < 1
     rows = []
     for where, yaw in (("away from the seam", 35.0), ("across the seam", 180.0)):
         cam = pg.Camera.from_degrees(yaw, 15.0, 0.0, 90.0, width=1200, height=1200)
-        res = {
-            "panogeo backproject_window (compact)": median_ms(lambda cam=cam: pg.backproject_window(mask, cam, erp_hw).valid, repeat),
-            "panogeo compact + numpy paste": median_ms(lambda cam=cam: compact_to_full(pg.backproject_window(mask, cam, erp_hw)), repeat),
-            "panogeo backproject (full-size values and validity)": median_ms(lambda cam=cam: pg.backproject(mask, cam, erp_hw), repeat),
+        fns = {
+            "panogeo backproject_window (compact)": lambda cam=cam: pg.backproject_window(mask, cam, erp_hw).valid,
+            "panogeo compact + numpy paste": lambda cam=cam: compact_to_full(pg.backproject_window(mask, cam, erp_hw)),
+            "panogeo backproject (full-size values and validity)": lambda cam=cam: pg.backproject(mask, cam, erp_hw),
         }
+        if before is not None:
+            cam_b = before.Camera.from_degrees(yaw, 15.0, 0.0, 90.0, width=1200, height=1200)
+            fns["panogeo before backproject_window (compact)"] = lambda cam_b=cam_b: before.backproject_window(mask, cam_b, erp_hw).valid
+        res = measure(fns, repeat)
         if "cv2" in P:
             res["authors-style whole-ERP map + cv2.remap"] = median_ms(lambda cam=cam: authors_backproject(mask, cam, erp_hw, P["cv2"]), max(2, repeat // 2))
         rows.append((f"backproject 1200x1200 mask -> 11904x5952, {where}", res))
     return rows
 
 
-def to_markdown(sections) -> str:
+def ratios(res: dict) -> tuple[float, float]:
+    """The fastest peer's and the floor's warm ms in one case (NaN where absent)."""
+    peer = [t for k, (_, t) in res.items() if not k.startswith("panogeo") and k != FLOOR]
+    return (min(peer) if peer else float("nan")), (res[FLOOR][1] if FLOOR in res else float("nan"))
+
+
+def to_markdown(sections, before_label: str | None = None) -> str:
     lines = [
         "<!-- peers -->",
         "## Geometry against peer libraries",
         "",
         f"Machine: {platform.machine()}, {jax.device_count()} JAX device(s) ({jax.devices()[0].platform}), "
         f"Python {platform.python_version()}, jax {jax.__version__}. Cold: the case's first call in the process "
-        "(compiles included where the case is the first to need a kernel shape); warm: the median after 3 calls, in ms. "
-        "Ratio = warm / fastest peer's warm (< 1 means panogeo is faster). Generated by `benchmarks/run.py`.",
+        "(compiles included where the case is the first to need a kernel shape); warm: the median of the timed calls "
+        "after 3, in ms, every library's calls interleaved round-robin. Ratios = warm / the fastest peer library's warm "
+        f"(`vs peer`), and warm / `{FLOOR}`'s warm (`vs floor`: OpenCV sampling with the same map computed beforehand, "
+        "the cost of sampling alone); < 1 means faster. "
+        + (f"`panogeo before`: {before_label}, imported in the same process. " if before_label else "")
+        + "Generated by `benchmarks/run.py`.",
         "",
     ]
     for title, rows in sections:
-        lines += [f"### {title}", "", "| case | library | cold ms | warm median ms | ratio vs fastest peer |", "|---|---|---:|---:|---:|"]
+        lines += [f"### {title}", "", "| case | library | cold ms | warm median ms | vs peer | vs floor |", "|---|---|---:|---:|---:|---:|"]
         for case, res in rows:
-            peer_times = [t for k, (_, t) in res.items() if not k.startswith("panogeo")]
-            best = min(peer_times) if peer_times else float("nan")
+            peer, floor = ratios(res)
             for lib, (cold, t) in sorted(res.items(), key=lambda kv: kv[1][1]):
-                lines.append(f"| {case} | {lib} | {cold:.1f} | {t:.1f} | {t / best:.2f} |")
+                lines.append(f"| {case} | {lib} | {cold:.1f} | {t:.1f} | {t / peer:.2f} | {t / floor:.2f} |")
         lines.append("")
     return "\n".join(lines)
+
+
+def import_before(folder: Path):
+    """A copy of another version of panogeo (the package folder renamed ``panogeo_before``) in ``folder``."""
+    import importlib
+
+    sys.path.insert(0, str(folder))
+    return importlib.import_module("panogeo_before")
 
 
 def main(argv=None):
@@ -206,12 +255,15 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--out", type=Path, default=ROOT / "RESULTS.md")
     ap.add_argument("--only", choices=["views", "cubemap", "backprojection"], action="append", help="run only these sections")
+    ap.add_argument("--before", type=Path, help="a folder holding another panogeo as package 'panogeo_before' (e.g. main's): adds its rows")
+    ap.add_argument("--before-label", default="main's panogeo", help="how the table names --before")
     args = ap.parse_args(argv)
     P = peers()
-    benches = {"views": ("Perspective views (e2p)", bench_views), "cubemap": ("Cubemap (e2c)", bench_cubemap),
+    before = import_before(args.before) if args.before else None
+    benches = {"views": ("Perspective views (e2p)", bench_views), "cubemap": ("Cubemaps (e2c, c2e)", bench_cubemap),
                "backprojection": ("Mask back-projection", bench_backprojection)}
-    sections = [(title, fn(P, args.repeat)) for key, (title, fn) in benches.items() if not args.only or key in args.only]
-    md = to_markdown(sections)
+    sections = [(title, fn(P, args.repeat, before)) for key, (title, fn) in benches.items() if not args.only or key in args.only]
+    md = to_markdown(sections, args.before_label if before else None)
     replace_section(args.out, "<!-- peers -->", md)
     print(md)
 
