@@ -75,7 +75,7 @@ class MethodPrediction:
 
     cells: tuple[int, ...] = ()  # no grid routing
     follow: tuple = ()  # no follow_mask rounds
-    view_count: int = 0  # no gaze view: the whole ERP, resized
+    view_count: int = 1  # one image grounded: the resized panorama
 
     @property
     def errored(self) -> bool:
