@@ -21,6 +21,7 @@ import typing
 from pathlib import Path
 
 from .config import PRESETS, PapConfig, get_preset
+from .executors import add_executor_flags
 from .preflight import ArgError, nonnegative_int, positive_float, positive_int, unit_fraction
 
 EXIT_FAILED, EXIT_USAGE, EXIT_ERRORED, EXIT_INTERRUPTED = 1, 2, 3, 130
@@ -109,6 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--max-errors", type=nonnegative_int, default=20, help="stop after this many samples in a row hit a backend error (default: 20; 0: never stop)")
     e.add_argument("--allow-mismatch", action="store_true", help="continue a run folder made with other options, backends, dataset, versions or code (recorded in run.json; reports flag the run as mixed)")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_executor_flags(e)
     _add_model_flags(e)
     _add_config_flags(e)
     d = sub.add_parser("demo", help="run the pipeline on a generated panorama with oracle/stand-in models")

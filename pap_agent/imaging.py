@@ -201,3 +201,12 @@ def draw_mask(img: np.ndarray, mask: np.ndarray, color=(255, 0, 255), alpha: flo
         cv2.drawContours(out, contours, -1, (20, 20, 20), thickness + 2, lineType=cv2.LINE_AA)
         cv2.drawContours(out, contours, -1, tuple(int(c) for c in color), thickness, lineType=cv2.LINE_AA)
     return out
+
+
+def mask_png(mask: np.ndarray) -> bytes:
+    """A bool ``(H, W)`` mask as the bytes of a 0/255 grayscale PNG (the bytes ``panogeo.io.write_image`` writes)."""
+    import io
+
+    buf = io.BytesIO()
+    _pil_image().fromarray(np.asarray(mask, bool).view(np.uint8) * np.uint8(255)).save(buf, format="PNG")
+    return buf.getvalue()

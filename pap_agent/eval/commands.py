@@ -9,10 +9,12 @@ them) or the run stopped early; 2 a bad argument or input (nothing ran);
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 from pathlib import Path
 
+from ..executors import executor_from_args
 from ..preflight import ArgError, check_new_folder, check_run_folder, describe_backends
 from . import provenance
 from .dataset import load_dataset, select_samples
@@ -171,6 +173,29 @@ def oracle_factory(mode: str, error: str, real=None):
     return factory
 
 
+def _real_factory(args, build_backends):
+    """The backend factory of ``pap eval``'s model flags: the real backends (the VLM an oracle under ``--oracle vlm``)."""
+    real = build_backends(args, need_vlm=args.oracle == "none")
+    return oracle_factory("vlm", args.oracle_error, real) if args.oracle == "vlm" else (lambda sample, gt, cfg: real)
+
+
+def backend_factory(args, build_backends, executor):
+    """The run's backend factory: built here for local threads (which share it), in every actor for Ray.
+
+    For Ray, servers are probed here first when no model loads in process, so an
+    unreachable one is one line before any actor starts.
+    """
+    from ..executors import PerProcess, has_in_process_model
+
+    if args.oracle == "all":
+        return oracle_factory("all", args.oracle_error)
+    if executor.kind == "local":
+        return _real_factory(args, build_backends)
+    if not has_in_process_model(describe_backends(args, need_vlm=args.oracle == "none")):
+        build_backends(args, need_vlm=args.oracle == "none")  # probes the servers; cheap stand-ins otherwise
+    return PerProcess(functools.partial(_real_factory, args, build_backends))
+
+
 def run_command(args, config, build_backends) -> int:
     """``pap eval DATASET --out RUN_DIR``: every check first, then the models, then the samples.
 
@@ -216,13 +241,11 @@ def run_command(args, config, build_backends) -> int:
     if invalid:
         first = next(iter(invalid.items()))
         print(f"pap: warning: {len(invalid)} of {len(samples)} samples have unusable files and are recorded as errored (first: {first[0]}: {first[1].message})", file=sys.stderr)
-    if args.oracle == "all":
-        factory = oracle_factory("all", args.oracle_error)
-    else:
-        real = build_backends(args, need_vlm=args.oracle == "none")
-        factory = oracle_factory("vlm", args.oracle_error, real) if args.oracle == "vlm" else (lambda sample, gt, cfg: real)
+    executor = executor_from_args(args, backends)
+    invocation["executor"] = executor.to_dict()
+    factory = backend_factory(args, build_backends, executor)
     try:
-        outcome = run_eval(samples, args.out, config, factory, identity=identity, invocation=invocation, allow_mismatch=args.allow_mismatch, invalid=invalid, workers=args.workers, max_errors=args.max_errors, progress=not args.no_progress)
+        outcome = run_eval(samples, args.out, config, factory, identity=identity, invocation=invocation, allow_mismatch=args.allow_mismatch, invalid=invalid, workers=args.workers, max_errors=args.max_errors, progress=not args.no_progress, executor=executor)
     except KeyboardInterrupt:
         done = {r["sample_id"] for r in unique_results(args.out) if not r.get("errored")}
         print(f"pap: interrupted: {sum(s.sample_id in done for s in samples)} of {len(samples)} samples have results in {args.out}; the same command resumes", file=sys.stderr)

@@ -24,7 +24,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import queue
 import socket
 import threading
 import time
@@ -34,13 +33,15 @@ from typing import Callable
 
 import numpy as np
 import panogeo as pg
-from panogeo.io import image_info, read_image, write_image
+from panogeo.io import image_info, read_image
 
-from ..files import JsonlWriter, read_jsonl
 from ..config import PapConfig
+from ..executors import ExecutorSpec
 from ..failures import Failure, FailureKind
-from ..imaging import PanoramaSource
+from ..files import read_jsonl
+from ..imaging import PanoramaSource, mask_png
 from ..pipeline import predict
+from ..runlog import latest_records, run_logged, todo_of
 from . import provenance
 from .dataset import Sample
 from .metrics import SampleScore, score_mask
@@ -184,32 +185,30 @@ def _read_gt(sample: Sample, erp_hw: tuple[int, int]) -> np.ndarray:
     return gt
 
 
-def _evaluate_one(sample: Sample, run_dir: Path, config: PapConfig, factory: BackendFactory, sources: _SourceCache, key: str) -> dict:
+def _evaluate_one(sample: Sample, config: PapConfig, factory: BackendFactory, sources: _SourceCache, key: str) -> tuple[dict, bytes | None]:
+    """``(record, mask PNG bytes or None)`` of one sample; nothing is written (:mod:`pap_agent.runlog` does)."""
     t0 = time.perf_counter()
     try:
         src = sources.get(sample.image)
         src.check()
     except ValueError as e:
-        return errored_record(sample, key, Failure(FailureKind.IMAGE_UNUSABLE, "load", str(e)), time.perf_counter() - t0)
+        return errored_record(sample, key, Failure(FailureKind.IMAGE_UNUSABLE, "load", str(e)), time.perf_counter() - t0), None
     try:
         gt = _read_gt(sample, src.shape)
     except ValueError as e:
-        return errored_record(sample, key, Failure(FailureKind.IMAGE_UNUSABLE, "gt", str(e)), time.perf_counter() - t0)
+        return errored_record(sample, key, Failure(FailureKind.IMAGE_UNUSABLE, "gt", str(e)), time.perf_counter() - t0), None
     try:
         vlm, detector, segmenter = factory(sample, gt, config)
         pred = predict(src, sample.question, config, vlm=vlm, detector=detector, segmenter=segmenter)
     except Exception as e:  # noqa: BLE001 - a crash outside the stages (factory, a bug): not a result
-        return errored_record(sample, key, Failure(FailureKind.BACKEND_ERROR, "pipeline", f"{type(e).__name__}: {e}"), time.perf_counter() - t0)
+        return errored_record(sample, key, Failure(FailureKind.BACKEND_ERROR, "pipeline", f"{type(e).__name__}: {e}"), time.perf_counter() - t0), None
     crit = pg.hard_criteria(gt)
     rec = _base_record(sample, key)
     rec.update(hard=crit.hard, object_name=pred.object_name, cells=list(pred.routing.cells), errors=[f.to_dict() for f in pred.errors])
     if pred.errored:  # a backend error, even with a non-empty mask (it may be incomplete): not a result
         first = pred.failure if pred.failure is not None and pred.failure.is_error else pred.errors[0]
-        return dict(rec, errored=True, failure=first.to_dict(), gt_pixels=int(gt.sum()), pred_pixels=int(pred.mask.sum()), seconds=round(time.perf_counter() - t0, 3))
+        return dict(rec, errored=True, failure=first.to_dict(), gt_pixels=int(gt.sum()), pred_pixels=int(pred.mask.sum()), seconds=round(time.perf_counter() - t0, 3)), None
     mask_rel = Path("masks") / f"{sample.sample_id}.png"
-    tmp = run_dir / mask_rel.with_suffix(".tmp.png")
-    write_image(tmp, pred.mask)
-    os.replace(tmp, run_dir / mask_rel)
     s = score_mask(pred.mask, gt, sample.sample_id, sample.scene_type, crit.hard)
     # The pipeline sets a failure only when the mask is empty: such a sample is "failed" (the authors'
     # script has no mask file for it); under the "zero" policy that scores the same as the empty mask.
@@ -217,7 +216,28 @@ def _evaluate_one(sample: Sample, run_dir: Path, config: PapConfig, factory: Bac
         failed=pred.failure is not None, failure=None if pred.failure is None else pred.failure.to_dict(), intersection=s.intersection, union=s.union,
         gt_pixels=s.gt_pixels, pred_pixels=s.pred_pixels, iou=round(s.iou(), 6), mask_file=str(mask_rel), seconds=round(time.perf_counter() - t0, 3),
     )
-    return rec
+    return rec, mask_png(pred.mask)
+
+
+class EvalCompute:
+    """``sample -> (record, mask PNG)`` for an executor: picklable (a Ray actor gets a copy and its own decode cache).
+
+    The factory travels with it: for Ray it must build its backends where it
+    runs (:class:`~pap_agent.eval.commands.PerWorker`), not carry loaded ones.
+    """
+
+    def __init__(self, config: PapConfig, factory: BackendFactory, key: str, cache_size: int = 2):
+        self.config, self.factory, self.key, self.cache_size = config, factory, key, cache_size
+        self.sources = _SourceCache(cache_size)
+
+    def __getstate__(self) -> dict:
+        return dict(config=self.config, factory=self.factory, key=self.key, cache_size=self.cache_size)
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(**state)
+
+    def __call__(self, sample: Sample) -> tuple[dict, bytes | None]:
+        return _evaluate_one(sample, self.config, self.factory, self.sources, self.key)
 
 
 def default_identity(config: PapConfig, samples: list[Sample], backends: dict | None = None, oracle: dict | None = None, dataset: dict | None = None) -> dict:
@@ -300,6 +320,7 @@ def run_eval(
     workers: int = 1,
     max_errors: int = 0,
     progress: bool = True,
+    executor: ExecutorSpec | None = None,
 ) -> RunOutcome:
     """Evaluate ``samples`` into ``run_dir``, skipping those that already have a result there.
 
@@ -317,6 +338,8 @@ def run_eval(
       workers: samples in flight (threads); >1 only pays off with HTTP backends.
       max_errors: stop after this many backend errors in a row (0: never).
       progress: show a progress bar with ETA and the running gIoU.
+      executor: where the samples run (default: ``workers`` local threads);
+        a Ray executor pickles ``factory`` to every actor.
 
     Returns:
       A :class:`RunOutcome` over ``samples``.
@@ -326,11 +349,11 @@ def run_eval(
       KeyboardInterrupt: after the writer is closed; every finished sample is on disk.
     """
     run_dir = Path(run_dir)
+    executor = executor or ExecutorSpec("local", workers)
     identity = identity or default_identity(config, samples)
     key = prepare_run_dir(run_dir, identity, invocation, allow_mismatch)
-    latest = {r["sample_id"]: r for r in read_results(run_dir)}
-    todo = [s for s in samples if s.sample_id not in latest or latest[s.sample_id].get("errored")]
-    writer = JsonlWriter(run_dir / "results.jsonl")
+    latest = latest_records(run_dir)
+    todo = todo_of(samples, lambda s: s.sample_id, latest)
     invalid = invalid or {}
     bar = None
     if progress:
@@ -339,104 +362,27 @@ def run_eval(
         bar = tqdm(total=len(samples), initial=len(samples) - len(todo), desc="pap eval", unit="sample", dynamic_ncols=True)
     ious = [r["iou"] for sid, r in latest.items() if not r.get("errored")]
     counts = Counter(failed=sum(bool(r.get("failed")) for r in latest.values() if not r.get("errored")))
-    lock = threading.Lock()
-    stop = threading.Event()
-    stopped: list[str] = []
-    streak = [0]
-    evaluated = [0]
-    sources = _SourceCache(size=max(2, workers))
 
-    def work(sample: Sample) -> None:
-        if sample.sample_id in invalid:
-            rec = errored_record(sample, key, invalid[sample.sample_id])
+    def on_record(rec: dict) -> None:
+        if rec["errored"]:
+            counts["errored"] += 1
         else:
-            rec = _evaluate_one(sample, run_dir, config, factory, sources, key)
-        if not writer.write(rec):
-            return
-        with lock:
-            evaluated[0] += 1
-            backend_error = rec["errored"] and (rec["failure"] or {}).get("kind") == FailureKind.BACKEND_ERROR.value
-            streak[0] = streak[0] + 1 if backend_error else 0
-            if max_errors and streak[0] >= max_errors and not stop.is_set():
-                stopped.append(f"{streak[0]} samples in a row hit a backend error (last: {failure_text(rec['failure'])[:200]})")
-                stop.set()
-            if rec["errored"]:
-                counts["errored"] += 1
-            else:
-                ious.append(rec["iou"])
-                counts["failed"] += bool(rec["failed"])
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix(gIoU=f"{100 * float(np.mean(ious)) if ious else float('nan'):.2f}", failed=counts["failed"], errored=counts["errored"])
+            ious.append(rec["iou"])
+            counts["failed"] += bool(rec["failed"])
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(gIoU=f"{100 * float(np.mean(ious)) if ious else float('nan'):.2f}", failed=counts["failed"], errored=counts["errored"])
 
+    compute = EvalCompute(config, factory, key, cache_size=max(2, executor.workers if executor.kind == "local" else 2))
+    known_bad = [s for s in todo if s.sample_id in invalid]
     try:
-        if workers <= 1:
-            for s in todo:
-                if stop.is_set():
-                    break
-                work(s)
-        else:
-            _run_threads(work, todo, workers, stop)
-    except KeyboardInterrupt:
-        stop.set()
-        raise
+        done = run_logged(known_bad, run_dir, lambda: (lambda s: (errored_record(s, key, invalid[s.sample_id]), None)), ExecutorSpec("local"), on_record=on_record)
+        done = run_logged([s for s in todo if s.sample_id not in invalid], run_dir, lambda: compute, executor, max_errors=max_errors, on_record=on_record, describe_failure=failure_text)
     finally:
-        writer.close()
         if bar is not None:
             bar.close()
-    latest = {r["sample_id"]: r for r in read_results(run_dir)}
-    return RunOutcome([latest[s.sample_id] for s in samples if s.sample_id in latest], evaluated[0], stopped[0] if stopped else None)
-
-
-def _run_threads(work: Callable[[Sample], None], todo: list[Sample], workers: int, stop: threading.Event) -> None:
-    """``work`` over ``todo`` on ``workers`` threads.
-
-    Ctrl-C in the main thread stops the threads taking new samples and waits
-    for the samples in flight (their results are written: nothing is lost);
-    a second Ctrl-C stops waiting.
-    """
-    q: queue.SimpleQueue = queue.SimpleQueue()
-    for s in todo:
-        q.put(s)
-    crashes: list[BaseException] = []
-    n = min(workers, max(1, len(todo)))
-    finished = [threading.Event() for _ in range(n)]  # not Thread.is_alive(): an interrupted join() can leave it wrong
-
-    def loop(i: int) -> None:
-        try:
-            while not stop.is_set():
-                try:
-                    s = q.get_nowait()
-                except queue.Empty:
-                    return
-                try:
-                    work(s)
-                except BaseException as e:  # noqa: BLE001 - e.g. the disk is full: stop the run, re-raised below
-                    crashes.append(e)
-                    stop.set()
-                    return
-        finally:
-            finished[i].set()
-
-    threads = [threading.Thread(target=loop, args=(i,), daemon=True, name=f"pap-eval-{i}") for i in range(n)]
-    for t in threads:
-        t.start()
-
-    def wait_all() -> None:
-        for ev in finished:
-            while not ev.wait(0.2):
-                pass
-        for t in threads:  # past their last sample: let them end before the interpreter does
-            t.join(5.0)
-
-    try:
-        wait_all()
-    except KeyboardInterrupt:
-        stop.set()
-        wait_all()  # the samples in flight finish and are written; a second Ctrl-C ends the wait
-        raise
-    if crashes:
-        raise crashes[0]
+    latest = latest_records(run_dir)
+    return RunOutcome([latest[s.sample_id] for s in samples if s.sample_id in latest], done.written + len(known_bad), done.stopped)
 
 
 def scores_of(run_dir) -> tuple[list[SampleScore], list[dict]]:
