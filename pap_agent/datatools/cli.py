@@ -166,10 +166,13 @@ def main(argv: list[str]) -> int:
     """``argv`` starts with ``dataset`` or ``annotate`` (as dispatched by ``pap``); returns the exit status."""
     if argv[:1] == ["annotate"]:
         return run_annotate_command(argv[1:])
-    commands = {"qa": run_qa_command, "stats": run_stats_command}
+    from .pseudo_command import run_pseudo_command
+
+    commands = {"qa": run_qa_command, "stats": run_stats_command, "pseudo": run_pseudo_command}
     if len(argv) < 2 or argv[1] not in commands:
-        print("usage: pap dataset {qa,stats} ...   (and: pap annotate DATASET)\n"
+        print("usage: pap dataset {qa,pseudo,stats} ...   (and: pap annotate DATASET)\n"
               "  qa     propose affordance questions for a folder of panoramas (review queue)\n"
+              "  pseudo pseudo-label every question with the pipeline (a resumable data engine; local or Ray)\n"
               "  stats  statistics figure and tables of a dataset", file=sys.stderr if len(argv) < 2 or argv[1] not in ("-h", "--help") else sys.stdout)
         return 0 if argv[1:2] in (["-h"], ["--help"]) else 2
     return commands[argv[1]](argv[2:])

@@ -65,7 +65,7 @@ def _questions(text: str) -> list[str]:
 
 def _released(root: Path) -> list[Sample]:
     samples: list[Sample] = []
-    for scene_dir in sorted(p for p in root.glob("*/*") if p.is_dir()):
+    for scene_dir in sorted(p for p in root.glob("*/*") if p.is_dir() and not (p.name.startswith(".") or p.parent.name.startswith("."))):  # not the tools' state (.pap_annotate, .pap_pseudo)
         scene_type, scene_id = scene_dir.parent.name, scene_dir.name
         images = [scene_dir / f"{scene_id}{s}" for s in IMAGE_SUFFIXES if (scene_dir / f"{scene_id}{s}").is_file()]
         image = images[0] if images else scene_dir / f"{scene_id}.jpg"  # a missing image is reported by the runner

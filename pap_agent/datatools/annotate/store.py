@@ -252,17 +252,7 @@ class Store:
         target = self.image_path(item)
         if target.parent == self.scene_dir(item):
             return target
-        if not item.image.is_file():
-            raise ValueError(f"panorama not found: {item.image}")
-        dest = self.scene_dir(item) / f"{item.scene_id}{item.image.suffix.lower() if item.image.suffix.lower() in ('.jpg', '.jpeg', '.png') else '.jpg'}"
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        tmp = dest.with_name(f".{dest.name}.tmp")
-        try:
-            os.link(item.image, tmp)  # same file system: no copy
-        except OSError:
-            shutil.copyfile(item.image, tmp)
-        os.replace(tmp, dest)
-        return dest
+        return place_panorama(item.image, self.scene_dir(item), item.scene_id)
 
     def save(self, item_id: str, *, version: int | None, mask: np.ndarray, questions: Sequence[dict], object: str | None = None, who: str, prompts: Sequence[dict] = (), views: Sequence[dict] = (), note: str = "") -> dict:
         """Write the item in the PAP-12K layout; returns the new state.
@@ -358,7 +348,7 @@ class Store:
         for item in sorted(self.items.values(), key=lambda i: (i.scene_type, i.scene_id, i.object.lower(), i.id)):
             st = self.state(item.id)
             flags = [r for r in st.get("reviews", []) if r.get("verdict") == "flag"]
-            out.append(dict(id=item.id, scene=item.scene, scene_type=item.scene_type, scene_id=item.scene_id, object=st.get("object", item.object), status=self.status(st), needs_review=self.needs_review(st), version=st["version"], questions=len(st.get("questions", [])), flag_note=flags[-1]["note"] if flags and self.status(st) == "flagged" else ""))
+            out.append(dict(id=item.id, scene=item.scene, scene_type=item.scene_type, scene_id=item.scene_id, object=st.get("object", item.object), status=self.status(st), needs_review=self.needs_review(st), version=st["version"], questions=len(st.get("questions", [])), flag_note=flags[-1]["note"] if flags and self.status(st) == "flagged" else "", pseudo=bool(st.get("pseudo_label"))))
         return out
 
     @staticmethod
@@ -373,6 +363,28 @@ class Store:
             p["left"] = p["todo"] + p["flagged"]
             p["done"] = p["total"] - p["left"]
         return per
+
+
+def place_panorama(image: Path, scene_dir: Path, scene_id: str) -> Path:
+    """The scene's panorama in the released layout, ``scene_dir/<scene_id>.jpg`` (hard-linked when it can be, else copied).
+
+    An existing one (any image suffix) is kept. Raises ValueError when ``image`` does not exist.
+    """
+    for suffix in IMAGE_SUFFIXES:
+        if (scene_dir / f"{scene_id}{suffix}").is_file():
+            return scene_dir / f"{scene_id}{suffix}"
+    image = Path(image)
+    if not image.is_file():
+        raise ValueError(f"panorama not found: {image}")
+    dest = scene_dir / f"{scene_id}{image.suffix.lower() if image.suffix.lower() in ('.jpg', '.jpeg', '.png') else '.jpg'}"
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dest.with_name(f".{dest.name}.{os.getpid()}.tmp")
+    try:
+        os.link(image, tmp)  # same file system: no copy
+    except OSError:
+        shutil.copyfile(image, tmp)
+    os.replace(tmp, dest)
+    return dest
 
 
 def read_shape(path: Path) -> tuple[int, int]:
