@@ -258,7 +258,7 @@ def _connect(spec: ExecutorSpec) -> bool:
     if ray.is_initialized():
         return False
     if spec.address:
-        ray.init(address=spec.address, include_dashboard=False, log_to_driver=False)
+        ray.init(address=spec.address, log_to_driver=False)
     else:  # logical CPUs: HTTP-bound actors mostly wait, so the pool may exceed the cores
         cpus = max(os.cpu_count() or 1, math.ceil(spec.workers * spec.cpus_per_worker))
         ray.init(num_cpus=cpus, include_dashboard=False, log_to_driver=False)

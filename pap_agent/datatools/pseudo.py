@@ -300,17 +300,16 @@ def materialize(dataset_dir, records: Sequence[dict], rules: dict[str, float]) -
             counts["rejected"] += 1
             continue
         state = Store._read_json(folder / "annotation.json")
-        theirs = bool(state) and touched_by_people(state)
+        if state and touched_by_people(state):  # people decided: the filter no longer applies
+            counts["people"] += 1
+            continue
         reason = drop_reason(rec, rules)
         if reason is not None:
             counts["dropped"] += 1
-            dropped.append(dict(sample_id=rec["sample_id"], scene=f"{rec['scene_type']}/{rec['scene_id']}", object=rec["object"], question=rec["question"], reason=reason, kept_by_people=theirs))
-            if folder.is_dir() and state.get("pseudo_label") and not theirs:
+            dropped.append(dict(sample_id=rec["sample_id"], scene=f"{rec['scene_type']}/{rec['scene_id']}", object=rec["object"], question=rec["question"], reason=reason))
+            if folder.is_dir() and state.get("pseudo_label"):
                 shutil.rmtree(folder)
                 counts["removed"] += 1
-            continue
-        if theirs:
-            counts["people"] += 1
             continue
         png = (run_dir / rec["mask_file"]).read_bytes()
         old = state.get("pseudo_label") or {}
