@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-MARKERS = ("<!-- before-after -->", "<!-- peers -->", "<!-- compiles -->", "<!-- pipeline -->", "<!-- viewcap -->", "<!-- ceilings -->")
+MARKERS = ("<!-- before-after -->", "<!-- peers -->", "<!-- compiles -->", "<!-- pipeline -->", "<!-- viewcap -->", "<!-- ceilings -->", "<!-- engine -->")
 
 
 def replace_section(path: Path, marker: str, section: str) -> None:

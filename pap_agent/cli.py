@@ -30,6 +30,7 @@ EXTRA_MODULES = {
     "transformers": ("transformers", "agent"), "httpx": ("httpx", "agent"), "tqdm": ("tqdm", "agent"),
     "markdown": ("markdown", "agent"), "simplejpeg": ("simplejpeg", "agent"), "json_repair": ("json-repair", "agent"),
     "fastapi": ("fastapi", "datatools"), "uvicorn": ("uvicorn", "datatools"), "matplotlib": ("matplotlib", "datatools"),
+    "ray": ("ray", "ray"), "pyarrow": ("pyarrow", "ray"),
 }
 """Optional modules (module -> distribution, extra), named when ``pap`` runs without them."""
 

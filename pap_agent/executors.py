@@ -280,7 +280,7 @@ def _run_ray(tasks: Sequence[T], setup, on_result, spec: ExecutorSpec, stop: thr
         kwargs = dict(num_gpus=spec.gpus_per_worker) if spec.gpus_per_worker else {}
         out = ds.map_batches(
             _RayWorker, fn_constructor_args=(cloudpickle.dumps(setup),), batch_size=1, batch_format="numpy",
-            concurrency=spec.workers, num_cpus=spec.cpus_per_worker, **kwargs,
+            concurrency=min(spec.workers, len(items)), num_cpus=spec.cpus_per_worker, **kwargs,
         )
         for row in out.iter_rows():
             if stop.is_set():

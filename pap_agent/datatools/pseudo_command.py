@@ -112,6 +112,11 @@ def run_pseudo_command(argv: list[str]) -> int:
         raise ArgError(str(e)) from None
     if args.export_dir and not args.export:
         raise ArgError("--export-dir needs --export parquet")
+    if args.export:
+        try:
+            import pyarrow  # noqa: F401
+        except ImportError:
+            raise ArgError("--export parquet needs pyarrow: pip install 'panogeo[ray]'") from None
     _check_folders(args)
     try:
         panos = find_panoramas(args.input, args.scene_type)

@@ -66,7 +66,7 @@ function renderLists() {
   for (const r of rows) {
     const li = document.createElement("li");
     li.dataset.id = r.id;
-    li.innerHTML = `<span>${esc(r.object)}<br><span class="muted small">${esc(r.scene_id)} · ${r.questions} q</span></span><span class="badge ${r.status}">${r.status}</span>`;
+    li.innerHTML = `<span>${esc(r.object)}<br><span class="muted small">${esc(r.scene_id)} · ${r.questions} q${r.pseudo ? " · pseudo-label" : ""}</span></span><span class="badge ${r.status}">${r.status}</span>`;
     li.classList.toggle("on", r.id === S.id);
     li.onclick = () => openItem(r.id);
     items.appendChild(li);

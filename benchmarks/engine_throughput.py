@@ -1,0 +1,182 @@
+"""Throughput of `pap dataset pseudo` and `pap eval` against a loopback VLM server with a fixed latency per request.
+
+Both commands run in this process through the CLI (`pap ... --vlm-base-url URL`), with the colour detector and
+box segmenter stand-ins, on small generated panoramas (256x128, a red box in each, two questions per panorama;
+the routing image 512 px wide, `--route-width 512`, not the default 2000 px that would upscale them). Every
+question costs one routing request, answered `--delay` seconds after it arrives (the server answers requests
+concurrently), so with W workers the ideal is W / delay questions per second until something else saturates.
+
+For each command, executor (local threads, Ray actors) and worker count, it reports the wall time of the
+command, the questions per second over the whole command, and the steady rate between the first and the last
+result written (which leaves out the Ray actors' start: each actor imports the pipeline and compiles its JAX
+kernels before its first question). Ray runs on a local instance started here with 8 logical CPUs (the actors
+mostly wait on the server). Each run writes into a fresh folder, so nothing is resumed.
+
+    python benchmarks/engine_throughput.py --command pseudo --executor local
+    python benchmarks/engine_throughput.py --command pseudo --executor ray
+    python benchmarks/engine_throughput.py --command eval --executor local
+    python benchmarks/engine_throughput.py --command eval --executor ray
+    python benchmarks/engine_throughput.py --table     # writes the section of benchmarks/RESULTS.md
+
+Each invocation adds its rows to benchmarks/engine_throughput.json (the table reads them all).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import os
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from tests.latency_server import LatencyServer  # noqa: E402
+
+ROUTE = '{"grid_boxes": [5, 6, 7, 8], "object_name": "red box", "object_part": "red box", "small": false}'
+QA = "\n".join(json.dumps(dict(object="red box", affordance_question=q)) for q in ("Where can I put my cup?", "Which object holds my keys?"))
+ROWS = Path(__file__).with_name("engine_throughput.json")
+STANDINS = ["--detector", "color:220,40,40", "--segmenter", "box", "--view-size", "96", "--route-width", "512", "--no-progress", "--vlm-retries", "0"]
+
+
+def make_inputs(root: Path, n: int) -> None:
+    """``n`` 256x128 panoramas with a red box each, and their QA queue (scripted)."""
+    from panogeo.io import write_image
+
+    from pap_agent.cli import main as cli_main
+
+    rng = np.random.default_rng(0)
+    for i in range(n):
+        img = (np.full((128, 256, 3), 120) + rng.integers(0, 20, (128, 256, 3))).astype(np.uint8)
+        x0 = int(rng.integers(10, 200))
+        img[55:75, x0 : x0 + int(rng.integers(20, 45))] = (220, 40, 40)
+        write_image(root / "panos" / "room" / f"pano{i:03d}.png", img)
+    (root / "qa.json").write_text(json.dumps([QA]))
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert cli_main(["dataset", "qa", str(root / "panos"), "--out", str(root / "qa"), "--scripted-vlm", str(root / "qa.json"), "--no-progress", "--erp-width", "256", "--face-size", "32"]) == 0
+
+
+def watch(log: Path, stop: threading.Event, times: list[float]) -> None:
+    """Record when each new line of ``log`` appears (polling)."""
+    seen = 0
+    while not stop.is_set():
+        if log.is_file():
+            n = log.read_bytes().count(b"\n")
+            times.extend([time.perf_counter()] * (n - seen))
+            seen = max(seen, n)
+        time.sleep(0.02)
+
+
+def run_one(command: str, executor: str, workers: int, root: Path, url: str, dataset: Path | None) -> dict:
+    from pap_agent.cli import main as cli_main
+
+    out = Path(tempfile.mkdtemp(dir=root, prefix=f"{command}-{executor}-{workers}-"))
+    http = ["--vlm-base-url", url, "--vlm-model", "m"]
+    if command == "pseudo":
+        argv = ["dataset", "pseudo", str(root / "panos"), "--out", str(out / "ds"), "--queue", str(root / "qa"), *http, *STANDINS]
+        log = out / "ds" / ".pap_pseudo" / "results.jsonl"
+    else:
+        argv = ["eval", str(dataset), "--out", str(out / "run"), *http, *STANDINS]
+        log = out / "run" / "results.jsonl"
+    argv += ["--workers", str(workers), "--executor", executor]
+    times: list[float] = []
+    stop = threading.Event()
+    t = threading.Thread(target=watch, args=(log, stop, times), daemon=True)
+    t.start()
+    t0 = time.perf_counter()
+    with contextlib.redirect_stdout(io.StringIO()):
+        rc = cli_main(argv)
+    wall = time.perf_counter() - t0
+    time.sleep(0.1)
+    stop.set()
+    t.join()
+    n = log.read_bytes().count(b"\n")
+    steady = (len(times) - 1) / (times[-1] - times[0]) if len(times) > 1 and times[-1] > times[0] else float("nan")
+    return dict(command=command, executor=executor, workers=workers, questions=n, rc=rc, wall_s=round(wall, 2), per_s=round(n / wall, 3), steady_per_s=round(steady, 3), first_result_s=round(times[0] - t0, 2) if times else None, out=str(out))
+
+
+def measure(args) -> None:
+    root = Path(tempfile.mkdtemp(prefix="pap-engine-bench-"))
+    make_inputs(root, args.panoramas)
+    server = LatencyServer(ROUTE, delay=args.delay)
+    dataset = None
+    if args.command == "eval":  # the labels of a local pseudo run are the dataset
+        from pap_agent.cli import main as cli_main
+
+        with contextlib.redirect_stdout(io.StringIO()):
+            server.delay = 0.0
+            assert cli_main(["dataset", "pseudo", str(root / "panos"), "--out", str(root / "labels"), "--queue", str(root / "qa"), "--vlm-base-url", server.url, "--vlm-model", "m", *STANDINS, "--workers", "4"]) == 0
+            server.delay = args.delay
+        dataset = root / "labels"
+    if args.executor == "ray":
+        import ray
+
+        ray.init(num_cpus=8, include_dashboard=False, log_to_driver=False)
+    rows = []
+    for w in args.workers:
+        row = dict(run_one(args.command, args.executor, w, root, server.url, dataset), delay_s=args.delay, cores=os.cpu_count(), load=round(os.getloadavg()[0], 1), when=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+        print(json.dumps(row), flush=True)
+        rows.append(row)
+    server.close()
+    old = json.loads(ROWS.read_text()) if ROWS.is_file() else []
+    keep = [r for r in old if (r["command"], r["executor"], r["workers"]) not in {(x["command"], x["executor"], x["workers"]) for x in rows}]
+    ROWS.write_text(json.dumps(keep + rows, indent=1) + "\n")
+
+
+def table() -> None:
+    from _results import replace_section
+
+    rows = json.loads(ROWS.read_text())
+    base = {r["command"]: r for r in rows if r["executor"] == "local" and r["workers"] == 1}
+    lines = [
+        "<!-- engine -->",
+        "## Data engine and evaluation throughput (`benchmarks/engine_throughput.py`)",
+        "",
+        f"Loopback VLM server answering each request {rows[0]['delay_s']:g} s after it arrives (concurrently), colour detector and box segmenter",
+        f"stand-ins, {rows[0]['questions']} questions (256x128 panoramas, `--route-width 512`, one routing request each); {rows[0]['cores']} cores, shared with other jobs (load average in",
+        "the table). Ray: a local instance with 8 logical CPUs, one actor per worker. *q/s* is over the whole command; *steady q/s*",
+        "between the first and the last result (without the actors' start); *speedup* is q/s over local with 1 worker of the same command.",
+        "",
+        "| command | executor | workers | wall s | q/s | steady q/s | first result s | speedup | load |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in sorted(rows, key=lambda r: (r["command"] != "pseudo", r["executor"], r["workers"])):
+        speed = r["per_s"] / base[r["command"]]["per_s"] if r["command"] in base else float("nan")
+        lines.append(f"| `pap {'dataset pseudo' if r['command'] == 'pseudo' else 'eval'}` | {r['executor']} | {r['workers']} | {r['wall_s']:.1f} | {r['per_s']:.2f} | {r['steady_per_s']:.2f} | {r['first_result_s']:.1f} | {speed:.2f}x | {r['load']} |")
+    lines += [
+        "",
+        "The server never saturates here (it answers every request concurrently after 1 s); the two shared cores do. Local threads",
+        "follow the worker count to 2 workers and then flatten, as each question also costs the pipeline's own CPU work (routing",
+        "image, gaze views, back-projection, PNG encoding). Ray's steady rate grows with the actors in the same way, but every actor",
+        "is a new process that imports the pipeline and compiles its JAX kernels before its first result (*first result s*: about",
+        "20 s for one actor and 80-100 s for eight on these two cores), which dominates a 24-question run: on one small machine",
+        "threads win end to end. The actor pool is for a cluster, where actors start on their own cores and GPUs and a job lasts",
+        "hours. The local runs' steady rate includes their own JAX compiles (in the first questions), which is why one local",
+        "worker's steady rate is below one Ray actor's.",
+    ]
+    replace_section(Path(__file__).with_name("RESULTS.md"), "<!-- engine -->", "\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--command", choices=["pseudo", "eval"], default="pseudo")
+    ap.add_argument("--executor", choices=["local", "ray"], default="local")
+    ap.add_argument("--workers", type=int, nargs="+", default=[1, 2, 4, 8])
+    ap.add_argument("--panoramas", type=int, default=16, help="panoramas (two questions each)")
+    ap.add_argument("--delay", type=float, default=1.0, help="seconds per request")
+    ap.add_argument("--table", action="store_true", help="write the RESULTS.md section from the saved rows")
+    args = ap.parse_args()
+    table() if args.table else measure(args)
+
+
+if __name__ == "__main__":
+    main()
