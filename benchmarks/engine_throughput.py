@@ -100,7 +100,7 @@ def run_one(command: str, executor: str, workers: int, root: Path, url: str, dat
     t.join()
     n = log.read_bytes().count(b"\n")
     steady = (len(times) - 1) / (times[-1] - times[0]) if len(times) > 1 and times[-1] > times[0] else float("nan")
-    return dict(command=command, executor=executor, workers=workers, questions=n, rc=rc, wall_s=round(wall, 2), per_s=round(n / wall, 3), steady_per_s=round(steady, 3), first_result_s=round(times[0] - t0, 2) if times else None, out=str(out))
+    return dict(command=command, executor=executor, workers=workers, questions=n, rc=rc, wall_s=round(wall, 2), per_s=round(n / wall, 3), steady_per_s=round(steady, 3), first_result_s=round(times[0] - t0, 2) if times else None)
 
 
 def measure(args) -> None:
