@@ -119,14 +119,14 @@ def _record(task: PseudoTask, key: str, **fields) -> dict:
 class PseudoCompute:
     """``task -> (record, mask PNG or None)``: the pipeline on one question. Picklable; each process builds its backends once."""
 
-    def __init__(self, config: PapConfig, make_backends: BackendsMaker, key: str):
-        self.config, self.make_backends, self.key = config, make_backends, key
+    def __init__(self, config: PapConfig, make_backends: BackendsMaker, key: str, method=None):
+        self.config, self.make_backends, self.key, self.method = config, make_backends, key, method
         self._backends: tuple | None = None
         self._lock = threading.Lock()
         self.sources = _SourceCache(4)
 
     def __getstate__(self) -> dict:
-        return dict(config=self.config, make_backends=self.make_backends, key=self.key)
+        return dict(config=self.config, make_backends=self.make_backends, key=self.key, method=self.method)
 
     def __setstate__(self, state: dict) -> None:
         self.__init__(**state)
@@ -150,10 +150,11 @@ class PseudoCompute:
             return errored(Failure(FailureKind.IMAGE_UNUSABLE, "load", str(e)))
         try:
             vlm, detector, segmenter = self.backends()
-            pred = predict(src, task.question, self.config, vlm=vlm, detector=detector, segmenter=segmenter)
+            run = predict if self.method is None else self.method.predict
+            pred = run(src, task.question, self.config, vlm=vlm, detector=detector, segmenter=segmenter)
         except Exception as e:  # noqa: BLE001 - a crash outside the stages (backends, a bug): not a label
             return errored(Failure(FailureKind.BACKEND_ERROR, "pipeline", f"{type(e).__name__}: {e}"))
-        fields = dict(object_name=pred.object_name, cells=list(pred.routing.cells), errors=[f.to_dict() for f in pred.errors], views=[v.camera.to_dict() for v in pred.views if v.camera is not None])
+        fields = dict(object_name=pred.object_name, cells=list(pred.cells), errors=[f.to_dict() for f in pred.errors], views=[v.camera.to_dict() for v in getattr(pred, "views", ()) if v.camera is not None])
         if pred.errored:  # a backend error, even beside a mask (it may be incomplete): never a label
             first = pred.failure if pred.failure is not None and pred.failure.is_error else pred.errors[0]
             return _record(task, self.key, errored=True, failure=first.to_dict(), seconds=round(time.perf_counter() - t0, 3), **fields), None
@@ -193,6 +194,7 @@ def run_pseudo(
     invocation: dict | None = None,
     executor: ExecutorSpec | None = None,
     rules: dict[str, float] | None = None,
+    method=None,
     allow_mismatch: bool = False,
     max_errors: int = 0,
     progress: bool = True,
@@ -210,6 +212,7 @@ def run_pseudo(
       invocation: recorded in run.json (executor, thresholds, selection).
       executor: where the pipeline runs (default: one local thread).
       rules: ``--min-quality`` (:func:`~pap_agent.datatools.quality.parse_min_quality`).
+      method: a :class:`~pap_agent.methods.Method` (default: the PAP pipeline).
       allow_mismatch: continue a folder of another identity (recorded).
       max_errors: stop after this many backend errors in a row (0: never).
       progress: a progress bar.
@@ -235,7 +238,7 @@ def run_pseudo(
             bar.update(1)
             bar.set_postfix(counts)
 
-    compute = PseudoCompute(config, make_backends, key)
+    compute = PseudoCompute(config, make_backends, key, method)
     try:
         done = run_logged(todo, run_dir, lambda: compute, executor, max_errors=max_errors, on_record=on_record, describe_failure=failure_text)
     finally:

@@ -21,9 +21,10 @@ EXIT_ERRORED, EXIT_INTERRUPTED = 3, 130
 
 def pseudo_parser():
     """The parser of ``pap dataset pseudo`` (the pipeline and model flags are ``pap eval``'s)."""
-    from ..cli import Parser, _add_config_flags, _add_model_flags
+    from ..cli import _add_config_flags, _add_method_flags, _add_model_flags
     from ..config import PRESETS
     from ..executors import add_executor_flags
+    from ..preflight import Parser
 
     p = Parser(
         prog="pap dataset pseudo",
@@ -46,17 +47,18 @@ def pseudo_parser():
     p.add_argument("--allow-mismatch", action="store_true", help="continue a folder whose labels came from other options, backends or code (recorded in run.json)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_executor_flags(p)
+    _add_method_flags(p)
     _add_model_flags(p)
     _add_config_flags(p)
     return p
 
 
-def pseudo_identity(config, backends: dict) -> dict:
+def pseudo_identity(config, backends: dict, method: dict) -> dict:
     """What produces the labels (``pap eval``'s identity; the work list is not part of it, so new questions add to a run)."""
     from ..eval.runner import default_identity
     from .pseudo import PSEUDO_DATASET
 
-    return default_identity(config, [], backends=backends, dataset=PSEUDO_DATASET)
+    return default_identity(config, [], backends=backends, dataset=PSEUDO_DATASET, method=method)
 
 
 def _check_folders(args) -> None:
@@ -98,7 +100,9 @@ def run_pseudo_command(argv: list[str]) -> int:
     from .. import preflight
     from ..cli import config_from_args
     from ..eval import provenance
+    from ..eval.commands import method_identity
     from ..eval.runner import prepare_run_dir
+    from ..methods import get_method
     from ..executors import executor_from_args, has_in_process_model
     from .pseudo import read_dropped, run_dir_of, run_pseudo, tasks_of
     from .qa import find_panoramas
@@ -123,10 +127,12 @@ def run_pseudo_command(argv: list[str]) -> int:
     except ValueError as e:
         raise ArgError(f"INPUT {e}") from None
     panos = panos[: args.limit] if args.limit else panos
-    preflight.check_model_args(args)
-    backends = preflight.describe_backends(args)
+    method = get_method(preflight.check_method_args(args))
+    needs = dict(need_vlm="vlm" in method.needs, need_detector="detector" in method.needs)
+    preflight.check_model_args(args, **needs)
+    backends = preflight.describe_backends(args, **needs)
     executor = executor_from_args(args, backends)
-    identity = pseudo_identity(config, backends)
+    identity = pseudo_identity(config, backends, method_identity(args, method))
     invocation = dict(input=str(Path(args.input).resolve()), panoramas=len(panos), queue=None if args.queue is None else str(args.queue), min_quality=rules, executor=executor.to_dict(), device=args.device, git_dirty=provenance.git_state()["dirty"])
     try:  # the folder is checked before any model loads or any question is asked
         prepare_run_dir(run_dir_of(args.out), identity, invocation, args.allow_mismatch, dry_run=True)
@@ -137,14 +143,14 @@ def run_pseudo_command(argv: list[str]) -> int:
     if not tasks:
         raise ArgError(f"no questions for the {len(panos)} panorama(s) under {args.input} ({skipped} queued object(s) belong to other scenes)")
     if executor.kind == "local":
-        real = preflight.build_backends(args)
+        real = preflight.build_backends(args, **needs)
         make_backends = lambda: real  # noqa: E731 - the threads share one set, as pap eval's do
     else:
         if not has_in_process_model(backends):
-            preflight.build_backends(args)  # probes the servers here: an unreachable one is one line, before any actor starts
-        make_backends = functools.partial(preflight.build_backends, args)
+            preflight.build_backends(args, **needs)  # probes the servers here: an unreachable one is one line, before any actor starts
+        make_backends = functools.partial(preflight.build_backends, args, **needs)
     try:
-        outcome = run_pseudo(tasks, args.out, config, make_backends, identity=identity, invocation=invocation, executor=executor, rules=rules, allow_mismatch=args.allow_mismatch, max_errors=args.max_errors, progress=not args.no_progress)
+        outcome = run_pseudo(tasks, args.out, config, make_backends, method=method, identity=identity, invocation=invocation, executor=executor, rules=rules, allow_mismatch=args.allow_mismatch, max_errors=args.max_errors, progress=not args.no_progress)
     except KeyboardInterrupt:
         print(f"pap: interrupted: the log in {run_dir_of(args.out)} keeps every finished question; the same command resumes", file=sys.stderr)
         return EXIT_INTERRUPTED

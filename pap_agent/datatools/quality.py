@@ -7,9 +7,9 @@ needs ground truth. Higher is better for the four that rules can test:
 - ``view_agreement``: where two gaze views overlap on the sphere, the IoU of
   their masks inside the overlap (the worst pair); None when no two views
   overlap with a mask in the overlap;
-- ``border_free``: the share of the views holding a mask whose mask does not
-  touch the view's border (1: the object is seen whole in every view; less:
-  it may go on outside a view);
+- ``border_free``: the share of the gaze views holding a mask whose mask does
+  not touch the view's border (:func:`panogeo.view_border_contact`; 1: the
+  object is seen whole in every view; less: it may go on outside a view);
 - ``mask_fraction``: the share of the panorama's pixels the mask covers
   (``sphere_fraction`` is the share of the sphere, recorded beside it).
 
@@ -30,16 +30,20 @@ AGREEMENT_HEIGHT = 256
 def quality_signals(pred, *, agreement_height: int = AGREEMENT_HEIGHT) -> dict:
     """The quality signals of a :class:`~pap_agent.pipeline.Prediction`, computed from its views (module docstring).
 
+    A prediction without views (a baseline :class:`~pap_agent.methods.MethodPrediction`) gets only the mask area.
+
     Returns:
       ``{"views", "views_with_mask", "border_touching_views", "border_free",
       "detector_score", "view_agreement", "mask_fraction", "sphere_fraction"}``;
       floats rounded to 6 digits, None where a signal does not apply.
     """
-    with_mask = [v for v in pred.views if v.grounding.mask.any()]
-    touching = sum(bool(m[0].any() or m[-1].any() or m[:, 0].any() or m[:, -1].any()) for m in (v.grounding.mask for v in with_mask))
-    scores = [float(s) for v in pred.views for s in np.asarray(v.grounding.kept.scores)]
+    views = getattr(pred, "views", ())  # a baseline method's prediction has none
+    with_mask = [v for v in views if v.grounding.mask.any()]
+    gazed = [v for v in with_mask if v.camera is not None]  # not the ERP crops
+    touching = sum(bool(pg.view_border_contact(v.grounding.mask, v.camera)) for v in gazed)
+    scores = [float(s) for v in views for s in np.asarray(v.grounding.kept.scores)]
     hw = (agreement_height, 2 * agreement_height)
-    projected = [pg.backproject(v.grounding.mask, v.camera, hw) for v in with_mask if v.camera is not None]
+    projected = [pg.backproject(v.grounding.mask, v.camera, hw) for v in gazed]
     ious = []
     for i in range(len(projected)):
         for j in range(i + 1, len(projected)):
@@ -53,8 +57,8 @@ def quality_signals(pred, *, agreement_height: int = AGREEMENT_HEIGHT) -> dict:
         return None if x is None else round(float(x), 6)
 
     return dict(
-        views=len(pred.views), views_with_mask=len(with_mask), border_touching_views=int(touching),
-        border_free=r(1 - touching / len(with_mask)) if with_mask else None, detector_score=r(max(scores)) if scores else None,
+        views=len(views), views_with_mask=len(with_mask), border_touching_views=int(touching),
+        border_free=r(1 - touching / len(gazed)) if gazed else None, detector_score=r(max(scores)) if scores else None,
         view_agreement=r(min(ious)) if ious else None, mask_fraction=r(pred.mask.mean()), sphere_fraction=r(pg.solid_angle_fraction(pred.mask)),
     )
 

@@ -15,10 +15,11 @@ import sys
 from pathlib import Path
 
 from ..executors import executor_from_args
-from ..preflight import ArgError, check_new_folder, check_run_folder, describe_backends
+from ..preflight import ArgError, check_new_folder, check_run_folder, describe_backends, positive_int
 from . import provenance
 from .dataset import load_dataset, select_samples
 from .metrics import breakdown, markdown_table
+from .policies import add_policy_flags, policies_of
 from .runner import check_inputs, is_run_dir, merge_runs, parse_shard, read_run_info, rescore, run_eval, scores_of, shard_samples, unique_results
 
 SUBCOMMANDS = ("merge", "score", "report", "synth")
@@ -26,15 +27,8 @@ EXIT_ERRORED = 3
 EXIT_INTERRUPTED = 130
 
 
-def _policy_flags(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--failure-policy", choices=["zero", "exclude"], help="failed samples: count as IoU 0 (zero) or drop them (exclude, the authors' script); default: the run's config (its preset's failure_policy)")
-    p.add_argument("--empty-gt-policy", choices=["zero", "one", "exclude"], help="empty GT: IoU 0 (zero, default: the authors), 1 if the prediction is empty too (one: LISA), or drop (exclude)")
-
-
 def sub_parser(name: str, parser_class=argparse.ArgumentParser) -> argparse.ArgumentParser:
     """The parser of ``pap eval NAME`` (merge, score, report, synth)."""
-    from ..cli import positive_int
-
     p = parser_class(prog=f"pap eval {name}")
     if name == "merge":
         p.description = "Join shard run folders into a new run folder. Refuses shards made differently (config, backends, oracle, dataset, versions, commit) and samples with different results in different shards."
@@ -45,12 +39,12 @@ def sub_parser(name: str, parser_class=argparse.ArgumentParser) -> argparse.Argu
         p.description = "Re-score a run from its records (or, with --recount, its saved masks) under any policy; no model runs."
         p.add_argument("run_dir", type=Path)
         p.add_argument("--recount", action="store_true", help="recount intersections from the saved mask PNGs and the GT files")
-        _policy_flags(p)
+        add_policy_flags(p)
     elif name == "report":
         p.description = "Write report.md, report.html and a gallery of overlays into the run folder."
         p.add_argument("run_dir", type=Path)
         p.add_argument("--per-section", type=positive_int, default=8, help="gallery images per section")
-        _policy_flags(p)
+        add_policy_flags(p)
     elif name == "synth":
         p.description = "Generate PAP-Synth (exact masks, PAP-12K layout) from a seed into a new folder."
         p.add_argument("out", type=Path)
@@ -59,18 +53,6 @@ def sub_parser(name: str, parser_class=argparse.ArgumentParser) -> argparse.Argu
         p.add_argument("--height", type=positive_int, default=512, help="ERP height, >= 32 (width is twice)")
         p.add_argument("--seed", type=int, default=0)
     return p
-
-
-def policies_of(info: dict, failure_policy: str | None, empty_gt_policy: str | None) -> tuple[str, str, str, str]:
-    """``(failure_policy, empty_gt_policy, where each came from)``: flags first, else the run's config / the authors' default."""
-    config = (info.get("identity") or {}).get("config", {})
-    if failure_policy:
-        fp, fp_src = failure_policy, "--failure-policy"
-    else:
-        fp = config.get("failure_policy", "zero")
-        fp_src = f"the run's config, preset {config.get('preset', '?')}"
-    egp, egp_src = (empty_gt_policy, "--empty-gt-policy") if empty_gt_policy else ("zero", "the default, as the authors' script")
-    return fp, egp, fp_src, egp_src
 
 
 def _scored_tables(run_dir: Path, scores, fp: str, egp: str) -> tuple[dict, str]:
@@ -156,30 +138,46 @@ ORACLE_BACKENDS = dict(
 )
 
 
-def oracle_factory(mode: str, error: str, real=None):
-    """Backends per sample: oracles built from the GT, the object name and the config's grid, or the shared real ones."""
+def oracle_factory(mode: str, error: str, real=None, method: str = "pap", grounder: str | None = None):
+    """Backends per sample: oracles built from the GT, the object name and the config's grid, or the shared real ones.
+
+    A baseline ``method`` gets an oracle VLM answering in its own format
+    (:class:`~pap_agent.backends.oracle.AnswerOracle`); with ``grounder`` and
+    ``mode="all"`` the grounding stage is that method answering from the GT in each view.
+    """
     from ..backends import GroundTruthView, OracleVLM
+    from ..methods.oracles import answer_oracle, grounder_oracle
 
     drop_fraction, drop_rate = parse_oracle_error(error)
 
     def factory(sample, gt, config):
         name = sample.object.replace("_", " ")
-        vlm = OracleVLM.for_config(gt, name, config, small_fraction=ORACLE_SMALL_FRACTION, drop_fraction=drop_fraction, drop_rate=drop_rate, seed=int(sample.sample_id[-6:], 16))
+        if method == "pap":
+            vlm = OracleVLM.for_config(gt, name, config, small_fraction=ORACLE_SMALL_FRACTION, drop_fraction=drop_fraction, drop_rate=drop_rate, seed=int(sample.sample_id[-6:], 16))
+        else:
+            vlm = answer_oracle(gt, name, method)
         if mode == "all":
             view = GroundTruthView(gt)
-            return vlm, view, view
+            return vlm, grounder_oracle(gt, name, grounder) if grounder else view, view
         return vlm, real[1], real[2]
 
     return factory
 
 
-def _real_factory(args, build_backends):
+def method_identity(args, method) -> dict:
+    """The ``method`` part of a run's identity: the method's own, and the grounder's under ``--grounder``."""
+    from ..methods import get_method
+
+    return method.identity() if not args.grounder else dict(method.identity(), grounder=args.grounder, grounder_method=get_method(args.grounder).identity())
+
+
+def _real_factory(args, build_backends, method_name: str, need_vlm: bool, need_detector: bool):
     """The backend factory of ``pap eval``'s model flags: the real backends (the VLM an oracle under ``--oracle vlm``)."""
-    real = build_backends(args, need_vlm=args.oracle == "none")
-    return oracle_factory("vlm", args.oracle_error, real) if args.oracle == "vlm" else (lambda sample, gt, cfg: real)
+    real = build_backends(args, need_vlm=need_vlm, need_detector=need_detector)
+    return oracle_factory("vlm", args.oracle_error, real, method=method_name) if args.oracle == "vlm" else (lambda sample, gt, cfg: real)
 
 
-def backend_factory(args, build_backends, executor):
+def backend_factory(args, build_backends, executor, method_name: str = "pap", need_vlm: bool = True, need_detector: bool = True):
     """The run's backend factory: built here for local threads (which share it), in every actor for Ray.
 
     For Ray, servers are probed here first when no model loads in process, so an
@@ -188,12 +186,13 @@ def backend_factory(args, build_backends, executor):
     from ..executors import PerProcess, has_in_process_model
 
     if args.oracle == "all":
-        return oracle_factory("all", args.oracle_error)
+        return oracle_factory("all", args.oracle_error, method=method_name, grounder=args.grounder)
+    make = functools.partial(_real_factory, args, build_backends, method_name, need_vlm, need_detector)
     if executor.kind == "local":
-        return _real_factory(args, build_backends)
-    if not has_in_process_model(describe_backends(args, need_vlm=args.oracle == "none")):
-        build_backends(args, need_vlm=args.oracle == "none")  # probes the servers; cheap stand-ins otherwise
-    return PerProcess(functools.partial(_real_factory, args, build_backends))
+        return make()
+    if not has_in_process_model(describe_backends(args, need_vlm=need_vlm, need_detector=need_detector)):
+        build_backends(args, need_vlm=need_vlm, need_detector=need_detector)  # probes the servers; cheap stand-ins otherwise
+    return PerProcess(make)
 
 
 def run_command(args, config, build_backends) -> int:
@@ -214,8 +213,13 @@ def run_command(args, config, build_backends) -> int:
     except ValueError as e:
         raise ArgError(str(e)) from None
     check_run_folder(args.out, root)
+    from ..methods import get_method
+    from ..preflight import check_method_args
+
+    method = get_method(check_method_args(args))
+    need_vlm, need_detector = "vlm" in method.needs and args.oracle == "none", "detector" in method.needs
     if args.oracle != "all":
-        check_model_args(args, need_vlm=args.oracle == "none")
+        check_model_args(args, need_vlm=need_vlm, need_detector=need_detector)
     elif args.detector or args.segmenter or args.vlm or args.vlm_base_url or args.scripted_vlm:
         print("pap: warning: --oracle all answers from the ground truth; the model flags are ignored", file=sys.stderr)
     try:
@@ -225,12 +229,15 @@ def run_command(args, config, build_backends) -> int:
         raise ArgError(f"{args.dataset}: {e}") from None
     if not samples:
         raise ArgError(f"--shard {args.shard}: selects no samples of the {len(everything)} in {args.dataset}")
-    backends = ORACLE_BACKENDS if args.oracle == "all" else describe_backends(args, need_vlm=args.oracle == "none")
+    from ..methods.oracles import oracle_backends
+
+    oracles = oracle_backends(ORACLE_BACKENDS, method.name, args.grounder)
+    backends = oracles if args.oracle == "all" else describe_backends(args, need_vlm=need_vlm, need_detector=need_detector)
     if args.oracle == "vlm":
-        backends = dict(backends, vlm=ORACLE_BACKENDS["vlm"])
+        backends = dict(backends, vlm=oracles["vlm"])
     from .runner import default_identity, prepare_run_dir
 
-    identity = default_identity(config, samples, backends=backends, oracle=oracle, dataset=provenance.dataset_fingerprint(everything, root))
+    identity = default_identity(config, samples, backends=backends, oracle=oracle, dataset=provenance.dataset_fingerprint(everything, root), method=method_identity(args, method))
     selection = dict(dataset=str(root), shard=args.shard, limit=args.limit, scene_types=args.scene_types, fraction=args.fraction, seed=args.seed, samples=len(samples))
     invocation = dict(selection=selection, workers=args.workers, device=args.device, vlm_timeout=args.vlm_timeout, vlm_retries=args.vlm_retries, git_dirty=provenance.git_state()["dirty"])
     try:  # the run folder is checked before any model loads (written only once the run starts)
@@ -243,9 +250,9 @@ def run_command(args, config, build_backends) -> int:
         print(f"pap: warning: {len(invalid)} of {len(samples)} samples have unusable files and are recorded as errored (first: {first[0]}: {first[1].message})", file=sys.stderr)
     executor = executor_from_args(args, backends)
     invocation["executor"] = executor.to_dict()
-    factory = backend_factory(args, build_backends, executor)
+    factory = backend_factory(args, build_backends, executor, method.name, need_vlm, need_detector)
     try:
-        outcome = run_eval(samples, args.out, config, factory, identity=identity, invocation=invocation, allow_mismatch=args.allow_mismatch, invalid=invalid, workers=args.workers, max_errors=args.max_errors, progress=not args.no_progress, executor=executor)
+        outcome = run_eval(samples, args.out, config, factory, identity=identity, invocation=invocation, allow_mismatch=args.allow_mismatch, invalid=invalid, workers=args.workers, max_errors=args.max_errors, progress=not args.no_progress, executor=executor, method=method)
     except KeyboardInterrupt:
         done = {r["sample_id"] for r in unique_results(args.out) if not r.get("errored")}
         print(f"pap: interrupted: {sum(s.sample_id in done for s in samples)} of {len(samples)} samples have results in {args.out}; the same command resumes", file=sys.stderr)

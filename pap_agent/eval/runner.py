@@ -185,7 +185,7 @@ def _read_gt(sample: Sample, erp_hw: tuple[int, int]) -> np.ndarray:
     return gt
 
 
-def _evaluate_one(sample: Sample, config: PapConfig, factory: BackendFactory, sources: _SourceCache, key: str) -> tuple[dict, bytes | None]:
+def _evaluate_one(sample: Sample, config: PapConfig, factory: BackendFactory, sources: _SourceCache, key: str, method=None) -> tuple[dict, bytes | None]:
     """``(record, mask PNG bytes or None)`` of one sample; nothing is written (:mod:`pap_agent.runlog` does)."""
     t0 = time.perf_counter()
     try:
@@ -199,12 +199,15 @@ def _evaluate_one(sample: Sample, config: PapConfig, factory: BackendFactory, so
         return errored_record(sample, key, Failure(FailureKind.IMAGE_UNUSABLE, "gt", str(e)), time.perf_counter() - t0), None
     try:
         vlm, detector, segmenter = factory(sample, gt, config)
-        pred = predict(src, sample.question, config, vlm=vlm, detector=detector, segmenter=segmenter)
+        if method is None:
+            pred = predict(src, sample.question, config, vlm=vlm, detector=detector, segmenter=segmenter)
+        else:
+            pred = method.predict(src, sample.question, config, vlm=vlm, detector=detector, segmenter=segmenter)
     except Exception as e:  # noqa: BLE001 - a crash outside the stages (factory, a bug): not a result
         return errored_record(sample, key, Failure(FailureKind.BACKEND_ERROR, "pipeline", f"{type(e).__name__}: {e}"), time.perf_counter() - t0), None
     crit = pg.hard_criteria(gt)
     rec = _base_record(sample, key)
-    rec.update(hard=crit.hard, object_name=pred.object_name, cells=list(pred.routing.cells), errors=[f.to_dict() for f in pred.errors])
+    rec.update(hard=crit.hard, object_name=pred.object_name, cells=list(pred.cells), errors=[f.to_dict() for f in pred.errors], views=pred.view_count, follow_rounds=max(0, len(pred.follow) - 1))
     if pred.errored:  # a backend error, even with a non-empty mask (it may be incomplete): not a result
         first = pred.failure if pred.failure is not None and pred.failure.is_error else pred.errors[0]
         return dict(rec, errored=True, failure=first.to_dict(), gt_pixels=int(gt.sum()), pred_pixels=int(pred.mask.sum()), seconds=round(time.perf_counter() - t0, 3)), None
@@ -226,23 +229,24 @@ class EvalCompute:
     runs (:class:`~pap_agent.eval.commands.PerWorker`), not carry loaded ones.
     """
 
-    def __init__(self, config: PapConfig, factory: BackendFactory, key: str, cache_size: int = 2):
-        self.config, self.factory, self.key, self.cache_size = config, factory, key, cache_size
+    def __init__(self, config: PapConfig, factory: BackendFactory, key: str, cache_size: int = 2, method=None):
+        self.config, self.factory, self.key, self.cache_size, self.method = config, factory, key, cache_size, method
         self.sources = _SourceCache(cache_size)
 
     def __getstate__(self) -> dict:
-        return dict(config=self.config, factory=self.factory, key=self.key, cache_size=self.cache_size)
+        return dict(config=self.config, factory=self.factory, key=self.key, cache_size=self.cache_size, method=self.method)
 
     def __setstate__(self, state: dict) -> None:
         self.__init__(**state)
 
     def __call__(self, sample: Sample) -> tuple[dict, bytes | None]:
-        return _evaluate_one(sample, self.config, self.factory, self.sources, self.key)
+        return _evaluate_one(sample, self.config, self.factory, self.sources, self.key, self.method)
 
 
-def default_identity(config: PapConfig, samples: list[Sample], backends: dict | None = None, oracle: dict | None = None, dataset: dict | None = None) -> dict:
-    """The identity of a run (:mod:`.provenance`): config, backends, oracle, dataset, package versions, git commit."""
+def default_identity(config: PapConfig, samples: list[Sample], backends: dict | None = None, oracle: dict | None = None, dataset: dict | None = None, method: dict | None = None) -> dict:
+    """The identity of a run (:mod:`.provenance`): method, config, backends, oracle, dataset, package versions, git commit."""
     return dict(
+        method=method or {"name": "pap"},
         config=config.to_dict(),
         backends=backends or {"vlm": {"kind": "unrecorded (library call)"}, "detector": {"kind": "unrecorded"}, "segmenter": {"kind": "unrecorded"}},
         oracle=oracle or {"mode": "none"},
@@ -321,6 +325,7 @@ def run_eval(
     max_errors: int = 0,
     progress: bool = True,
     executor: ExecutorSpec | None = None,
+    method=None,
 ) -> RunOutcome:
     """Evaluate ``samples`` into ``run_dir``, skipping those that already have a result there.
 
@@ -339,7 +344,8 @@ def run_eval(
       max_errors: stop after this many backend errors in a row (0: never).
       progress: show a progress bar with ETA and the running gIoU.
       executor: where the samples run (default: ``workers`` local threads);
-        a Ray executor pickles ``factory`` to every actor.
+        a Ray executor pickles ``factory`` and ``method`` to every actor.
+      method: a :class:`~pap_agent.methods.Method` (default: the PAP pipeline).
 
     Returns:
       A :class:`RunOutcome` over ``samples``.
@@ -373,7 +379,7 @@ def run_eval(
             bar.update(1)
             bar.set_postfix(gIoU=f"{100 * float(np.mean(ious)) if ious else float('nan'):.2f}", failed=counts["failed"], errored=counts["errored"])
 
-    compute = EvalCompute(config, factory, key, cache_size=max(2, executor.workers if executor.kind == "local" else 2))
+    compute = EvalCompute(config, factory, key, cache_size=max(2, executor.workers if executor.kind == "local" else 2), method=method)
     known_bad = [s for s in todo if s.sample_id in invalid]
     try:
         done = run_logged(known_bad, run_dir, lambda: (lambda s: (errored_record(s, key, invalid[s.sample_id]), None)), ExecutorSpec("local"), on_record=on_record)
