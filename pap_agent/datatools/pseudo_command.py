@@ -21,7 +21,7 @@ EXIT_ERRORED, EXIT_INTERRUPTED = 3, 130
 
 def pseudo_parser():
     """The parser of ``pap dataset pseudo`` (the pipeline and model flags are ``pap eval``'s)."""
-    from ..cli import _add_config_flags, _add_method_flags, _add_model_flags
+    from ..cli_flags import add_config_flags, add_method_flags, add_model_flags
     from ..config import PRESETS
     from ..executors import add_executor_flags
     from ..preflight import Parser
@@ -47,9 +47,9 @@ def pseudo_parser():
     p.add_argument("--allow-mismatch", action="store_true", help="continue a folder whose labels came from other options, backends or code (recorded in run.json)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_executor_flags(p)
-    _add_method_flags(p)
-    _add_model_flags(p)
-    _add_config_flags(p)
+    add_method_flags(p)
+    add_model_flags(p)
+    add_config_flags(p)
     return p
 
 
@@ -82,14 +82,14 @@ def _questions(args, panos) -> list:
             raise ArgError(f"--queue {e}") from None
     if args.scripted_vlm:
         raise ArgError("--scripted-vlm cannot propose questions: run 'pap dataset qa INPUT --out QA --scripted-vlm FILE' and give --queue QA")
-    from .cli import _qa_models
+    from .qa import qa_models
 
     qa_args = SimpleNamespace(
         vlm_base_url=[args.vlm_base_url] if args.vlm_base_url else [], vlm_model=[args.vlm_model] if args.vlm_model else [], vlm_api_key_env=args.vlm_api_key_env,
         vlm_timeout=max(args.vlm_timeout, 300.0), vlm_retries=args.vlm_retries, max_tokens=4096, vlm=[args.vlm] if args.vlm else [], scripted_vlm=[], device=args.device, dtype=args.dtype,
     )
     try:
-        vlms = _qa_models(qa_args)
+        vlms = qa_models(qa_args)
         return run_qa(panos, vlms, run_dir_of(args.out) / "qa", progress=not args.no_progress)
     except ValueError as e:
         raise ArgError(f"the QA step: {e}") from None
@@ -98,7 +98,7 @@ def _questions(args, panos) -> list:
 def run_pseudo_command(argv: list[str]) -> int:
     """``pap dataset pseudo``; returns the exit status (bad arguments raise ArgError)."""
     from .. import preflight
-    from ..cli import config_from_args
+    from ..cli_flags import config_from_args
     from ..eval import provenance
     from ..eval.commands import method_identity
     from ..eval.runner import prepare_run_dir

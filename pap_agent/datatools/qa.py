@@ -501,3 +501,42 @@ class ReplayMany:
     def chat_many(self, images, prompt: str, *, system: str | None = None) -> str:
         self.calls.append(dict(shapes=[tuple(np.shape(im)) for im in images], prompt=prompt, system=system))
         return self.vlm.chat(images[0], prompt, system=system)
+
+
+def qa_models(args) -> dict:
+    """Model label -> multi-image VLM, from the repeatable model flags of ``pap dataset qa`` (servers probed first).
+
+    Raises:
+      ValueError: no model, a model given twice, or URLs that do not pair with the model names.
+    """
+    vlms: dict[str, object] = {}
+
+    def add(label: str, vlm) -> None:
+        if label in vlms:
+            raise ValueError(f"model {label!r} given twice")
+        vlms[label] = vlm
+
+    urls, names = args.vlm_base_url, args.vlm_model
+    if names or urls:
+        if not names or not urls or len(urls) not in (1, len(names)):
+            raise ValueError("give --vlm-model with one --vlm-base-url for all of them, or one --vlm-base-url per --vlm-model")
+        from ..backends.openai_chat import OpenAIChatClient, OpenAIVLM
+        from ..preflight import probe_server
+
+        for i, name in enumerate(names):
+            url = urls[0] if len(urls) == 1 else urls[i]
+            client = OpenAIChatClient(url, name, api_key_env=args.vlm_api_key_env, timeout=args.vlm_timeout, retries=args.vlm_retries)
+            probe_server(client, "--vlm-base-url")  # before any panorama is decoded
+            add(name, OpenAIVLM(client, max_tokens=args.max_tokens))
+    if args.vlm:
+        from ..backends.registry import make_vlm
+
+        for spec in args.vlm:
+            add(spec, make_vlm(spec, args.device, args.dtype))
+    for path in args.scripted_vlm:
+        from ..backends import ScriptedVLM
+
+        add(f"scripted:{path.name}", ReplayMany(ScriptedVLM.from_file(path)))
+    if not vlms:
+        raise ValueError("name at least one model: --vlm-base-url URL --vlm-model NAME, --vlm qwen:PATH, or --scripted-vlm FILE")
+    return vlms
