@@ -7,7 +7,10 @@ appendix says. ``get_method(name)`` returns one.
 
 from __future__ import annotations
 
-from .base import Method, MethodPrediction
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .base import Method, MethodPrediction
 
 METHOD_NAMES = ("pap", "vision-reasoner", "affordance-r1", "a4-agent")
 GROUNDER_NAMES = ("vision-reasoner", "affordance-r1")
@@ -27,6 +30,16 @@ def get_method(name: str) -> Method:
     else:
         raise ValueError(f"unknown method {name!r}; choose from {', '.join(METHOD_NAMES)}")
     return METHOD
+
+
+def __getattr__(name: str):
+    # The protocol and its result load on first use: ``pap --help`` reads only the names above,
+    # and must work without the agent extra (cv2, torch, ...) to say which extra a command needs.
+    if name in ("Method", "MethodPrediction"):
+        from . import base
+
+        return getattr(base, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 __all__ = ["GROUNDER_NAMES", "METHOD_NAMES", "Method", "MethodPrediction", "get_method"]
