@@ -1,6 +1,5 @@
 site_name: panogeo
 site_description: Differentiable, batched JAX geometry for equirectangular panoramas
-repo_url: https://github.com/panogeo/panogeo
 docs_dir: docs
 exclude_docs: |
   *.py

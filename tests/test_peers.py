@@ -27,12 +27,15 @@ def _smooth_erp(seed=0):
     return np.round(np.stack([f, f[::-1], 1 - f], -1) * 255).astype(np.uint8)
 
 
-def _random_views(seed):
-    """50 (fov_deg, yaw_deg, pitch_deg, roll_deg, (h, w)) covering the poles, the seam and every roll."""
+def _random_views(seed, hw):
+    """50 (fov_deg, yaw_deg, pitch_deg, roll_deg, hw) covering the poles, the seam and every roll.
+
+    One view size per test (each test a different one, odd and even, wide and tall), so panogeo renders
+    the 50 views in one batched call.
+    """
     rng = np.random.default_rng(seed)
-    for _ in range(N_CAMERAS):
-        h, w = (int(s) for s in rng.integers(16, 64, 2))
-        yield float(rng.uniform(30, 120)), float(rng.uniform(-180, 180)), float(rng.uniform(-90, 90)), float(rng.uniform(-180, 180)), (h, w)
+    return [(float(rng.uniform(30, 120)), float(rng.uniform(-180, 180)), float(rng.uniform(-90, 90)), float(rng.uniform(-180, 180)), hw)
+            for _ in range(N_CAMERAS)]
 
 
 def _wrap_du(a, b, width):
@@ -61,15 +64,16 @@ def test_py360convert_views_equal_over_random_cameras():
     py360_utils = pytest.importorskip("py360convert.utils")
     erp, coords = _smooth_erp(), _coordinate_erp()
     worst_grey, worst_map, worst_pos = 0, 0.0, 0.0
-    for fov, yaw, pitch, roll, hw in _random_views(1):
-        cam = pg.Camera.from_py360convert(fov, yaw, pitch, hw, roll)
-        mine = pg.gaze(erp, cam).astype(int)
+    views = _random_views(1, (37, 52))
+    cams = pg.Camera.stack([pg.Camera.from_py360convert(fov, yaw, pitch, hw, roll) for fov, yaw, pitch, roll, hw in views])
+    all_mine, (all_u, all_v) = pg.gaze(erp, cams).astype(int), pg.gaze_coordinates(cams, ERP_HW)
+    for i, (fov, yaw, pitch, roll, hw) in enumerate(views):
         ref = py360convert.e2p(erp, fov, yaw, pitch, hw, roll).astype(int)
-        worst_grey = max(worst_grey, int(np.abs(mine - ref).max()))
+        worst_grey = max(worst_grey, int(np.abs(all_mine[i] - ref).max()))
         # The map: py360convert's own functions (float32), with e2p's sign of u.
         xyz = py360_utils.xyzpers(math.radians(fov), math.radians(fov), -math.radians(yaw), math.radians(pitch), hw, math.radians(roll))
         ref_u, ref_v = (a[..., 0] for a in py360_utils.uv2coor(*py360_utils.xyz2uv(xyz.astype(np.float64)), *ERP_HW))
-        u, v = pg.gaze_coordinates(cam, ERP_HW)
+        u, v = all_u[i], all_v[i]
         worst_map = max(worst_map, _wrap_du(u, ref_u, ERP_HW[1]).max(), np.abs(np.asarray(v) - ref_v).max())
         # The positions e2p really samples (OpenCV's fixed-point maps), read back from a coordinate image.
         got = py360convert.e2p(coords, fov, yaw, pitch, hw, roll)
@@ -111,12 +115,14 @@ def test_pytorch360convert_views_equal_away_from_its_clamped_seam_and_poles():
     erp = _smooth_erp().astype(np.float32)  # pytorch360convert does not take uint8
     H, W = ERP_HW
     worst_ok, worst_defect, worst_map, n_defect = 0.0, 0.0, 0.0, 0
-    for fov, yaw, pitch, roll, hw in _random_views(2):
-        cam = pg.Camera.from_pytorch360convert(fov, yaw, pitch, hw, roll)
+    views = _random_views(2, (48, 33))
+    cams = pg.Camera.stack([pg.Camera.from_pytorch360convert(fov, yaw, pitch, hw, roll) for fov, yaw, pitch, roll, hw in views])
+    all_mine = np.asarray(pg.gaze(erp, cams))
+    with jax.enable_x64(True):
+        all_u, all_v = (np.asarray(a) for a in pg.gaze_coordinates(cams, ERP_HW))
+    for i, (fov, yaw, pitch, roll, hw) in enumerate(views):
         ref = p360.e2p(torch.from_numpy(erp), fov, yaw, pitch, hw, roll, channels_first=False).numpy()
-        mine = np.asarray(pg.gaze(erp, cam))
-        with jax.enable_x64(True):
-            u, v = (np.asarray(a) for a in pg.gaze_coordinates(cam, ERP_HW))
+        mine, u, v = all_mine[i], all_u[i], all_v[i]
         xyz = p360_impl.xyzpers(math.radians(fov), math.radians(fov), -math.radians(yaw), math.radians(pitch), hw, math.radians(roll), dtype=torch.float64)
         ref_uv = p360_impl.uv2coor(p360_impl.xyz2uv(xyz), H, W).numpy()
         worst_map = max(worst_map, _wrap_du(u, ref_uv[..., 0], W).max(), np.abs(v - ref_uv[..., 1]).max())
@@ -168,24 +174,29 @@ def test_equilib_residual_is_named_measured_and_fully_explained():
     erp = _smooth_erp().astype(np.float32)
     chw = np.ascontiguousarray(erp.transpose(2, 0, 1))
     worst_map, worst_explained, direct_mean, direct_max, du_all, dv_all = 0.0, 0.0, [], 0.0, [], []
-    for i, (fov, yaw, pitch, roll, (h, w)) in enumerate(_random_views(3)):
-        z_down = bool(i % 2)
-        rots = dict(roll=math.radians(roll), pitch=math.radians(pitch), yaw=math.radians(yaw))
-        cam = pg.Camera.from_equilib(rots, fov_x=fov, height=h, width=w, z_down=z_down)
+    views = _random_views(3, (40, 61))
+    z_downs = [bool(i % 2) for i in range(len(views))]
+    all_rots = [dict(roll=math.radians(roll), pitch=math.radians(pitch), yaw=math.radians(yaw)) for _, yaw, pitch, roll, _ in views]
+    cams = pg.Camera.stack([pg.Camera.from_equilib(r, fov_x=v[0], height=v[4][0], width=v[4][1], z_down=z)
+                            for r, v, z in zip(all_rots, views, z_downs)])
+    maps = [_equilib_map_from_panogeo(cams[i], views[i][4]) for i in range(len(views))]
+    explained_all = np.asarray(pg.remap(erp, np.stack([(u + 0.5) % ERP_HW[1] - 0.5 for u, _ in maps]), np.stack([v for _, v in maps])))
+    direct_all = np.asarray(pg.gaze(erp, cams))
+    pu_all, pv_all = (np.asarray(a) for a in pg.gaze_coordinates(cams, ERP_HW))
+    for i, ((fov, yaw, pitch, roll, (h, w)), rots, z_down) in enumerate(zip(views, all_rots, z_downs)):
         ref = equilib.equi2pers(chw, rots, height=h, width=w, fov_x=fov, z_down=z_down).transpose(1, 2, 0)
         # 1. equilib's own map (float64) equals panogeo's rays with equilib's offsets.
         m, G = prep_matrices(h, w, 1, fov, dtype=np.float64)
         grid = convert_grid(matmul(m, G, create_rotation_matrices([rots], z_down=z_down, dtype=np.float64)), *ERP_HW)[0]
-        u, v = _equilib_map_from_panogeo(cam, (h, w))
+        u, v = maps[i]
         worst_map = max(worst_map, _wrap_du(u, grid[1], ERP_HW[1]).max(), np.abs(v - grid[0]).max())
         # 2. Sampling that map with panogeo reproduces equilib's image.
-        explained = np.asarray(pg.remap(erp, (u + 0.5) % ERP_HW[1] - 0.5, v))
-        worst_explained = max(worst_explained, float(np.abs(explained - ref).max()))
+        worst_explained = max(worst_explained, float(np.abs(explained_all[i] - ref).max()))
         # 3. The residual of the camera itself (what from_equilib cannot remove).
-        d = np.abs(np.asarray(pg.gaze(erp, cam)) - ref)
+        d = np.abs(direct_all[i] - ref)
         direct_mean.append(float(d.mean()))
         direct_max = max(direct_max, float(d.max()))
-        pu, pv = (np.asarray(a) for a in pg.gaze_coordinates(cam, ERP_HW))
+        pu, pv = pu_all[i], pv_all[i]
         du_all.append(_wrap_du(pu, grid[1], ERP_HW[1]).ravel())
         dv_all.append(np.abs(pv - grid[0]).ravel())
     du, dv = np.concatenate(du_all), np.concatenate(dv_all)
