@@ -147,3 +147,19 @@ def test_panogeo_works_with_torch_blocked_and_panogeo_torch_names_the_extra():
         """)
     assert r.returncode == 0, r.stderr
     assert "(4, 4)" in r.stdout and "ImportError: panogeo.torch needs PyTorch: pip install 'panogeo[torch]'" in r.stdout
+
+
+def test_float64_without_x64_computes_in_float32_and_returns_float64_gradients():
+    erp = _erp(torch.float64).requires_grad_(True)
+    fov = torch.tensor(1.2, dtype=torch.float64, requires_grad=True)
+    view = pt.gaze(erp, pt.camera_from_radians(0.3, 0.1, 0.0, fov, width=4, height=3))
+    assert view.dtype == torch.float32
+    view.sum().backward()
+    assert erp.grad.dtype == torch.float64 and fov.grad.dtype == torch.float64 and float(fov.grad) != 0.0
+
+
+def test_bad_arguments_raise_panogeo_errors():
+    with pytest.raises(ValueError, match="2:1"):
+        pt.gaze(torch.zeros(8, 8), pg.Camera.from_degrees(0.0, 0.0, width=4))
+    with pytest.raises(ValueError, match="fov_x"):
+        pt.camera_from_degrees(0.0, 0.0, 0.0, 200.0, width=4)
