@@ -122,17 +122,17 @@ class Camera:
     @classmethod
     def from_py360convert(cls, fov_deg, u_deg, v_deg, out_hw: tuple[int, int], in_rot_deg=0.0) -> "Camera":
         """The camera of ``py360convert.e2p(e_img, fov_deg, u_deg, v_deg, out_hw, in_rot_deg)``; see :func:`panogeo.peers.from_py360convert`."""
-        return peers.from_py360convert(fov_deg, u_deg, v_deg, out_hw, in_rot_deg)
+        return cls.from_degrees(**peers.from_py360convert(fov_deg, u_deg, v_deg, out_hw, in_rot_deg))
 
     @classmethod
     def from_pytorch360convert(cls, fov_deg, h_deg=0.0, v_deg=0.0, out_hw: tuple[int, int] = (512, 512), in_rot_deg=0.0) -> "Camera":
         """The camera of ``pytorch360convert.e2p(e_img, fov_deg, h_deg, v_deg, out_hw, in_rot_deg)``; see :func:`panogeo.peers.from_pytorch360convert`."""
-        return peers.from_pytorch360convert(fov_deg, h_deg, v_deg, out_hw, in_rot_deg)
+        return cls.from_degrees(**peers.from_pytorch360convert(fov_deg, h_deg, v_deg, out_hw, in_rot_deg))
 
     @classmethod
     def from_equilib(cls, rots, *, fov_x: float, height: int, width: int, z_down: bool = False) -> "Camera":
         """The camera of ``equilib.equi2pers(equi, rots, height, width, fov_x, z_down)``; see :func:`panogeo.peers.from_equilib`."""
-        return peers.from_equilib(rots, fov_x=fov_x, height=height, width=width, z_down=z_down)
+        return cls.from_degrees(**peers.from_equilib(rots, fov_x=fov_x, height=height, width=width, z_down=z_down))
 
     def to_py360convert(self) -> dict:
         """``py360convert.e2p`` keyword arguments for this camera; see :func:`panogeo.peers.to_py360convert`."""

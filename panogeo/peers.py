@@ -2,9 +2,11 @@
 
 Each peer names the same pinhole view of an ERP panorama with its own
 arguments. The functions here turn those arguments into the
-:class:`~panogeo.Camera` whose view is the peer's, through the formulas of
-:mod:`panogeo.conventions`, and back (also reachable as
-``Camera.from_py360convert`` ... and ``camera.to_py360convert()`` ...).
+:meth:`panogeo.Camera.from_degrees` arguments of the camera whose view is the
+peer's, through the formulas of :mod:`panogeo.conventions`, and a camera back
+into the peer's arguments. Use them as ``Camera.from_py360convert(...)``,
+``Camera.from_pytorch360convert(...)``, ``Camera.from_equilib(...)`` and
+``camera.to_py360convert()`` ... (this module never imports the camera).
 
 py360convert 1.0.4, ``e2p(e_img, fov_deg, u_deg, v_deg, out_hw, in_rot_deg)``
     panogeo's own frame and ERP pixel grid; ``+u_deg`` looks right, ``+v_deg``
@@ -32,14 +34,12 @@ equilib (pyequilib 0.6.0), ``equi2pers(equi, rots, height, width, fov_x, z_down)
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from . import _validation as V
 from .conventions import fov_from_focal, rotation_from_ypr
-
-if TYPE_CHECKING:
-    from .camera import Camera
 
 EQUILIB_VIEW_OFFSET = 0.5
 """equilib's view pixel ``(x, y)`` is panogeo's pixel coordinate ``(x - 0.5, y - 0.5)`` (principal point at ``w / 2``)."""
@@ -51,24 +51,12 @@ PYTORCH360CONVERT_DEFECTS = "samples with u in (W - 1, W - 0.5] or [-0.5, 0), v 
 """Where pytorch360convert's view differs from py360convert's (ERP coordinates ``(u, v)`` of the sample)."""
 
 
-def _camera_cls():
-    from .camera import Camera  # camera.py delegates here: import at call time
-
-    return Camera
-
-
 def _fov_pair(fov_deg) -> tuple[Any, Any]:
     if isinstance(fov_deg, (tuple, list)):
         if len(fov_deg) != 2:
             raise ValueError(f"fov_deg must be a number or a (h_fov, v_fov) pair, got {fov_deg!r}")
         return fov_deg[0], fov_deg[1]
     return fov_deg, fov_deg
-
-
-def _hw(name: str, out_hw) -> tuple[int, int]:
-    from ._validation import check_hw
-
-    return check_hw(name, out_hw)
 
 
 def _value(a):
@@ -82,8 +70,8 @@ def _value(a):
 # ---------------------------------------------------------------------------
 
 
-def from_py360convert(fov_deg, u_deg, v_deg, out_hw: tuple[int, int], in_rot_deg=0.0) -> "Camera":
-    """The camera of ``py360convert.e2p(e_img, fov_deg, u_deg, v_deg, out_hw, in_rot_deg)``.
+def from_py360convert(fov_deg, u_deg, v_deg, out_hw: tuple[int, int], in_rot_deg=0.0) -> dict:
+    """:meth:`~panogeo.Camera.from_degrees` arguments of ``py360convert.e2p(e_img, fov_deg, u_deg, v_deg, out_hw, in_rot_deg)``.
 
     Args:
       fov_deg: a FoV in degrees for both axes, or ``(h_fov_deg, v_fov_deg)``.
@@ -93,22 +81,23 @@ def from_py360convert(fov_deg, u_deg, v_deg, out_hw: tuple[int, int], in_rot_deg
       in_rot_deg: in-plane rotation in degrees.
 
     Returns:
-      A camera with convention ``"centers"``; arrays for the angles give a
-      batch (py360convert itself takes one view per call).
+      ``dict(yaw, pitch, roll, fov_x, fov_y, width, height, convention="centers")``
+      (degrees); arrays for the angles give a batch (py360convert itself
+      takes one view per call).
     """
-    h, w = _hw("out_hw", out_hw)
+    h, w = V.check_hw("out_hw", out_hw)
     h_fov, v_fov = _fov_pair(fov_deg)
-    return _camera_cls().from_degrees(u_deg, v_deg, in_rot_deg, h_fov, v_fov, width=w, height=h, convention="centers")
+    return dict(yaw=u_deg, pitch=v_deg, roll=in_rot_deg, fov_x=h_fov, fov_y=v_fov, width=w, height=h, convention="centers")
 
 
-def _centers_fov(camera: "Camera") -> tuple[Any, Any]:
+def _centers_fov(camera) -> tuple[Any, Any]:
     """The camera's FoV over pixel centres (what py360convert calls FoV), in degrees."""
     fx = fov_from_focal(np.asarray(camera.fx, np.float64), camera.width, convention="centers")
     fy = fov_from_focal(np.asarray(camera.fy, np.float64), camera.height, convention="centers")
     return _value(np.rad2deg(fx)), _value(np.rad2deg(fy))
 
 
-def to_py360convert(camera: "Camera") -> dict:
+def to_py360convert(camera) -> dict:
     """``py360convert.e2p`` keyword arguments giving ``camera``'s view (any FoV convention).
 
     Returns:
@@ -120,8 +109,8 @@ def to_py360convert(camera: "Camera") -> dict:
     return dict(fov_deg=_centers_fov(c), u_deg=deg(c.yaw), v_deg=deg(c.pitch), out_hw=(c.height, c.width), in_rot_deg=deg(c.roll))
 
 
-def from_pytorch360convert(fov_deg, h_deg=0.0, v_deg=0.0, out_hw: tuple[int, int] = (512, 512), in_rot_deg=0.0) -> "Camera":
-    """The camera of ``pytorch360convert.e2p(e_img, fov_deg, h_deg, v_deg, out_hw, in_rot_deg)`` (its defaults too).
+def from_pytorch360convert(fov_deg, h_deg=0.0, v_deg=0.0, out_hw: tuple[int, int] = (512, 512), in_rot_deg=0.0) -> dict:
+    """:meth:`~panogeo.Camera.from_degrees` arguments of ``pytorch360convert.e2p(e_img, fov_deg, h_deg, v_deg, out_hw, in_rot_deg)`` (its defaults too).
 
     pytorch360convert shares py360convert's geometry (``h_deg`` is ``u_deg``);
     see :func:`from_py360convert`.
@@ -129,7 +118,7 @@ def from_pytorch360convert(fov_deg, h_deg=0.0, v_deg=0.0, out_hw: tuple[int, int
     return from_py360convert(fov_deg, h_deg, v_deg, out_hw, in_rot_deg)
 
 
-def to_pytorch360convert(camera: "Camera") -> dict:
+def to_pytorch360convert(camera) -> dict:
     """``pytorch360convert.e2p`` keyword arguments: ``dict(fov_deg, h_deg, v_deg, out_hw, in_rot_deg)``."""
     k = to_py360convert(camera)
     return dict(fov_deg=k["fov_deg"], h_deg=k["u_deg"], v_deg=k["v_deg"], out_hw=k["out_hw"], in_rot_deg=k["in_rot_deg"])
@@ -148,8 +137,8 @@ def _equilib_sign(z_down: bool) -> float:
 
 
 def from_equilib(rots: Mapping[str, float] | Sequence[Mapping[str, float]], *, fov_x: float, height: int, width: int,
-                 z_down: bool = False) -> "Camera":
-    """The camera of ``equilib.equi2pers(equi, rots, height=, width=, fov_x=, z_down=)``.
+                 z_down: bool = False) -> dict:
+    """:meth:`~panogeo.Camera.from_degrees` arguments of ``equilib.equi2pers(equi, rots, height=, width=, fov_x=, z_down=)``.
 
     Args:
       rots: ``{"roll": r, "pitch": p, "yaw": y}`` in radians, or a list of
@@ -160,9 +149,11 @@ def from_equilib(rots: Mapping[str, float] | Sequence[Mapping[str, float]], *, f
       z_down: equilib's ``z_down``.
 
     Returns:
-      A camera with convention ``"edges"``. Its view differs from equilib's
-      by equilib's half-pixel principal point and one-pixel ERP offsets
-      (:data:`EQUILIB_VIEW_OFFSET`, :data:`EQUILIB_ERP_OFFSET`).
+      ``dict(yaw, pitch, roll, fov_x, width, height, convention="edges")``
+      (degrees; ``fov_y`` follows from square pixels). The camera's view
+      differs from equilib's by equilib's half-pixel principal point and
+      one-pixel ERP offsets (:data:`EQUILIB_VIEW_OFFSET`,
+      :data:`EQUILIB_ERP_OFFSET`).
     """
     many = not isinstance(rots, Mapping)
     items = list(rots) if many else [rots]
@@ -173,11 +164,11 @@ def from_equilib(rots: Mapping[str, float] | Sequence[Mapping[str, float]], *, f
     if not many:
         roll, pitch, yaw = roll[0], pitch[0], yaw[0]
     s = _equilib_sign(z_down)
-    return _camera_cls().from_degrees(np.rad2deg(s * yaw), np.rad2deg(s * pitch), np.rad2deg(roll), fov_x,
-                                      width=width, height=height, convention="edges")
+    return dict(yaw=np.rad2deg(s * yaw), pitch=np.rad2deg(s * pitch), roll=np.rad2deg(roll), fov_x=fov_x, width=width,
+                height=height, convention="edges")
 
 
-def to_equilib(camera: "Camera", *, z_down: bool = False) -> dict:
+def to_equilib(camera, *, z_down: bool = False) -> dict:
     """``equilib.equi2pers`` keyword arguments for ``camera``: ``dict(rots, fov_x, height, width, z_down)``.
 
     ``rots`` is a dict for a single camera, a list for a batch ``(N,)``.
