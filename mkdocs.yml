@@ -54,4 +54,4 @@ nav:
       - Peers: api/peers.md
       - Frames: api/frames.md
       - panogeo.torch: api/torch.md
-      - Modules (io, tiles): api/modules.md
+      - Modules (io, tiles, compile cache): api/modules.md
