@@ -1,6 +1,5 @@
 site_name: panogeo
 site_description: Differentiable, batched JAX geometry for equirectangular panoramas
-repo_url: https://github.com/panogeo/panogeo
 docs_dir: docs
 exclude_docs: |
   *.py
@@ -55,4 +54,4 @@ nav:
       - Peers: api/peers.md
       - Frames: api/frames.md
       - panogeo.torch: api/torch.md
-      - Modules (io, tiles): api/modules.md
+      - Modules (io, tiles, compile cache): api/modules.md
