@@ -262,12 +262,14 @@ def _follow_panels(pred, small: np.ndarray, mask_color) -> list[np.ndarray]:
             lines.append((f"Stopped: {rnd.stop}.", TEXT, 18, True))
         elif rnd.touched:
             lines.append((f"Still cut: {_cut_text(rnd.touched)}.", TEXT, 18, False))
+        shown = [v for v in (rnd.groundings or []) if v is not None]  # views the carried mask reached (the others were not gazed)
+        if len(shown) < len(rnd.cameras):
+            lines.append((f"{len(rnd.cameras) - len(shown)} of the {len(rnd.cameras)} views framed saw nothing of the mask and were left out.", (90, 90, 90), 16, False))
         panels.append(text_band(lines))
-        cov, anchors = _footprints(small, pg.Camera.stack(rnd.cameras), [])
+        cov, anchors = _footprints(small, pg.Camera.stack([v.camera for v in shown]) if shown else None, [])
         cov = draw_mask(cov, rnd.mask_before, BEFORE, alpha=0.5, thickness=2)
         cov = draw_mask(cov, rnd.mask_after & ~resize(rnd.mask_before, rnd.mask_after.shape[1], rnd.mask_after.shape[0]), mask_color, alpha=0.5, thickness=2)
         panels.append(_label_points(cov, anchors))
-        shown = [v for v in (rnd.groundings or []) if v is not None]
         if shown:
             panels += _view_rows(shown, mask_color)
     return panels
