@@ -49,16 +49,17 @@ NOTES = {
 }
 
 
-FOLLOW_MARKER = "<!-- follow -->"
+FOLLOW_MARKERS = {2976: "<!-- follow-2976 -->"}  # the README's ceiling height keeps its own section; any other height goes to "<!-- follow -->"
 FOLLOW_CONFIGS = {"paper": get_preset("paper"), "best": get_preset("best")}
-ERROR_MODELS = {"none": "0,0", "the paper's (--error)": None, "harsh": "0.5,1.0"}  # None: --error
+ERROR_MODELS = {"none": ("none", "0,0"), "paper": ("the paper's (--error)", None), "harsh": ("harsh", "0.5,1.0")}  # None: --error
 
 
 def follow_table(samples, args, data) -> str:
     """The ``follow`` section: paper vs best under three error models, with views per query."""
     n_hard = None
     lines = []
-    for ename, err in ERROR_MODELS.items():
+    for key in args.error_models.split(","):
+        ename, err = ERROR_MODELS[key]
         err = err or args.error
         for name, cfg in FOLLOW_CONFIGS.items():
             run = args.work / f"follow_{args.height}_{name}_{err.replace(',', '_')}"
@@ -72,10 +73,10 @@ def follow_table(samples, args, data) -> str:
                 f"| {ename} (`{err}`) | `{name}` | {b['all'].giou:.2f} | {b['normal'].giou:.2f} | {b['hard'].giou:.2f} | {b['all'].ciou:.2f} | {b['normal'].ciou:.2f} | {b['hard'].ciou:.2f} "
                 f"| {sum(views) / max(1, len(views)):.2f} | {max(views, default=0)} | {sum(1 for r in rounds if r)} | {b['all'].failed} |"
             )
-    head = [FOLLOW_MARKER, f"## Following the mask out of the view: `paper` against `best` on PAP-Synth ({args.scenes} scenes, {len(samples)} samples, {n_hard} Hard; ERP {2 * args.height}x{args.height})", "",
+    head = [FOLLOW_MARKERS.get(args.height, "<!-- follow -->"), f"## Following the mask out of the view: `paper` against `best` on PAP-Synth ({args.scenes} scenes, {len(samples)} samples, {n_hard} Hard; ERP {2 * args.height}x{args.height})", "",
             "GT oracle: the VLM answers from the GT with the error model named (a cell holding less than DROP of the object is left out with probability RATE), the detector and segmenter return the GT as each view sees it. "
             f"`best` = `paper` + `follow_mask {get_preset('best').follow_mask}`. Views: images grounded per query (gaze views and follow views; each follow round is capped at 6 views like any gaze). "
-            f"Regenerate: `python benchmarks/synth_ceilings.py --follow --scenes {args.scenes} --height {args.height}`.", "",
+            f"Regenerate: `python benchmarks/synth_ceilings.py --follow --scenes {args.scenes} --height {args.height}" + ("" if args.error_models == "none,paper,harsh" else f" --error-models {args.error_models}") + "`.", "",
             "| routing error | preset | gIoU all | gIoU Normal | gIoU Hard | cIoU all | cIoU Normal | cIoU Hard | views / query | max views | queries followed | failed |",
             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     return "\n".join(head + lines) + "\n"
@@ -89,6 +90,7 @@ def main(argv=None) -> None:
     ap.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "pap_synth_ceilings")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "RESULTS.md")
     ap.add_argument("--follow", action="store_true", help="measure paper against best (follow_mask) under three error models instead")
+    ap.add_argument("--error-models", default="none,paper,harsh", help=f"with --follow: which of {sorted(ERROR_MODELS)} (comma-separated)")
     args = ap.parse_args(argv)
     data = args.work / f"synth_{args.scenes}_{args.height}"
     if not (data / "synth_info.jsonl").is_file():
@@ -96,7 +98,7 @@ def main(argv=None) -> None:
     samples = load_dataset(data)
     if args.follow:
         section = follow_table(samples, args, data)
-        replace_section(args.out, FOLLOW_MARKER, section)
+        replace_section(args.out, FOLLOW_MARKERS.get(args.height, "<!-- follow -->"), section)
         print(section)
         return
     rows = []
