@@ -9,10 +9,12 @@ them) or the run stopped early; 2 a bad argument or input (nothing ran);
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 from pathlib import Path
 
+from ..executors import executor_from_args
 from ..preflight import ArgError, check_new_folder, check_run_folder, describe_backends, positive_int
 from . import provenance
 from .dataset import load_dataset, select_samples
@@ -162,6 +164,37 @@ def oracle_factory(mode: str, error: str, real=None, method: str = "pap", ground
     return factory
 
 
+def method_identity(args, method) -> dict:
+    """The ``method`` part of a run's identity: the method's own, and the grounder's under ``--grounder``."""
+    from ..methods import get_method
+
+    return method.identity() if not args.grounder else dict(method.identity(), grounder=args.grounder, grounder_method=get_method(args.grounder).identity())
+
+
+def _real_factory(args, build_backends, method_name: str, need_vlm: bool, need_detector: bool):
+    """The backend factory of ``pap eval``'s model flags: the real backends (the VLM an oracle under ``--oracle vlm``)."""
+    real = build_backends(args, need_vlm=need_vlm, need_detector=need_detector)
+    return oracle_factory("vlm", args.oracle_error, real, method=method_name) if args.oracle == "vlm" else (lambda sample, gt, cfg: real)
+
+
+def backend_factory(args, build_backends, executor, method_name: str = "pap", need_vlm: bool = True, need_detector: bool = True):
+    """The run's backend factory: built here for local threads (which share it), in every actor for Ray.
+
+    For Ray, servers are probed here first when no model loads in process, so an
+    unreachable one is one line before any actor starts.
+    """
+    from ..executors import PerProcess, has_in_process_model
+
+    if args.oracle == "all":
+        return oracle_factory("all", args.oracle_error, method=method_name, grounder=args.grounder)
+    make = functools.partial(_real_factory, args, build_backends, method_name, need_vlm, need_detector)
+    if executor.kind == "local":
+        return make()
+    if not has_in_process_model(describe_backends(args, need_vlm=need_vlm, need_detector=need_detector)):
+        build_backends(args, need_vlm=need_vlm, need_detector=need_detector)  # probes the servers; cheap stand-ins otherwise
+    return PerProcess(make)
+
+
 def run_command(args, config, build_backends) -> int:
     """``pap eval DATASET --out RUN_DIR``: every check first, then the models, then the samples.
 
@@ -204,8 +237,7 @@ def run_command(args, config, build_backends) -> int:
         backends = dict(backends, vlm=oracles["vlm"])
     from .runner import default_identity, prepare_run_dir
 
-    method_identity = method.identity() if not args.grounder else dict(method.identity(), grounder=args.grounder, grounder_method=get_method(args.grounder).identity())
-    identity = default_identity(config, samples, backends=backends, oracle=oracle, dataset=provenance.dataset_fingerprint(everything, root), method=method_identity)
+    identity = default_identity(config, samples, backends=backends, oracle=oracle, dataset=provenance.dataset_fingerprint(everything, root), method=method_identity(args, method))
     selection = dict(dataset=str(root), shard=args.shard, limit=args.limit, scene_types=args.scene_types, fraction=args.fraction, seed=args.seed, samples=len(samples))
     invocation = dict(selection=selection, workers=args.workers, device=args.device, vlm_timeout=args.vlm_timeout, vlm_retries=args.vlm_retries, git_dirty=provenance.git_state()["dirty"])
     try:  # the run folder is checked before any model loads (written only once the run starts)
@@ -216,13 +248,11 @@ def run_command(args, config, build_backends) -> int:
     if invalid:
         first = next(iter(invalid.items()))
         print(f"pap: warning: {len(invalid)} of {len(samples)} samples have unusable files and are recorded as errored (first: {first[0]}: {first[1].message})", file=sys.stderr)
-    if args.oracle == "all":
-        factory = oracle_factory("all", args.oracle_error, method=method.name, grounder=args.grounder)
-    else:
-        real = build_backends(args, need_vlm=need_vlm, need_detector=need_detector)
-        factory = oracle_factory("vlm", args.oracle_error, real, method=method.name) if args.oracle == "vlm" else (lambda sample, gt, cfg: real)
+    executor = executor_from_args(args, backends)
+    invocation["executor"] = executor.to_dict()
+    factory = backend_factory(args, build_backends, executor, method.name, need_vlm, need_detector)
     try:
-        outcome = run_eval(samples, args.out, config, factory, identity=identity, invocation=invocation, allow_mismatch=args.allow_mismatch, invalid=invalid, workers=args.workers, max_errors=args.max_errors, progress=not args.no_progress, method=method)
+        outcome = run_eval(samples, args.out, config, factory, identity=identity, invocation=invocation, allow_mismatch=args.allow_mismatch, invalid=invalid, workers=args.workers, max_errors=args.max_errors, progress=not args.no_progress, executor=executor, method=method)
     except KeyboardInterrupt:
         done = {r["sample_id"] for r in unique_results(args.out) if not r.get("errored")}
         print(f"pap: interrupted: {sum(s.sample_id in done for s in samples)} of {len(samples)} samples have results in {args.out}; the same command resumes", file=sys.stderr)
