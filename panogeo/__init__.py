@@ -15,11 +15,19 @@ Three layers, as kornia composes its geometry:
   :func:`c2e`, :func:`e2c`, :func:`rotate_erp`, :func:`remap`,
   :func:`sample_erp`, :func:`crop_region`.
 
+Host planners on view masks: :func:`view_mask_region` (the spherical region
+a view mask covers) and :func:`view_border_contact` (where the view's
+border cuts it).
+
 The public API is flat and re-exported here; options of public functions are
-keyword-only.
+keyword-only. :mod:`panogeo.peers` turns py360convert's, pytorch360convert's
+and equilib's arguments into cameras (``Camera.from_py360convert`` ...),
+:mod:`panogeo.frames` converts to OpenCV's and OpenGL's frames, and
+:mod:`panogeo.torch` (imported only on request) runs the kernels on torch
+tensors with autograd.
 """
 
-from . import compile_cache, conventions, io, tiles
+from . import compile_cache, conventions, frames, io, peers, tiles
 from .backprojection import WindowedValues, backproject, backproject_window
 from .camera import Camera
 from .compile_cache import disable_compilation_cache, enable_compilation_cache
@@ -60,19 +68,20 @@ from .spherical import (
     vec_to_pixel,
     wrap_lon,
 )
+from .view_masks import view_border_contact, view_mask_region
 from .views import gaze, gaze_coordinates
 from .windows import ErpWindow, footprint_window, region_window
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "compile_cache", "conventions", "io", "tiles", "Camera", "DEFAULT_FOV_CONVENTION", "ErpWindow", "FovConvention", "Grid", "HardCriteria",
+    "compile_cache", "conventions", "frames", "io", "peers", "tiles", "Camera", "DEFAULT_FOV_CONVENTION", "ErpWindow", "FovConvention", "Grid", "HardCriteria",
     "SphericalRegion", "WindowedValues", "angular_distance", "backproject", "backproject_window", "binarize", "c2e",
     "crop_region", "disable_compilation_cache", "e2c", "enable_compilation_cache", "erp_grid_lonlat", "erp_pixels_per_radian", "erp_row_solid_angles", "face_cameras",
     "faces_from_format", "faces_to_format", "focal_from_fov", "footprint_window", "fov_from_focal", "gaze",
     "gaze_coordinates", "hard_criteria", "image_center", "lonlat_to_pixel", "lonlat_to_vec", "mask_region",
     "matching_fov", "pixel_fraction", "pixel_to_lonlat", "pixel_to_vec", "region_cameras", "region_erp_width",
     "region_window", "remap", "rotate_erp", "rotation_from_ypr", "rotation_look_at", "sample_erp",
-    "solid_angle_fraction", "touches_both_borders", "union_regions", "vec_to_lonlat", "vec_to_pixel", "view_erp_width",
+    "solid_angle_fraction", "touches_both_borders", "union_regions", "vec_to_lonlat", "vec_to_pixel", "view_border_contact", "view_erp_width", "view_mask_region",
     "view_shape", "wrap_lon", "ypr_from_direction", "ypr_from_rotation",
 ]

@@ -17,7 +17,11 @@ POSITIONAL_DATA = {
     "rotation_from_ypr": {"roll"},
     "rotate_erp": {"yaw", "pitch", "roll"},
     "e2c": {"face_w"},
+    "enable_compilation_cache": {"path"},
     "Grid.cells": {"indices"},
+    # The peers' own positional signatures (py360convert.e2p, pytorch360convert.e2p), angles and sizes.
+    "Camera.from_py360convert": {"in_rot_deg"},
+    "Camera.from_pytorch360convert": {"h_deg", "v_deg", "out_hw", "in_rot_deg"},
 }
 
 
