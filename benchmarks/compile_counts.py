@@ -13,7 +13,8 @@ Three workloads, each a fresh sequence of distinct inputs (seeded), split into
 
 Compiles are counted two ways: every XLA backend compile in the process (jax's
 ``/jax/core/compile/backend_compile_duration`` event: kernels and eager ops
-alike), and the growth of the jit caches of panogeo's own jitted functions
+alike; less ``/jax/compilation_cache/cache_hits``, which JAX times under the
+same event when ``--compilation-cache`` gives the persistent cache), and the growth of the jit caches of panogeo's own jitted functions
 (``_cache_size()``). Cold = a query that compiled, warm = one that did not.
 Writes a section of benchmarks/RESULTS.md (``--no-write`` prints only).
 """
@@ -48,7 +49,15 @@ def _on_event(event: str, seconds: float, **_) -> None:
         _COMPILES["seconds"] += seconds
 
 
+def _on_hit(event: str, **_) -> None:
+    # JAX times a persistent-cache hit under the same event as a compile: a hit is not a compile.
+    if event == "/jax/compilation_cache/cache_hits":
+        _COMPILES["n"] -= 1
+        _COMPILES["hits"] = _COMPILES.get("hits", 0) + 1
+
+
 jax.monitoring.register_event_duration_secs_listener(_on_event)
+jax.monitoring.register_event_listener(_on_hit)
 
 
 def kernel_cache_sizes() -> dict[str, int]:
@@ -149,7 +158,9 @@ def run_child(kind: str, args) -> dict:
     else:
         calls = geometry_calls(kind, random_cameras(np.random.default_rng(args.seed + 1), args.warmup + args.queries))
     rows = run_sequence(calls)
-    return dict(summary=summarize(rows, args.warmup), rows=rows, kernel_cache_sizes=kernel_cache_sizes())
+    summary = summarize(rows, args.warmup)
+    summary["persistent_cache_hits"] = _COMPILES.get("hits", 0)
+    return dict(summary=summary, rows=rows, kernel_cache_sizes=kernel_cache_sizes())
 
 
 def main(argv=None) -> None:
@@ -162,9 +173,14 @@ def main(argv=None) -> None:
     ap.add_argument("--jpeg", type=Path, default=Path(tempfile.gettempdir()) / "panogeo_bench_12k.jpg")
     ap.add_argument("--json", type=Path, help="also write the raw rows here")
     ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--compilation-cache", type=Path, help="the children use JAX's persistent compilation cache in this folder")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "RESULTS.md")
     args = ap.parse_args(argv)
     if args.child:
+        if args.compilation_cache:
+            import panogeo as pg
+
+            pg.enable_compilation_cache(args.compilation_cache)
         print(json.dumps(run_child(args.child, args)))
         return
     if "pipeline" in (args.only or WORKLOADS) and not args.jpeg.is_file():
@@ -175,7 +191,7 @@ def main(argv=None) -> None:
     for kind in args.only or WORKLOADS:
         # A fresh process per workload: its first query pays every compile it needs.
         cmd = [sys.executable, __file__, "--child", kind, "--warmup", str(args.warmup), "--queries", str(args.queries),
-               "--seed", str(args.seed), "--jpeg", str(args.jpeg)]
+               "--seed", str(args.seed), "--jpeg", str(args.jpeg)] + (["--compilation-cache", str(args.compilation_cache)] if args.compilation_cache else [])
         out = subprocess.run(cmd, capture_output=True, text=True, check=True)
         results[kind] = json.loads(out.stdout.strip().splitlines()[-1])
         print(kind, json.dumps(results[kind]["summary"]), json.dumps(results[kind]["kernel_cache_sizes"]), flush=True)
