@@ -75,7 +75,8 @@ from .windows import ErpWindow, footprint_window, region_window
 __version__ = "0.1.0"
 
 __all__ = [
-    "compile_cache", "conventions", "frames", "io", "peers", "tiles", "Camera", "DEFAULT_FOV_CONVENTION", "ErpWindow", "FovConvention", "Grid", "HardCriteria",
+    "compile_cache", "conventions", "frames", "io", "peers", "tiles", "Camera", "DEFAULT_FOV_CONVENTION", "ErpWindow", "FovConvention", "Grid",
+    "HardCriteria",
     "SphericalRegion", "WindowedValues", "angular_distance", "backproject", "backproject_window", "binarize", "c2e",
     "crop_region", "disable_compilation_cache", "e2c", "enable_compilation_cache", "erp_grid_lonlat", "erp_pixels_per_radian", "erp_row_solid_angles", "face_cameras",
     "faces_from_format", "faces_to_format", "focal_from_fov", "footprint_window", "fov_from_focal", "gaze",
