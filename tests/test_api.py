@@ -17,6 +17,7 @@ POSITIONAL_DATA = {
     "rotation_from_ypr": {"roll"},
     "rotate_erp": {"yaw", "pitch", "roll"},
     "e2c": {"face_w"},
+    "enable_compilation_cache": {"path"},
     "Grid.cells": {"indices"},
     # The peers' own positional signatures (py360convert.e2p, pytorch360convert.e2p), angles and sizes.
     "Camera.from_py360convert": {"in_rot_deg"},
