@@ -22,9 +22,10 @@ from .config import PRESETS
 from .cli_flags import add_config_flags as _add_config_flags
 from .cli_flags import add_method_flags as _add_method_flags
 from .cli_flags import add_model_flags as _add_model_flags
+from .cli_flags import add_run_flags
 from .cli_flags import config_from_args
 from .executors import add_executor_flags
-from .preflight import ArgError, Parser, nonnegative_int, positive_int, unit_fraction
+from .preflight import ArgError, Parser, positive_int, unit_fraction
 
 EXIT_FAILED, EXIT_USAGE, EXIT_ERRORED, EXIT_INTERRUPTED = 1, 2, 3, 130
 EXTRA_MODULES = {
@@ -65,9 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--seed", type=int, default=0, help="seed of --fraction")
     e.add_argument("--oracle", choices=["none", "vlm", "all"], default="none", help="answer from the GT: the VLM only, or VLM + detector + segmenter (geometry ceilings; reports say so in large letters)")
     e.add_argument("--oracle-error", default="0,0", help="oracle VLM error model DROP_FRACTION,RATE: a cell with less than DROP_FRACTION of the object is left out with probability RATE")
-    e.add_argument("--max-errors", type=nonnegative_int, default=20, help="stop after this many samples in a row hit a backend error (default: 20; 0: never stop)")
-    e.add_argument("--allow-mismatch", action="store_true", help="continue a run folder made with other options, backends, dataset, versions or code (recorded in run.json; reports flag the run as mixed)")
-    e.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_run_flags(e, "samples")
     _add_method_flags(e)
     add_executor_flags(e)
     _add_model_flags(e)

@@ -45,6 +45,13 @@ def config_from_args(args: argparse.Namespace) -> PapConfig:
     return get_preset(args.preset, **overrides)
 
 
+def add_run_flags(p: argparse.ArgumentParser, unit: str) -> None:
+    """``--max-errors``, ``--allow-mismatch`` and ``--no-progress`` of a resumable run over ``unit`` (samples, questions)."""
+    p.add_argument("--max-errors", type=nonnegative_int, default=20, help=f"stop after this many {unit} in a row hit a backend error (default: 20; 0: never stop)")
+    p.add_argument("--allow-mismatch", action="store_true", help="continue a run folder made with other options, backends, dataset, versions or code (recorded in run.json; reports flag the run as mixed)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
 def add_method_flags(p: argparse.ArgumentParser) -> None:
     """``--method`` and ``--grounder``."""
     from .methods import GROUNDER_NAMES, METHOD_NAMES

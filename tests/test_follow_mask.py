@@ -10,7 +10,7 @@ import pytest
 
 from pap_agent import get_preset
 from pap_agent.backends import GroundTruthView, OracleVLM, ScriptedVLM
-from pap_agent.backends.base import Prompt
+
 from pap_agent.cli import main
 from pap_agent.pipeline import predict
 from pap_agent.sphere_segmentation import carried_prompts

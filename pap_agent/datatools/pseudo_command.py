@@ -14,14 +14,14 @@ from collections import Counter
 from pathlib import Path
 from types import SimpleNamespace
 
-from ..preflight import ArgError, nonnegative_int, positive_int
+from ..preflight import ArgError, positive_int
 
 EXIT_ERRORED, EXIT_INTERRUPTED = 3, 130
 
 
 def pseudo_parser():
     """The parser of ``pap dataset pseudo`` (the pipeline and model flags are ``pap eval``'s)."""
-    from ..cli_flags import add_config_flags, add_method_flags, add_model_flags
+    from ..cli_flags import add_config_flags, add_method_flags, add_model_flags, add_run_flags
     from ..config import PRESETS
     from ..executors import add_executor_flags
     from ..preflight import Parser
@@ -43,9 +43,7 @@ def pseudo_parser():
     p.add_argument("--rows-per-shard", type=positive_int, default=1000, help="rows per Parquet shard (default 1000)")
     p.add_argument("--limit", type=positive_int, help="first N panoramas only")
     p.add_argument("--workers", type=positive_int, default=1, help="questions in flight: threads, or Ray actors with --executor ray")
-    p.add_argument("--max-errors", type=nonnegative_int, default=20, help="stop after this many questions in a row hit a backend error (default 20; 0: never)")
-    p.add_argument("--allow-mismatch", action="store_true", help="continue a folder whose labels came from other options, backends or code (recorded in run.json)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_run_flags(p, "questions")
     add_executor_flags(p)
     add_method_flags(p)
     add_model_flags(p)
