@@ -164,13 +164,24 @@ def _ground_routing_image(routing: RoutingResult, erp_hw: tuple[int, int], detec
     return ViewResult(img, None, window, g)
 
 
+VIEW_CAP = pg.framing.DEFAULT_MAX_VIEWS
+"""Views grounded per query at most with ``follow_mask`` (gaze views and follow views together): the cap of one gaze."""
+
+
 def _follow(src: PanoramaSource, views: list[ViewResult], mask: np.ndarray, plan: GazePlan, routing: RoutingResult, detector, segmenter, config: PapConfig) -> tuple[np.ndarray, list[FollowRound]]:
-    """``follow_mask``: re-gaze the views whose mask their border cuts (:func:`~pap_agent.sphere_segmentation.follow_object`)."""
+    """``follow_mask``: re-gaze the views whose mask their border cuts (:func:`~pap_agent.sphere_segmentation.follow_object`).
+
+    The gaze's view cap (:data:`panogeo.framing.DEFAULT_MAX_VIEWS`) bounds the
+    views grounded per query in all: the follow rounds share what the gaze
+    views left, and stop when it is spent.
+    """
     h, w = src.shape
     name = routing.object_name
 
-    def frame(region: pg.SphericalRegion) -> list[pg.Camera]:
-        cams = pg.region_cameras(region, margin=math.radians(config.margin_deg), size=config.view_size, max_fov=math.radians(config.max_fov_deg), convention=config.fov_convention)
+    def frame(region: pg.SphericalRegion, budget: int | None) -> list[pg.Camera]:
+        cams = pg.region_cameras(
+            region, margin=math.radians(config.margin_deg), size=config.view_size, max_fov=math.radians(config.max_fov_deg), max_views=budget, convention=config.fov_convention
+        )
         return [cams[i] for i in range(cams.batch_shape[0])]
 
     def segment(images: list[np.ndarray], cams: list[pg.Camera], prompts: list[list[Prompt]]):
@@ -183,7 +194,7 @@ def _follow(src: PanoramaSource, views: list[ViewResult], mask: np.ndarray, plan
         return [g.mask for g in found], results
 
     first = FollowRound(plan.region, [v.camera for v in views], [v.image for v in views], [v.grounding.prompts for v in views], [v.grounding.mask for v in views], list(views))
-    return follow_object(src, first, mask, frame=frame, prompts_for=carried_prompts, segment=segment, max_rounds=config.follow_mask + 1, regaze="touched", erp_mode=config.erp_mode)
+    return follow_object(src, first, mask, frame=frame, prompts_for=carried_prompts, segment=segment, max_rounds=config.follow_mask + 1, regaze="touched", erp_mode=config.erp_mode, max_views=VIEW_CAP)
 
 
 def _segment_carried(images: list[np.ndarray], prompts: list[list[Prompt]], name: str, segmenter, config: PapConfig, announce) -> list[Grounding]:

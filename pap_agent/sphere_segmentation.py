@@ -6,10 +6,17 @@ back-projection onto the ERP. When a view mask reaches its view's border (by
 more than a small tolerance, where no other view of the round sees on) the
 object goes on outside the view: the spherical extent of the cut masks
 (:func:`panogeo.view_mask_region`, pushed out past the cut sides) is framed
-again with :func:`panogeo.region_cameras` (its view cap respected), the
+again with :func:`panogeo.region_cameras`, the
 previous mask is carried into the new views as prompts (its box and an
 interior point, the box opened on the sides the old view cut), the object is
 segmented again and merged, up to a number of rounds.
+
+The view budget (``max_views`` of :func:`follow_object`) counts every view
+grounded for the object, the first round's included: each follow round may
+only use what the rounds before it left (its views framed with that many at
+most), and the following stops when the budget is spent or the new framing
+needs more views than are left. The cut views are not given back: they were
+grounded (the models ran on them) and their masks stay in the merge.
 
 Two callers: the pipeline (``follow_mask``, :func:`follow_object` after
 grounding; the new views are re-gazed and segmented with the carried prompts
@@ -96,6 +103,11 @@ class FollowRound:
         )
 
 
+def grounded_views(rnd: FollowRound) -> int:
+    """Views of a round the models ran on (the ones that got prompts and were gazed)."""
+    return sum(im is not None for im in rnd.images)
+
+
 SegmentViews = Callable[[list[np.ndarray], list[pg.Camera], list[list[Prompt]]], tuple[list[np.ndarray], list | None]]
 """``segment(images, cameras, prompts) -> (view masks, per-view records or None)``: one call per round."""
 PromptsFor = Callable[[pg.Camera, "np.ndarray | None", "np.ndarray | None"], list[Prompt]]
@@ -175,12 +187,17 @@ def _open_cut_sides(box: np.ndarray, cuts: np.ndarray, width: int, height: int, 
 
 def _run_round(
     source: PanoramaSource, region, cameras: list[pg.Camera], prompts_for: PromptsFor, segment: SegmentViews,
-    previous: np.ndarray | None, cut_rays: np.ndarray | None, erp_mode: str,
-) -> tuple[FollowRound, np.ndarray]:
-    """Prompt, gaze and segment every view of one round; returns the round and its merged full-resolution ERP mask."""
+    previous: np.ndarray | None, cut_rays: np.ndarray | None, erp_mode: str, budget: int | None = None,
+) -> tuple[FollowRound, np.ndarray] | None:
+    """Prompt, gaze and segment every view of one round; returns the round and its merged full-resolution ERP mask.
+
+    None (nothing gazed) when more than ``budget`` views got prompts.
+    """
     h, w = source.shape
     prompts = [prompts_for(c, previous, cut_rays) for c in cameras]
     todo = [i for i, p in enumerate(prompts) if p]
+    if budget is not None and len(todo) > budget:
+        return None
     images: list[np.ndarray | None] = [None] * len(cameras)
     masks = [np.zeros((c.height, c.width), bool) for c in cameras]
     groundings: list | None = None
@@ -250,7 +267,7 @@ def follow_object(
     first: FollowRound,
     first_mask: np.ndarray,
     *,
-    frame: Callable[[pg.SphericalRegion], list[pg.Camera]],
+    frame: Callable[[pg.SphericalRegion, "int | None"], list[pg.Camera]],
     prompts_for: PromptsFor,
     segment: SegmentViews,
     max_rounds: int,
@@ -259,6 +276,7 @@ def follow_object(
     tolerance: int | None = None,
     erp_mode: str = "nearest",
     min_growth: float = 0.002,
+    max_views: int | None = None,
 ) -> tuple[np.ndarray, list[FollowRound]]:
     """Follow the object out of the views of ``first`` for up to ``max_rounds - 1`` more rounds.
 
@@ -266,7 +284,9 @@ def follow_object(
       source: the panorama.
       first: the round already segmented (its ``region`` may be None).
       first_mask: ``(H, W)`` bool, its merged ERP mask.
-      frame: cameras for a region (e.g. :func:`panogeo.region_cameras` with the view cap).
+      frame: ``frame(region, budget)``: cameras for a region, at most ``budget``
+        where it can (e.g. :func:`panogeo.region_cameras` with ``max_views=budget``;
+        ``budget`` is None without ``max_views``).
       prompts_for: the prompts of a new view (:data:`PromptsFor`; e.g. :func:`carried_prompts`).
       segment: segments one round's views (:data:`SegmentViews`).
       max_rounds: rounds in all, ``first`` included.
@@ -278,6 +298,11 @@ def follow_object(
       tolerance: see :func:`cut_sides`.
       erp_mode: interpolation of the back-projection.
       min_growth: stop when a round adds less than this fraction of the mask.
+      max_views: views grounded in all, ``first``'s included (None: no
+        limit). A round gets the budget the rounds before it left; the
+        following stops when none is left or the new framing needs more views
+        than that (then no view of it is grounded). The cut views still count
+        (the models ran on them) and their masks stay in the merge.
 
     Returns:
       ``(mask, rounds)``: the merged ``(H, W)`` bool ERP mask and every round,
@@ -308,8 +333,16 @@ def follow_object(
             last.stop = "the region does not grow"
             break
         followed = merge_views([last.masks[i] for i in follow], [last.cameras[i] for i in follow], (h, w), erp_mode) if regaze == "touched" else mask
+        budget = None if max_views is None else max_views - sum(grounded_views(r) for r in rounds)
+        if budget is not None and budget < 1:
+            last.stop = f"view budget spent ({max_views} views)"
+            break
         rays = np.concatenate([r for s in cuts.values() for r in s.values()])
-        rnd, new = _run_round(source, region, frame(region), prompts_for, segment, _coarse(followed), rays, erp_mode)
+        ran = _run_round(source, region, frame(region, budget), prompts_for, segment, _coarse(followed), rays, erp_mode, budget)
+        if ran is None:
+            last.stop = f"the new framing needs more views than the {budget} left of the budget ({max_views})"
+            break
+        rnd, new = ran
         if not any(rnd.prompts):
             last.stop = "no new view sees the object"
             break
@@ -472,7 +505,7 @@ def segment_on_sphere(
         return SphereSegmentation(np.zeros((h, w), bool), [], [], 0)
     context = math.radians(context_deg) if prompt.box is None else 0.0
 
-    def frame(r: pg.SphericalRegion) -> list[pg.Camera]:
+    def frame(r: pg.SphericalRegion, _budget: int | None) -> list[pg.Camera]:  # no budget: each round replaces the last
         return square_cameras(r, size=view_size, margin=math.radians(margin_deg), context=context, max_fov=math.radians(max_fov_deg))
 
     def prompts_for(cam, previous, _cuts) -> list[Prompt]:
@@ -482,7 +515,7 @@ def segment_on_sphere(
     def segment(images, _cams, prompts):
         return [m[0] for m in segment_views(segmenter, images, prompts, multimask)], None
 
-    first, mask = _run_round(source, region, frame(region), prompts_for, segment, None, None, "nearest")
+    first, mask = _run_round(source, region, frame(region, None), prompts_for, segment, None, None, "nearest")
     if not any(first.prompts):
         return SphereSegmentation(np.zeros((h, w), bool), first.cameras, [None] * len(first.cameras), 1, [first])
     mask, history = follow_object(source, first, mask, frame=frame, prompts_for=prompts_for, segment=segment, max_rounds=max_rounds, regaze="all", tolerance=0)

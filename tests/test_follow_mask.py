@@ -84,6 +84,30 @@ def test_an_object_larger_than_any_view_stops_after_n_rounds_with_the_views_capp
     assert _iou(once.mask, gt) < _iou(pred.mask, gt)
 
 
+def test_the_follow_rounds_share_the_view_cap_with_the_gaze_views():
+    erp, _ = make_scene(ERP, [], seed=0)
+    gt = np.zeros(ERP, bool)
+    gt[ERP[0] // 2 - 70 : ERP[0] // 2 + 70] = True  # a band around the room: every view cuts it
+    cap = pg.framing.DEFAULT_MAX_VIEWS
+
+    def run(cells, follow_mask):
+        answer = json.dumps(dict(grid_boxes=cells, object_name="band", object_part="band", small=False))
+        return _run(erp, gt, get_preset("paper", view_size=300, follow_mask=follow_mask), vlm=ScriptedVLM([answer]))
+
+    # Six cells: the gaze alone uses the whole cap, the band is cut, and no follow view is grounded.
+    full, off = run([1, 2, 3, 5, 6, 7], 2), run([1, 2, 3, 5, 6, 7], 0)
+    assert len(full.views) == cap and full.follow[0].touched  # the gaze views cut the mask
+    assert full.view_count == cap and full.follow_views == [] and "view budget spent" in full.follow[0].stop
+    assert np.array_equal(full.mask, off.mask)
+    # Five gaze views: the framing of the cut parts needs more than the one view left, so none is grounded.
+    five = run([5, 6, 7], 2)
+    assert len(five.views) == cap - 1 and five.view_count == cap - 1 and "needs more views" in five.follow[0].stop
+    # One gaze view: the follow rounds run on the five views left, and it grows the mask.
+    one, one_off = run([6], 2), run([6], 0)
+    assert len(one.follow) > 2 and 1 < one.view_count <= cap
+    assert _iou(one.mask, gt) > _iou(one_off.mask, gt) + 0.2
+
+
 def test_carried_prompts_open_the_box_on_the_cut_side():
     h, w = ERP
     old = pg.Camera.from_degrees(0, 0, 0, 60, width=200, height=200)
