@@ -75,7 +75,7 @@ def follow_table(samples, args, data) -> str:
             )
     head = [FOLLOW_MARKERS.get(args.height, "<!-- follow -->"), f"## Following the mask out of the view: `paper` against `best` on PAP-Synth ({args.scenes} scenes, {len(samples)} samples, {n_hard} Hard; ERP {2 * args.height}x{args.height})", "",
             "GT oracle: the VLM answers from the GT with the error model named (a cell holding less than DROP of the object is left out with probability RATE), the detector and segmenter return the GT as each view sees it. "
-            f"`best` = `paper` + `follow_mask {get_preset('best').follow_mask}`. Views: images grounded per query (gaze views and follow views; each follow round is capped at 6 views like any gaze). "
+            f"`best` = `paper` + `follow_mask {get_preset('best').follow_mask}`. Views: images grounded per query (gaze views and follow views; at most 6 per query in all, the cap of one gaze). "
             f"Regenerate: `python benchmarks/synth_ceilings.py --follow --scenes {args.scenes} --height {args.height}" + ("" if args.error_models == "none,paper,harsh" else f" --error-models {args.error_models}") + "`.", "",
             "| routing error | preset | gIoU all | gIoU Normal | gIoU Hard | cIoU all | cIoU Normal | cIoU Hard | views / query | max views | queries followed | failed |",
             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
