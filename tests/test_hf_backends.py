@@ -425,9 +425,12 @@ def test_sam_batches_views_and_prompts(tiny, photo, name):
     assert empty[0].shape == (0, 10, 1200)
 
 
-@pytest.mark.filterwarnings("error")  # torch.from_numpy's "not writable" UserWarning fails the test
+# torch.from_numpy's "not writable" UserWarning fails the test (only that one: a stray warning from an
+# earlier test's garbage must not). torch warns once per process, so the arrays are checked directly too.
+@pytest.mark.filterwarnings("error:.*not writable:UserWarning")
 @pytest.mark.parametrize("name", ["sam", "sam2"])
 def test_sam_takes_read_only_images(tiny, name):
+    from pap_agent.backends.hf_common import rgb_images
     from pap_agent.backends.hf_sam import SamSegmenter, Sam2Segmenter
 
     seg = (SamSegmenter if name == "sam" else Sam2Segmenter)(tiny(name))
@@ -440,6 +443,7 @@ def test_sam_takes_read_only_images(tiny, name):
     for got, want in zip(masks, expected, strict=True):
         np.testing.assert_array_equal(got, want)
     assert not frozen.flags.writeable
+    assert all(a.flags.writeable and a.flags.c_contiguous for a in rgb_images([frozen, frozen[:, ::-1]]))
 
 
 # ----------------------------------------------------------------------------------------------- OWLv2
