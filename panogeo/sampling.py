@@ -203,7 +203,30 @@ def _gather_in_bounds(flat: Array, index: Array) -> Array:
 
 
 sample_padded_jit = jax.jit(sample_padded, static_argnames=("mode",))
-"""The jitted :func:`sample_padded`: the sampling kernel of the chunked views and of :func:`remap`."""
+"""The jitted :func:`sample_padded`: the sampling kernel of :func:`remap`."""
+
+
+def pack_uv(u: Array, v: Array) -> Array:
+    """``u + i v``: a map's two coordinates as one complex array (exact: the parts are the floats themselves).
+
+    A kernel that returns one packed array computes both coordinates in one loop; returned as
+    two arrays, XLA gives each its own loop and recomputes what they share.
+    """
+    return lax.complex(u, v)
+
+
+def unpack_uv(uv):
+    """``(u, v)`` of :func:`pack_uv` (numpy views for a numpy array)."""
+    return uv.real, uv.imag
+
+
+def sample_packed(padded: Array, uv: Array, mode: str = "bilinear") -> Array:
+    """:func:`sample_padded` at a map packed by :func:`pack_uv`."""
+    return sample_padded(padded, *unpack_uv(uv), mode)
+
+
+sample_packed_jit = jax.jit(sample_packed, static_argnames=("mode",))
+"""The jitted :func:`sample_packed`: the sampling kernel of the chunked views."""
 
 blend_padded_jit = jax.jit(blend_padded)
 """The jitted :func:`blend_padded`: the per-call kernel of :func:`panogeo.e2c` (its taps are kept)."""
@@ -326,7 +349,7 @@ def sample_erp(erp, lon, lat, *, mode: str = "bilinear") -> Array:
 
 
 sample_erp_uv_jit = jax.jit(sample_erp_uv, static_argnames=("mode",))
-"""The jitted :func:`sample_erp_uv` (``mode`` static): the sampling kernel of :func:`remap` and of the chunked views."""
+"""The jitted :func:`sample_erp_uv` (``mode`` static): :func:`remap` of traced input."""
 
 
 def remap(erp, u, v, *, mode: str = "bilinear") -> Array:

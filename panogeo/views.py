@@ -24,12 +24,13 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import Array, lax
 
 from . import _validation as V
 from .camera import Camera, is_concrete, tile_params
 from .conventions import axis_center, focal_from_fov, lat_to_v, lon_to_u, pixel_ray_coefficients, rotation_from_ypr, xyz_to_lonlat
-from .sampling import padded_erp, sample_erp_uv, sample_padded_jit
+from .sampling import pack_uv, padded_erp, sample_erp_uv, sample_packed_jit, unpack_uv
 from .tiles import CHUNK, chunk_rows_cols, plan_chunks, run_chunks
 
 
@@ -103,8 +104,12 @@ def _gaze(erp: Array, camera: Camera, mode: str) -> Array:
 
 @partial(jax.jit, static_argnames=("erp_hw", "chunk", "convention"))
 def _uv_chunks(params, origins, erp_hw, chunk, convention):
-    """``(u, v)``, each ``(K, chunk)``, of ``K`` chunks of views."""
-    return jax.vmap(lambda p, o: _chunk_uv(p, o, chunk, convention, erp_hw))(params, origins)
+    """``u + i v`` (complex, :func:`~panogeo.sampling.pack_uv`) ``(K, chunk)`` of ``K`` chunks of views: the map kernel.
+
+    Packed, ``u`` and ``v`` come out of one loop that computes each pixel's ray once (as two
+    outputs XLA computes them in two loops, each with its own ray: 1.3x the time).
+    """
+    return jax.vmap(lambda p, o: pack_uv(*_chunk_uv(p, o, chunk, convention, erp_hw)))(params, origins)
 
 
 def _gaze_chunks(padded, params, origins, chunk, mode, convention):
@@ -114,8 +119,8 @@ def _gaze_chunks(padded, params, origins, chunk, mode, convention):
     sampling loop and recomputed there (about twice the time).
     """
     hp, wp = padded.shape[:2]
-    u, v = _uv_chunks(params, origins, (hp - 2, wp - 2), chunk, convention)
-    return sample_padded_jit(padded, u, v, mode=mode)
+    uv = _uv_chunks(params, origins, (hp - 2, wp - 2), chunk, convention)
+    return sample_packed_jit(padded, uv, mode=mode)
 
 
 def _chunked(camera: Camera, kernel):
@@ -143,8 +148,8 @@ def gaze_coordinates(camera: Camera, erp_hw: tuple[int, int]) -> tuple[Array, Ar
     V.check_instance("camera", camera, Camera, "panogeo.Camera")
     hw = V.check_erp_hw("erp_hw", erp_hw)
     if is_concrete(camera):
-        kernel = partial(_uv_chunks, erp_hw=hw, chunk=CHUNK, convention=camera.convention)
-        return _chunked(camera, kernel)
+        uv = _chunked(camera, partial(_uv_chunks, erp_hw=hw, chunk=CHUNK, convention=camera.convention))
+        return tuple(np.ascontiguousarray(a) for a in unpack_uv(uv))
     return _gaze_uv(camera, hw)
 
 

@@ -100,19 +100,20 @@ def test_pixel_ray_coefficients_are_the_unprojected_rays():
     np.testing.assert_allclose(x[:, None] * k[:, 0] + y[:, None] * k[:, 1] + k[:, 2], want, rtol=1e-12, atol=1e-12)
 
 
-def test_view_map_kernel_is_one_loop_per_output():
-    """No intermediate of the per-pixel map goes through memory: XLA keeps u and v one loop each.
+def test_view_map_kernel_is_one_loop():
+    """No intermediate of the per-pixel map goes through memory: u and v (packed) come out of one loop.
 
     (XLA will not duplicate an expensive op with several users into their fusions; the map is
-    written so that each division has one user. Four or more loops here mean it was cut again.)
+    written so that each division has one user. Two or more loops here mean it was cut again,
+    or u and v were split into a loop each, each recomputing the ray.)
     """
     cam = pg.Camera.from_degrees(7.0, 10.0, 0.0, 90.0, width=256, height=256)
     params = pg.camera.tile_params(cam)
     plan = tiles.plan_chunks(1, (256, 256))
     hlo = views._uv_chunks.lower(params[plan.item][:4], plan.origin[:4], (H, W), tiles.CHUNK, "edges").compile().as_text()
     entry = hlo[hlo.index("ENTRY"):]
-    per_pixel = [line for line in entry.splitlines() if re.search(rf"f32\[4,{tiles.CHUNK}\]\S* fusion\(", line)]
-    assert len(per_pixel) == 2, per_pixel
+    per_pixel = [line for line in entry.splitlines() if re.search(rf"\[4,{tiles.CHUNK}\]\S* fusion\(", line)]
+    assert len(per_pixel) == 1 and "c64[" in per_pixel[0], per_pixel
 
 
 @pytest.mark.parametrize("cube_format", ["horizon", "dice", "list", "dict"])
