@@ -139,22 +139,41 @@ def run_chunks(kernel, plan: ChunkPlan, *per_chunk: np.ndarray) -> list[np.ndarr
 
     Returns:
       Numpy arrays, each written once from the kernel outputs (a zero-copy view of them when one
-      call covers the job and the images fill their chunks exactly).
+      call covers the job and the images fill their chunks exactly). At most two calls are in
+      flight: each call is dispatched while the one before is copied.
     """
     calls = plan.calls()
-    # Dispatch every call before reading any result back, so the device never waits for the host.
-    results = [r if isinstance(r, tuple) else (r,) for r in (kernel(*(a[idx] for a in per_chunk)) for idx, _ in calls)]
     n_items, (h, w) = plan.size // plan.per_item, plan.shape
-    if len(results) == 1:
-        flats = [np.asarray(r).reshape((-1,) + r.shape[2:])[: plan.size * plan.chunk] for r in results[0]]
+    if len(calls) == 1:
+        (res, _, _), = _one_call_ahead(kernel, calls, per_chunk)
+        flats = [np.asarray(r).reshape((-1,) + r.shape[2:])[: plan.size * plan.chunk] for r in res]
     else:
-        flats = [np.empty((plan.size * plan.chunk,) + r.shape[2:], r.dtype) for r in results[0]]
-        # Each call's pixels are copied as soon as that call is done, while the later calls run.
-        for res, (idx, count) in zip(results, calls, strict=True):
+        flats = None
+        for res, idx, count in _one_call_ahead(kernel, calls, per_chunk):
+            if flats is None:
+                flats = [np.empty((plan.size * plan.chunk,) + r.shape[2:], r.dtype) for r in res]
             first = int(idx[0]) * plan.chunk
             for r, flat in zip(res, flats, strict=True):
                 flat[first : first + count * plan.chunk] = np.asarray(r)[:count].reshape((-1,) + flat.shape[1:])
     return [flat.reshape((n_items, plan.per_item * plan.chunk) + flat.shape[1:])[:, : h * w].reshape((n_items, h, w) + flat.shape[1:]) for flat in flats]
+
+
+def _one_call_ahead(kernel, calls, arrays):
+    """Yield ``(outputs, indices, count)`` of each call in order, the next call dispatched before a call is yielded.
+
+    The next call runs while the caller copies this one's pixels, and each finished call's buffers
+    are freed for the later ones: with every call in flight at once, a job of 16 float views
+    faulted in 160 MB of fresh buffers (219 ms against 142, issue 19).
+    """
+    def dispatch(idx):
+        r = kernel(*(a[idx] for a in arrays))
+        return r if isinstance(r, tuple) else (r,)
+
+    ahead = dispatch(calls[0][0]) if calls else None
+    for k, (idx, count) in enumerate(calls):
+        res, ahead = ahead, (dispatch(calls[k + 1][0]) if k + 1 < len(calls) else None)
+        yield res, idx, count
+        del res
 
 
 def plan_tiles(shapes, tile: int = TILE) -> TilePlan:
@@ -208,13 +227,10 @@ def run_tiles(kernel, plan: TilePlan, *per_tile: np.ndarray, stacked: bool = Fal
       item (a crop of its tile grid, written once from the kernel's output;
       padding tiles and pixels dropped), or the stacked array.
     """
-    calls = plan.calls()
-    # Dispatch every call before reading any result back, so the device never waits for the host.
-    results = [kernel(*(a[idx] for a in per_tile)) for idx, _ in calls]
     t = plan.tile
     grids = None  # per output: one (items, rows * t, cols * t, ...) array when stacked, else a list per item
-    for res, (idx, count) in zip(results, calls, strict=True):
-        outs = [np.asarray(r) for r in (res if isinstance(res, tuple) else (res,))]
+    for res, idx, count in _one_call_ahead(kernel, plan.calls(), per_tile):
+        outs = [np.asarray(r) for r in res]
         if grids is None:
             if stacked:
                 (ny, nx), n = plan.grid[0], len(plan.grid)
