@@ -43,7 +43,7 @@ from .conventions import (
     unproject,
     world_to_camera,
 )
-from .sampling import blend_padded_jit, blend_taps, padded_erp, padded_taps_jit, to_device
+from .sampling import blend_padded_jit, blend_taps, image_channels, padded_erp, padded_taps_jit, to_device
 from .spherical import erp_grid_lonlat
 from .views import gaze, gaze_coordinates
 
@@ -144,7 +144,7 @@ def e2c(erp, face_w: int = 256, *, mode: str = "bilinear", cube_format: str = "d
     hw = tuple(erp.shape[:2])
     layout = "horizon" if cube_format == "horizon" else "faces"
     taps = _sampler(_cached_e2c_taps, _cached_e2c_taps.__wrapped__, 6 * face_w * face_w, face_w, hw, mode, convention, layout)
-    out = np.asarray(blend_padded_jit(padded_erp(erp), *taps))
+    out = np.asarray(blend_padded_jit(padded_erp(erp), *taps, channels=image_channels(erp)))
     return out if layout == "horizon" else faces_to_format(out, cube_format=cube_format)
 
 

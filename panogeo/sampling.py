@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 import threading
 import weakref
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -93,26 +94,49 @@ def _erp_bilinear_taps(v0: Array, u0: Array, height: int, width: int) -> tuple[A
             bottom + jnp.where(south, turned(c0), c0), bottom + jnp.where(south, turned(c1), c1))
 
 
-def pad_erp(erp):
+def pad_erp(erp, channels: int | None = None):
     """The panorama with one more pixel on every side, ``(H + 2, W + 2[, C])``: bilinear taps read it without wrapping.
 
     Column ``-1`` is column ``W - 1`` and column ``W`` is column ``0`` (the seam); row ``-1`` is row
     ``0`` and row ``H`` is row ``H - 1`` half a turn away (past the poles; corners included), the
     pixels :func:`_erp_bilinear_taps` reads. Padded pixel ``(r + 1, c + 1)`` is ERP pixel ``(r, c)``.
-    A numpy ``erp`` gives a numpy array aligned for a zero-copy ``jax.device_put``; a jax one a
-    jax array (traceable and differentiable).
+    ``channels`` (more than the image's ``C``) pads the channel axis with zeros, e.g. 4 for
+    :func:`padded_erp`'s uint8 colour words. A numpy ``erp`` gives a numpy array aligned for a
+    zero-copy ``jax.device_put``; a jax one a jax array (traceable and differentiable).
     """
     h, w = erp.shape[:2]
+    extra = 0 if channels is None else channels - erp.shape[2]
     if isinstance(erp, np.ndarray):
-        out = _aligned_empty((h + 2, w + 2) + erp.shape[2:], erp.dtype)
+        full = _aligned_empty((h + 2, w + 2) + ((channels,) if extra else erp.shape[2:]), erp.dtype)
+        out = full
+        if extra:
+            out = full[..., : erp.shape[2]]
+            full[..., erp.shape[2] :] = 0
         out[1 : h + 1, 1 : w + 1] = erp
         out[0, 1 : w + 1] = np.roll(erp[0], w // 2, axis=0)
         out[h + 1, 1 : w + 1] = np.roll(erp[h - 1], w // 2, axis=0)
         out[:, 0] = out[:, w]
         out[:, w + 1] = out[:, 1]
-        return out
+        return full
+    if extra:
+        erp = jnp.pad(erp, ((0, 0), (0, 0), (0, extra)))
     rows = jnp.concatenate([jnp.roll(erp[:1], w // 2, axis=1), erp, jnp.roll(erp[-1:], w // 2, axis=1)], axis=0)
     return jnp.concatenate([rows[:, -1:], rows, rows[:, :1]], axis=1)
+
+
+def image_channels(erp) -> int | None:
+    """``C`` of an ``(H, W, C)`` image, ``None`` for ``(H, W)``: what a sampler returns of :func:`padded_erp`'s panorama."""
+    return erp.shape[2] if len(erp.shape) == 3 else None
+
+
+def word_channels(erp) -> int | None:
+    """4 when :func:`padded_erp` keeps ``erp`` as 32-bit words (uint8 with 3 or 4 channels), else ``None``.
+
+    A word holds a pixel's channels in its bytes (channel ``c`` in bits ``8c .. 8c + 7``; a zero byte
+    after RGB), so a bilinear row of two pixels is one 8-byte read instead of two of 3 bytes
+    (a 1024x1024 uint8 view blends in about 0.7x the time).
+    """
+    return 4 if np.dtype(erp.dtype) == np.uint8 and len(erp.shape) == 3 and erp.shape[2] in (3, 4) else None
 
 
 def _aligned_empty(shape: tuple[int, ...], dtype, align: int = 64) -> np.ndarray:
@@ -153,28 +177,33 @@ def padded_taps(u: Array, v: Array, erp_hw: tuple[int, int], mode: str = "biline
     return index.astype(jnp.uint32), weights
 
 
-def sample_padded(padded: Array, u: Array, v: Array, mode: str = "bilinear") -> Array:
+def sample_padded(padded: Array, u: Array, v: Array, mode: str = "bilinear", channels: int | None = None) -> Array:
     """:func:`sample_erp_uv` of the panorama given as :func:`pad_erp` of it: identical pixels, a quarter of the tap arithmetic.
 
     Args:
       padded: ``(H + 2, W + 2)`` or ``(H + 2, W + 2, C)``.
       u, v: ERP coordinates, any common shape ``S``.
       mode: ``"bilinear"`` or ``"nearest"``.
+      channels: the image's channel count when ``padded`` has more (see :func:`blend_padded`).
 
     Returns:
       ``(*S)`` or ``(*S, C)`` array of ``padded.dtype``.
     """
     hp, wp = padded.shape[:2]
-    return blend_padded(padded, *padded_taps(u, v, (hp - 2, wp - 2), mode, compute_dtype(padded.dtype)))
+    return blend_padded(padded, *padded_taps(u, v, (hp - 2, wp - 2), mode, compute_dtype(padded.dtype)), channels=channels)
 
 
-def blend_padded(padded: Array, index: Array, weights: tuple[Array, ...]) -> Array:
+def blend_padded(padded: Array, index: Array, weights: tuple[Array, ...], channels: int | None = None) -> Array:
     """Read :func:`pad_erp`'s panorama at taps from :func:`padded_taps` and blend them: the second half of :func:`sample_padded`.
 
     Kept, ``(index, weights)`` are a precomputed sampler (how :func:`panogeo.e2c` reuses its map).
+    A uint8 ``padded`` of 4 channels (see :func:`word_channels`) is read as one 32-bit word per pixel
+    and its first ``channels`` channels returned (same pixels and weights, the same arithmetic).
     Returns ``(*S)`` or ``(*S, C)`` of ``padded.dtype`` for taps of shape ``S``.
     """
     hp, wp = padded.shape[:2]
+    if padded.dtype == jnp.uint8 and padded.ndim == 3 and padded.shape[2] == 4:
+        return _blend_words(padded, index, weights, channels or padded.shape[2])
     flat = padded.reshape((hp * wp,) + padded.shape[2:])
     if not weights:
         return _gather(flat, index)
@@ -190,6 +219,26 @@ def blend_padded(padded: Array, index: Array, weights: tuple[Array, ...]) -> Arr
     return cast_back(top * (1 - fv) + bottom * fv, flat.dtype)
 
 
+def _blend_words(padded: Array, index: Array, weights: tuple[Array, ...], channels: int) -> Array:
+    """:func:`blend_padded` of uint8 ``(H + 2, W + 2, 4)`` read as words: each row's two taps are one two-word window."""
+    hp, wp = padded.shape[:2]
+    words = lax.bitcast_convert_type(padded, jnp.uint32).reshape(hp * wp)
+    shifts = jnp.arange(channels, dtype=jnp.uint32) * 8
+
+    def channels_of(w):
+        return (w[..., None] >> shifts) & 0xFF
+
+    if not weights:
+        return channels_of(_gather(words, index)).astype(jnp.uint8)
+    fu, fv = (w.astype(jnp.float32)[..., None] for w in weights)
+
+    def row(offset):
+        pair = channels_of(_gather_pair(words, index + offset)).astype(jnp.float32)  # (*S, 2, channels)
+        return pair[..., 0, :] * (1 - fu) + pair[..., 1, :] * fu
+
+    return cast_back(row(0) * (1 - fv) + row(wp) * fv, jnp.uint8)
+
+
 def _gather_pair(flat: Array, index: Array) -> Array:
     """``flat[index : index + 2]`` of ``flat`` ``(L, C)`` for every index: ``(*S, 2, C)`` (XLA clamps windows into the array)."""
     nd = index.ndim
@@ -202,7 +251,7 @@ def _gather_in_bounds(flat: Array, index: Array) -> Array:
     return flat.at[index].get(mode="promise_in_bounds")
 
 
-sample_padded_jit = jax.jit(sample_padded, static_argnames=("mode",))
+sample_padded_jit = jax.jit(sample_padded, static_argnames=("mode", "channels"))
 """The jitted :func:`sample_padded`: the sampling kernel of :func:`remap`."""
 
 
@@ -220,21 +269,27 @@ def unpack_uv(uv):
     return uv.real, uv.imag
 
 
-def sample_packed(padded: Array, uv: Array, mode: str = "bilinear") -> Array:
+def sample_packed(padded: Array, uv: Array, mode: str = "bilinear", channels: int | None = None) -> Array:
     """:func:`sample_padded` at a map packed by :func:`pack_uv`."""
-    return sample_padded(padded, *unpack_uv(uv), mode)
+    return sample_padded(padded, *unpack_uv(uv), mode, channels)
 
 
-sample_packed_jit = jax.jit(sample_packed, static_argnames=("mode",))
+sample_packed_jit = jax.jit(sample_packed, static_argnames=("mode", "channels"))
 """The jitted :func:`sample_packed`: the sampling kernel of the chunked views."""
 
-blend_padded_jit = jax.jit(blend_padded)
+
+@partial(jax.jit, static_argnames=("erp_hw", "mode", "dtype"))
+def packed_taps_jit(uv: Array, erp_hw: tuple[int, int], mode: str, dtype) -> tuple[Array, tuple[Array, ...]]:
+    """:func:`padded_taps` at a map packed by :func:`pack_uv` (jitted): a sampler to keep, for :func:`blend_padded`."""
+    return padded_taps(*unpack_uv(uv), erp_hw, mode, dtype)
+
+blend_padded_jit = jax.jit(blend_padded, static_argnames=("channels",))
 """The jitted :func:`blend_padded`: the per-call kernel of :func:`panogeo.e2c` (its taps are kept)."""
 
 padded_taps_jit = jax.jit(padded_taps, static_argnames=("erp_hw", "mode"))
 """The jitted :func:`padded_taps` (``erp_hw`` and ``mode`` static)."""
 
-_pad_erp_jit = jax.jit(pad_erp)
+_pad_erp_jit = jax.jit(pad_erp, static_argnames=("channels",))
 _PADDED_KEPT = 2
 _padded: dict[int, tuple[weakref.ref, Array]] = {}
 _padded_lock = threading.Lock()  # callers may gaze from several threads (pap eval --workers)
@@ -250,10 +305,11 @@ def padded_erp(erp) -> Array:
     A numpy panorama is padded on the host into an aligned buffer that ``jax.device_put`` shares
     (the pad replaces the copy to the device). A jax panorama is padded once and the result kept
     (the last :data:`_PADDED_KEPT` of them, dropped with their source array): jax arrays are
-    immutable, so views of one image pay for the pad once.
+    immutable, so views of one image pay for the pad once. A uint8 colour panorama is padded to 4
+    channels (:func:`word_channels`); pass :func:`image_channels` of ``erp`` to the samplers.
     """
     if isinstance(erp, np.ndarray):
-        return jax.device_put(pad_erp(erp))
+        return jax.device_put(pad_erp(erp, word_channels(erp)))
     erp = jnp.asarray(erp)
     key = id(erp)
     with _padded_lock:
@@ -261,9 +317,9 @@ def padded_erp(erp) -> Array:
     if kept is not None and kept[0]() is erp:
         return kept[1]
     if _on_cpu(erp):
-        out = jax.device_put(pad_erp(np.asarray(erp)), next(iter(erp.devices())))  # numpy views the CPU buffer: no copy
+        out = jax.device_put(pad_erp(np.asarray(erp), word_channels(erp)), next(iter(erp.devices())))  # numpy views the CPU buffer: no copy
     else:
-        out = _pad_erp_jit(erp)
+        out = _pad_erp_jit(erp, word_channels(erp))
     with _padded_lock:
         _padded[key] = (weakref.ref(erp, lambda _, key=key: _padded.pop(key, None)), out)
         while len(_padded) > _PADDED_KEPT:
@@ -375,7 +431,7 @@ def remap(erp, u, v, *, mode: str = "bilinear") -> Array:
     if u.shape != v.shape:
         raise ValueError(f"u and v must have the same shape, got {u.shape} and {v.shape}")
     if V.is_concrete(erp) and V.is_concrete(u) and V.is_concrete(v):
-        return sample_padded_jit(padded_erp(erp), u, v, mode=mode)
+        return sample_padded_jit(padded_erp(erp), u, v, mode=mode, channels=image_channels(erp))
     return sample_erp_uv_jit(jnp.asarray(erp), u, v, mode=mode)
 
 

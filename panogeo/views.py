@@ -30,8 +30,19 @@ from jax import Array, lax
 from . import _validation as V
 from .camera import Camera, is_concrete, tile_params
 from .conventions import axis_center, focal_from_fov, lat_to_v, lon_to_u, pixel_ray_coefficients, rotation_from_ypr, xyz_to_lonlat
-from .sampling import pack_uv, padded_erp, sample_erp_uv, sample_packed_jit, unpack_uv
+from ._kept import KeptLRU  # noqa: F401  (tests build fresh stores)
+from .sampling import blend_padded_jit, compute_dtype, image_channels, pack_uv, packed_taps_jit, padded_erp, sample_erp_uv, sample_packed_jit, unpack_uv
 from .tiles import CHUNK, chunk_rows_cols, plan_chunks, run_chunks
+
+KEPT_VIEW_PIXELS = 1 << 22
+"""Pixels of view samplers :func:`gaze` keeps between calls (about 50 MB of taps, bilinear); 0 keeps none.
+
+Like py360convert's kept samplers: a call with the cameras, panorama size and mode of a recent
+call (a fixed rig, video, a dataset's fixed views) only reads and blends the panorama. The
+least recently used samplers are dropped first; a job larger than the budget is never kept."""
+
+_kept_taps = KeptLRU(KEPT_VIEW_PIXELS)
+_seen_once = KeptLRU(64)  # keys of recent jobs not (yet) kept: a sampler is kept the second time its cameras come
 
 
 def view_ray_coefficients(yaw, pitch, roll, fov_x, fov_y, width, height, convention: str) -> Array:
@@ -112,7 +123,7 @@ def _uv_chunks(params, origins, erp_hw, chunk, convention):
     return jax.vmap(lambda p, o: pack_uv(*_chunk_uv(p, o, chunk, convention, erp_hw)))(params, origins)
 
 
-def _gaze_chunks(padded, params, origins, chunk, mode, convention):
+def _gaze_chunks(padded, params, origins, chunk, mode, convention, channels):
     """``(K, chunk[, C])`` view pixels of ``K`` chunks of the panorama given padded (:func:`~panogeo.sampling.pad_erp`): the map kernel, then the sampling kernel.
 
     Two compiled kernels, not one: in a single XLA module the per-pixel map is fused into the
@@ -120,7 +131,7 @@ def _gaze_chunks(padded, params, origins, chunk, mode, convention):
     """
     hp, wp = padded.shape[:2]
     uv = _uv_chunks(params, origins, (hp - 2, wp - 2), chunk, convention)
-    return sample_packed_jit(padded, uv, mode=mode)
+    return sample_packed_jit(padded, uv, mode=mode, channels=channels)
 
 
 def _chunked(camera: Camera, kernel):
@@ -129,6 +140,42 @@ def _chunked(camera: Camera, kernel):
     plan = plan_chunks(len(params), (camera.height, camera.width))
     outs = [o.reshape(camera.batch_shape + o.shape[1:]) for o in run_chunks(kernel, plan, params[plan.item], plan.origin)]
     return outs[0] if len(outs) == 1 else tuple(outs)
+
+
+def _gaze_concrete(padded: Array, camera: Camera, mode: str, channels: int | None):
+    """:func:`gaze` of concrete cameras and panorama (given padded): the chunked kernels, with the samplers of recent cameras kept.
+
+    A kept sampler is the taps of every kernel call (:func:`~panogeo.sampling.padded_taps`); a call
+    with them only blends (:func:`~panogeo.sampling.blend_padded`), the same arithmetic as the
+    sampling kernel, so the pixels are identical. ``run_chunks`` calls the kernel in call order.
+    Cameras seen for the first time take the map and sampling kernels and keep nothing: computing
+    and keeping taps costs more than sampling (a 1024x1024 uint8 view 13 ms against 9), which
+    only pays when the cameras come again.
+    """
+    hw = (padded.shape[0] - 2, padded.shape[1] - 2)
+    n_pixels = camera.height * camera.width * max(1, int(np.prod(camera.batch_shape)))
+    _kept_taps.set_budget(KEPT_VIEW_PIXELS)
+    fresh = partial(_gaze_chunks, padded, chunk=CHUNK, mode=mode, convention=camera.convention, channels=channels)
+    if n_pixels > KEPT_VIEW_PIXELS:
+        return _chunked(camera, fresh)
+    dtype = compute_dtype(padded.dtype)
+    key = (tile_params(camera).tobytes(), camera.batch_shape, camera.height, camera.width, camera.convention, hw, mode, dtype.name)
+    kept = _kept_taps.get(key)
+    if kept is not None:
+        taps = iter(kept)
+        return _chunked(camera, lambda p, o: blend_padded_jit(padded, *next(taps), channels=channels))
+    if _seen_once.get(key) is None:
+        _seen_once.put(key, True, 1)
+        return _chunked(camera, fresh)
+    computed = []
+
+    def kernel(p, o):
+        computed.append(packed_taps_jit(_uv_chunks(p, o, hw, CHUNK, camera.convention), hw, mode, dtype))
+        return blend_padded_jit(padded, *computed[-1], channels=channels)
+
+    out = _chunked(camera, kernel)
+    _kept_taps.put(key, tuple(computed), n_pixels)
+    return out
 
 
 def gaze_coordinates(camera: Camera, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
@@ -178,7 +225,7 @@ def gaze(erp, camera: Camera, *, mode: str = "bilinear") -> Array:
     V.check_dtype_for_mode("erp", erp.dtype, mode)
     V.check_instance("camera", camera, Camera, "panogeo.Camera")
     if is_concrete(camera) and V.is_concrete(erp):
-        return _chunked(camera, partial(_gaze_chunks, padded_erp(erp), chunk=CHUNK, mode=mode, convention=camera.convention))
+        return _gaze_concrete(padded_erp(erp), camera, mode, image_channels(erp))
     return _gaze(jnp.asarray(erp), camera, mode)
 
 

@@ -40,16 +40,31 @@ def test_pad_erp_holds_the_seam_and_the_pixels_past_the_poles():
 @pytest.mark.parametrize(
     "dtype,channels,mode",
     [(np.float32, 3, "bilinear"), (np.float32, None, "bilinear"), (np.uint8, 3, "bilinear"), (np.uint8, None, "bilinear"),
-     (np.int32, None, "nearest"), (np.uint8, 3, "nearest"), (np.float32, 4, "nearest")],
+     (np.int32, None, "nearest"), (np.uint8, 3, "nearest"), (np.float32, 4, "nearest"), (np.uint8, 4, "bilinear"),
+     (np.uint8, 4, "nearest"), (np.uint8, 2, "bilinear")],
 )
 def test_sample_padded_reads_exactly_the_pixels_of_the_unpadded_sampler(dtype, channels, mode):
     shape = (H, W) if channels is None else (H, W, channels)
     erp = (RNG.random(shape) * 200).astype(dtype)
     u, v = _coords()
     want = np.asarray(sampling.sample_erp_uv_jit(jnp.asarray(erp), u, v, mode=mode))
-    got = np.asarray(sampling.sample_padded_jit(sampling.padded_erp(erp), u, v, mode=mode))
+    got = np.asarray(sampling.sample_padded_jit(sampling.padded_erp(erp), u, v, mode=mode, channels=channels))
     np.testing.assert_array_equal(got, want)
     np.testing.assert_array_equal(np.asarray(pg.remap(erp, u, v, mode=mode)), want)  # the public entry point
+
+
+def test_uint8_colour_is_kept_as_words_of_four_bytes():
+    """RGB gets a zero fourth byte (one 32-bit word per pixel); numpy and jax panoramas pad alike; RGBA keeps its alpha."""
+    rgb = RNG.integers(0, 255, (H, W, 3)).astype(np.uint8)
+    padded = np.asarray(sampling.padded_erp(rgb))
+    assert padded.shape == (H + 2, W + 2, 4)
+    np.testing.assert_array_equal(padded[..., :3], sampling.pad_erp(rgb))
+    assert not padded[..., 3].any()
+    np.testing.assert_array_equal(np.asarray(sampling.padded_erp(jnp.asarray(rgb))), padded)
+    np.testing.assert_array_equal(np.asarray(sampling.pad_erp(jnp.asarray(rgb), 4)), padded)  # the jitted (accelerator) pad
+    rgba = RNG.integers(0, 255, (H, W, 4)).astype(np.uint8)
+    np.testing.assert_array_equal(np.asarray(sampling.padded_erp(rgba)), sampling.pad_erp(rgba))
+    assert sampling.word_channels(rgb.astype(np.float32)) is None and sampling.word_channels(rgb[..., 0]) is None
 
 
 def test_padded_tap_index_is_the_top_left_tap():
@@ -157,3 +172,57 @@ def test_gaze_is_identical_for_numpy_and_jax_panoramas():
     erp = RNG.random((H, W, 3)).astype(np.float32)
     cams = pg.Camera.from_degrees(RNG.uniform(-180, 180, 3), RNG.uniform(-89, 89, 3), 0.0, 100.0, width=70, height=50)
     np.testing.assert_array_equal(pg.gaze(erp, cams), pg.gaze(jax.device_put(erp), cams))
+
+
+@pytest.mark.parametrize("dtype,channels,mode", [(np.uint8, 3, "bilinear"), (np.float32, 3, "bilinear"), (np.int32, None, "nearest")])
+def test_kept_view_samplers_give_the_pixels_of_a_fresh_and_of_a_traced_gaze(dtype, channels, mode, monkeypatch):
+    """The first call samples fresh, the second keeps the taps, the third only blends: identical pixels, and the traced path's."""
+    monkeypatch.setattr(views, "_kept_taps", views.KeptLRU(views.KEPT_VIEW_PIXELS))
+    monkeypatch.setattr(views, "_seen_once", views.KeptLRU(64))
+    shape = (H, W) if channels is None else (H, W, channels)
+    erp = (RNG.random(shape) * 200).astype(dtype)
+    cam = pg.Camera.from_degrees([170.0, -60.0], [85.0, -20.0], [5.0, 0.0], 100.0, width=37, height=23)  # the seam and a pole
+    want = np.asarray(jax.jit(lambda e, c: pg.gaze(e, c, mode=mode))(jnp.asarray(erp), cam))
+    calls, outs = [], []
+    for k in range(3):
+        monkeypatch.setattr(views, "blend_padded_jit", lambda *a, k=k, **kw: calls.append(k) or sampling.blend_padded_jit(*a, **kw))
+        outs.append(pg.gaze(erp, cam, mode=mode))
+    assert calls.count(0) == 0 and calls.count(1) == calls.count(2) > 0  # fresh kernels, then the kept taps blended
+    np.testing.assert_array_equal(outs[1], outs[0])
+    np.testing.assert_array_equal(outs[2], outs[0])
+    # The traced path is another XLA program: its float rounding may differ in the last bit (see test_tiling).
+    np.testing.assert_allclose(outs[0].astype(float), want.astype(float), rtol=1e-3, atol=1.0 if dtype == np.uint8 else 1e-3)
+    assert len(views._kept_taps) == 1
+    np.testing.assert_array_equal(pg.gaze(erp, pg.Camera.from_degrees(170.0, 85.0, 5.0, 100.0, width=37, height=23), mode=mode), outs[0][0])
+
+
+def test_kept_view_samplers_are_bounded_and_can_be_turned_off(monkeypatch):
+    monkeypatch.setattr(views, "_kept_taps", views.KeptLRU(views.KEPT_VIEW_PIXELS))
+    monkeypatch.setattr(views, "_seen_once", views.KeptLRU(64))
+    monkeypatch.setattr(views, "KEPT_VIEW_PIXELS", 3 * 64 * 64)
+    erp = RNG.integers(0, 255, (H, W, 3)).astype(np.uint8)
+    cams = [pg.Camera.from_degrees(10.0 * k, 0.0, 0.0, 90.0, width=64, height=64) for k in range(5)]
+    for cam in cams:
+        pg.gaze(erp, cam), pg.gaze(erp, cam)
+    assert len(views._kept_taps) == 3 and views._kept_taps._used == 3 * 64 * 64  # the least recently used dropped
+    assert views._kept_taps.get(views._kept_taps._items and next(iter(views._kept_taps._items))) is not None
+    big = pg.Camera.from_degrees(0.0, 0.0, 0.0, 90.0, width=200, height=200)  # above the whole budget: never kept
+    pg.gaze(erp, big), pg.gaze(erp, big)
+    assert len(views._kept_taps) == 3
+    monkeypatch.setattr(views, "KEPT_VIEW_PIXELS", 0)
+    pg.gaze(erp, cams[-1])
+    assert len(views._kept_taps) == 0
+
+
+def test_kept_lru_drops_the_least_recently_used():
+    from panogeo._kept import KeptLRU
+
+    lru = KeptLRU(10)
+    lru.put("a", 1, 4), lru.put("b", 2, 4)
+    assert lru.get("a") == 1  # "a" is now the most recent
+    lru.put("c", 3, 4)
+    assert lru.get("b") is None and lru.get("a") == 1 and lru.get("c") == 3
+    lru.put("d", 4, 11)  # larger than the budget: not kept, nothing dropped
+    assert lru.get("d") is None and len(lru) == 2
+    lru.set_budget(4)
+    assert len(lru) == 1 and lru.get("c") == 3
