@@ -8,6 +8,7 @@ The machine is noisy: compare ratios from one run, not numbers across runs.
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 import platform
 import statistics
@@ -35,7 +36,11 @@ def measure(fns: dict, repeat: int, warmup: int = 3) -> dict:
     """``{name: (cold, warm)}`` ms for each function, the timed calls interleaved round-robin.
 
     Interleaving puts every library through the same moments of a noisy machine, so the ratios of
-    one run are comparable even when the absolute times drift.
+    one run are comparable even when the absolute times drift. A function faster than
+    :data:`SETTLE_S` gets one untimed call of its own before each timed call: on this shared
+    2-core machine a call right after another library's single-threaded work (or an idle moment)
+    runs up to 1.5x slower, whichever library it is (issue 19), and the settling call gives every
+    library the same warm start.
     """
     cold, times = {}, {k: [] for k in fns}
     for k, fn in fns.items():
@@ -46,10 +51,25 @@ def measure(fns: dict, repeat: int, warmup: int = 3) -> dict:
             jax.block_until_ready(fn())
     for _ in range(repeat):
         for k, fn in fns.items():
+            if cold[k] < SETTLE_S or (times[k] and times[k][-1] < SETTLE_S):
+                jax.block_until_ready(fn())
             t = time.perf_counter()
             jax.block_until_ready(fn())
             times[k].append(time.perf_counter() - t)
     return {k: (cold[k] * 1e3, statistics.median(times[k]) * 1e3) for k in fns}
+
+
+SETTLE_S = 0.1
+"""Functions faster than this (s) get a settling call before each timed call (see :func:`measure`)."""
+
+
+def fresh_cameras(yaws, n: int = 100):
+    """``n`` cameras like the benchmark's, each a thousandth of a degree apart: a new camera every call.
+
+    More than panogeo remembers (``views._seen_once``), so none of them is ever kept: these rows
+    time the whole computation (map and sampling) of every call.
+    """
+    return itertools.cycle([pg.Camera.from_degrees(np.asarray(yaws) + 1e-3 * k, 10.0, 0.0, 90.0, width=1024, height=1024) for k in range(1, n + 1)])
 
 
 def peers():
@@ -90,6 +110,9 @@ def cv2_map_for(cams: pg.Camera, erp_hw):
     return u.astype(np.float32), np.asarray(v).astype(np.float32)
 
 
+FRESH = "panogeo, a new camera each call"
+"""The views row without kept samplers: the map and the sampling of every call (what the floor target is judged on)."""
+
 FLOOR = "cv2.remap (precomputed map)"
 """The floor: OpenCV sampling with the same map computed beforehand (what any implementation pays)."""
 
@@ -107,6 +130,8 @@ def bench_views(P, repeat, before=None):
             fns = {}
             e_j = jax.device_put(erp)
             fns["panogeo"] = lambda e_j=e_j, cams=cams: pg.gaze(e_j, cams)
+            fresh = fresh_cameras(yaws)
+            fns[FRESH] = lambda e_j=e_j, fresh=fresh: pg.gaze(e_j, next(fresh))
             if before is not None:
                 cams_b = before.Camera.from_degrees(yaws, 10.0, 0.0, 90.0, width=1024, height=1024)
                 fns["panogeo before"] = lambda e_j=e_j, cams_b=cams_b: before.gaze(e_j, cams_b)
@@ -115,6 +140,10 @@ def bench_views(P, repeat, before=None):
             if "py360convert" in P:
                 m = P["py360convert"]
                 fns["py360convert (cached map)"] = lambda m=m, erp=erp, yaws=yaws: [m.e2p(erp, 90, y, 10, (1024, 1024)) for y in yaws]
+                if n_views == 1:
+                    offsets = itertools.count(1)
+                    fns["py360convert, a new camera each call"] = lambda m=m, erp=erp, yaws=yaws, o=offsets: [
+                        m.e2p(erp, 90, y + 1e-3 * next(o), 10, (1024, 1024)) for y in yaws]
             if "pytorch360convert" in P and dtype == "float32":
                 torch, m = P["pytorch360convert"]
                 t = torch.from_numpy(erp)
@@ -225,7 +254,11 @@ def to_markdown(sections, before_label: str | None = None) -> str:
         f"Machine: {platform.machine()}, {jax.device_count()} JAX device(s) ({jax.devices()[0].platform}), "
         f"Python {platform.python_version()}, jax {jax.__version__}. Cold: the case's first call in the process "
         "(compiles included where the case is the first to need a kernel shape); warm: the median of the timed calls "
-        "after 3, in ms, every library's calls interleaved round-robin. Ratios = warm / the fastest peer library's warm "
+        "after 3, in ms, every library's calls interleaved round-robin, each call under 0.1 s preceded by an untimed "
+        "settling call of its own (a call right after another library's single-threaded work runs up to 1.5x slower, "
+        "whichever library it is). The views repeat one camera: py360convert's `(cached map)` rows reuse its kept "
+        "samplers and `panogeo` rows panogeo's kept taps (a camera's second call keeps them); the `a new camera each "
+        "call` rows change the camera every call, so nothing kept is reused. Ratios = warm / the fastest peer library's warm "
         f"(`vs peer`), and warm / `{FLOOR}`'s warm (`vs floor`: OpenCV sampling with the same map computed beforehand, "
         "the cost of sampling alone); < 1 means faster. "
         + (f"`panogeo before`: {before_label}, imported in the same process. " if before_label else "")

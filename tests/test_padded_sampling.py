@@ -226,3 +226,16 @@ def test_kept_lru_drops_the_least_recently_used():
     assert lru.get("d") is None and len(lru) == 2
     lru.set_budget(4)
     assert len(lru) == 1 and lru.get("c") == 3
+
+
+def test_word_blend_rounds_like_cast_back_at_ties_and_the_extremes():
+    """The words' rounding (a float add, then the low byte) is jnp.round's: half to even, 255 stays 255."""
+    cols = np.arange(W) % 4  # columns 0 1 2 3 0 1 ...: midpoints 0.5, 1.5, 2.5 and 1.5 (between 3 and 0)
+    erp = np.stack([np.broadcast_to(cols, (H, W)), np.full((H, W), 255), np.zeros((H, W))], -1).astype(np.uint8)
+    u = jnp.asarray(np.arange(W - 1) + 0.5, jnp.float32)
+    v = jnp.full_like(u, H / 2)
+    got = np.asarray(pg.remap(erp, u, v))
+    want = np.asarray(sampling.sample_erp_uv_jit(jnp.asarray(erp), u, v))
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(got[:4, 0], [0, 2, 2, 2])  # 0.5 -> 0, 1.5 -> 2, 2.5 -> 2, 1.5 -> 2
+    assert (got[:, 1] == 255).all() and (got[:, 2] == 0).all()
