@@ -18,6 +18,7 @@ Two samplers read the same pixels with the same weights:
 from __future__ import annotations
 
 import math
+import sys
 import threading
 import weakref
 from functools import partial
@@ -107,21 +108,49 @@ def pad_erp(erp, channels: int | None = None):
     h, w = erp.shape[:2]
     extra = 0 if channels is None else channels - erp.shape[2]
     if isinstance(erp, np.ndarray):
+        if extra == 1 and erp.dtype == np.uint8 and erp.shape[2] == 3 and sys.byteorder == "little":
+            return _pad_rgb_words(erp)
         full = _aligned_empty((h + 2, w + 2) + ((channels,) if extra else erp.shape[2:]), erp.dtype)
         out = full
         if extra:
             out = full[..., : erp.shape[2]]
             full[..., erp.shape[2] :] = 0
         out[1 : h + 1, 1 : w + 1] = erp
-        out[0, 1 : w + 1] = np.roll(erp[0], w // 2, axis=0)
-        out[h + 1, 1 : w + 1] = np.roll(erp[h - 1], w // 2, axis=0)
-        out[:, 0] = out[:, w]
-        out[:, w + 1] = out[:, 1]
+        _fill_border(out, h, w)
         return full
     if extra:
         erp = jnp.pad(erp, ((0, 0), (0, 0), (0, extra)))
     rows = jnp.concatenate([jnp.roll(erp[:1], w // 2, axis=1), erp, jnp.roll(erp[-1:], w // 2, axis=1)], axis=0)
     return jnp.concatenate([rows[:, -1:], rows, rows[:, :1]], axis=1)
+
+
+def _fill_border(out: np.ndarray, h: int, w: int) -> None:
+    """Write :func:`pad_erp`'s border of ``out`` ``(h + 2, w + 2, ...)`` from its interior (the panorama)."""
+    out[0, 1 : w + 1] = np.roll(out[1, 1 : w + 1], w // 2, axis=0)
+    out[h + 1, 1 : w + 1] = np.roll(out[h, 1 : w + 1], w // 2, axis=0)
+    out[:, 0] = out[:, w]
+    out[:, w + 1] = out[:, 1]
+
+
+def _pad_rgb_words(erp: np.ndarray) -> np.ndarray:
+    """:func:`pad_erp` of uint8 RGB to 4 channels, written as 32-bit words (little-endian hosts).
+
+    Pixel ``i``'s word is the four bytes from byte ``3 i`` of the image, the fourth (the next
+    pixel's first channel) masked off: one pass, where a copy into every fourth byte's gaps takes
+    7x longer (a 12K panorama 76 ms against 560).
+    """
+    h, w = erp.shape[:2]
+    full = _aligned_empty((h + 2, w + 2, 4), np.uint8)
+    words = full.view(np.uint32)[..., 0]
+    inner = words[1 : h + 1, 1 : w + 1]
+    src = np.ascontiguousarray(erp).reshape(-1)
+    # The last pixel's four bytes would run one past the image: it is assembled on its own.
+    np.bitwise_and(np.ndarray((h - 1, w), np.uint32, src, 0, (3 * w, 3)), 0xFFFFFF, out=inner[: h - 1])
+    np.bitwise_and(np.ndarray((w - 1,), np.uint32, src, 3 * w * (h - 1), (3,)), 0xFFFFFF, out=inner[h - 1, : w - 1])
+    r, g, b = (int(c) for c in src[-3:])
+    inner[h - 1, w - 1] = r | g << 8 | b << 16
+    _fill_border(words, h, w)
+    return full
 
 
 def image_channels(erp) -> int | None:
@@ -309,11 +338,12 @@ def padded_erp(erp) -> Array:
     A numpy panorama is padded on the host into an aligned buffer that ``jax.device_put`` shares
     (the pad replaces the copy to the device). A jax panorama is padded once and the result kept
     (the last :data:`_PADDED_KEPT` of them, dropped with their source array): jax arrays are
-    immutable, so views of one image pay for the pad once. A uint8 colour panorama is padded to 4
-    channels (:func:`word_channels`); pass :func:`image_channels` of ``erp`` to the samplers.
+    immutable, so views of one image pay for the pad once; a kept uint8 colour panorama is padded to
+    4 channels (:func:`word_channels`). Pass :func:`image_channels` of ``erp`` to the samplers.
     """
     if isinstance(erp, np.ndarray):
-        return jax.device_put(pad_erp(erp, word_channels(erp)))
+        # Not kept, so bytes: padding into words costs more than their faster blend saves.
+        return jax.device_put(pad_erp(erp))
     erp = jnp.asarray(erp)
     key = id(erp)
     with _padded_lock:

@@ -48,22 +48,25 @@ def test_sample_padded_reads_exactly_the_pixels_of_the_unpadded_sampler(dtype, c
     erp = (RNG.random(shape) * 200).astype(dtype)
     u, v = _coords()
     want = np.asarray(sampling.sample_erp_uv_jit(jnp.asarray(erp), u, v, mode=mode))
-    got = np.asarray(sampling.sample_padded_jit(sampling.padded_erp(erp), u, v, mode=mode, channels=channels))
-    np.testing.assert_array_equal(got, want)
+    for source in (erp, jnp.asarray(erp)):  # numpy (bytes) and kept jax panoramas (uint8 colour as words)
+        got = np.asarray(sampling.sample_padded_jit(sampling.padded_erp(source), u, v, mode=mode, channels=channels))
+        np.testing.assert_array_equal(got, want)
     np.testing.assert_array_equal(np.asarray(pg.remap(erp, u, v, mode=mode)), want)  # the public entry point
 
 
-def test_uint8_colour_is_kept_as_words_of_four_bytes():
-    """RGB gets a zero fourth byte (one 32-bit word per pixel); numpy and jax panoramas pad alike; RGBA keeps its alpha."""
-    rgb = RNG.integers(0, 255, (H, W, 3)).astype(np.uint8)
-    padded = np.asarray(sampling.padded_erp(rgb))
-    assert padded.shape == (H + 2, W + 2, 4)
+@pytest.mark.parametrize("hw", [(H, W), (1, 2), (3, 6)])
+def test_kept_uint8_colour_is_padded_to_words_of_four_bytes(hw):
+    """A kept (jax) RGB panorama gets a zero fourth byte (one 32-bit word per pixel); host and jitted pads agree; RGBA keeps its alpha."""
+    rgb = RNG.integers(0, 255, hw + (3,)).astype(np.uint8)
+    padded = np.asarray(sampling.padded_erp(jnp.asarray(rgb)))
+    assert padded.shape == (hw[0] + 2, hw[1] + 2, 4)
     np.testing.assert_array_equal(padded[..., :3], sampling.pad_erp(rgb))
     assert not padded[..., 3].any()
-    np.testing.assert_array_equal(np.asarray(sampling.padded_erp(jnp.asarray(rgb))), padded)
-    np.testing.assert_array_equal(np.asarray(sampling.pad_erp(jnp.asarray(rgb), 4)), padded)  # the jitted (accelerator) pad
-    rgba = RNG.integers(0, 255, (H, W, 4)).astype(np.uint8)
-    np.testing.assert_array_equal(np.asarray(sampling.padded_erp(rgba)), sampling.pad_erp(rgba))
+    np.testing.assert_array_equal(sampling.pad_erp(rgb, 4), padded)  # the host's word pad (its last pixel assembled alone)
+    np.testing.assert_array_equal(np.asarray(sampling._pad_erp_jit(jnp.asarray(rgb), 4)), padded)  # the accelerators' pad
+    assert np.asarray(sampling.padded_erp(rgb)).shape[2] == 3  # numpy panoramas are not kept: bytes, no word pad
+    rgba = RNG.integers(0, 255, hw + (4,)).astype(np.uint8)
+    np.testing.assert_array_equal(np.asarray(sampling.padded_erp(jnp.asarray(rgba))), sampling.pad_erp(rgba))
     assert sampling.word_channels(rgb.astype(np.float32)) is None and sampling.word_channels(rgb[..., 0]) is None
 
 
@@ -190,6 +193,7 @@ def test_kept_view_samplers_give_the_pixels_of_a_fresh_and_of_a_traced_gaze(dtyp
     assert calls.count(0) == 0 and calls.count(1) == calls.count(2) > 0  # fresh kernels, then the kept taps blended
     np.testing.assert_array_equal(outs[1], outs[0])
     np.testing.assert_array_equal(outs[2], outs[0])
+    np.testing.assert_array_equal(pg.gaze(jnp.asarray(erp), cam, mode=mode), outs[0])  # kept taps on a kept jax panorama (words for uint8 RGB)
     # The traced path is another XLA program: its float rounding may differ in the last bit (see test_tiling).
     np.testing.assert_allclose(outs[0].astype(float), want.astype(float), rtol=1e-3, atol=1.0 if dtype == np.uint8 else 1e-3)
     assert len(views._kept_taps) == 1
@@ -234,7 +238,7 @@ def test_word_blend_rounds_like_cast_back_at_ties_and_the_extremes():
     erp = np.stack([np.broadcast_to(cols, (H, W)), np.full((H, W), 255), np.zeros((H, W))], -1).astype(np.uint8)
     u = jnp.asarray(np.arange(W - 1) + 0.5, jnp.float32)
     v = jnp.full_like(u, H / 2)
-    got = np.asarray(pg.remap(erp, u, v))
+    got = np.asarray(pg.remap(jnp.asarray(erp), u, v))  # a jax panorama: kept as words
     want = np.asarray(sampling.sample_erp_uv_jit(jnp.asarray(erp), u, v))
     np.testing.assert_array_equal(got, want)
     np.testing.assert_array_equal(got[:4, 0], [0, 2, 2, 2])  # 0.5 -> 0, 1.5 -> 2, 2.5 -> 2, 1.5 -> 2
