@@ -12,7 +12,11 @@ Two samplers read the same pixels with the same weights:
 - :func:`sample_padded` reads :func:`pad_erp`'s copy with one more pixel on
   every side, so a sample needs one tap index instead of four and its seam and
   pole tests vanish (the concrete views, :func:`remap` and :func:`panogeo.e2c`;
-  :func:`padded_erp` keeps the copy for the next call with the same jax array).
+  :func:`padded_erp` keeps the copy for the next call with the same jax array,
+  uint8 colour as one 32-bit word per pixel).
+
+The views' map kernel returns its two coordinates packed as one complex array
+(:func:`pack_uv`), so that XLA computes both in one loop.
 """
 
 from __future__ import annotations

@@ -13,7 +13,8 @@ Two paths compute the same pixels with the same primitives:
   sizes; the chunks laid end to end are the views (returned as numpy). The
   panorama is sampled padded by one pixel (:func:`panogeo.sampling.pad_erp`,
   kept for the next call with the same jax array), which reads the same
-  pixels with a single tap index;
+  pixels with a single tap index; the taps of cameras seen a second time are
+  kept (:data:`KEPT_VIEW_PIXELS`), so their next calls only blend;
 - traced cameras or panoramas: one jitted computation at the camera's size,
   vmapped over the camera batch, returning a jax array (differentiable).
 """
