@@ -99,33 +99,41 @@ def _erp_bilinear_taps(v0: Array, u0: Array, height: int, width: int) -> tuple[A
             bottom + jnp.where(south, turned(c0), c0), bottom + jnp.where(south, turned(c1), c1))
 
 
-def pad_erp(erp, channels: int | None = None):
+def pad_erp(erp):
     """The panorama with one more pixel on every side, ``(H + 2, W + 2[, C])``: bilinear taps read it without wrapping.
 
     Column ``-1`` is column ``W - 1`` and column ``W`` is column ``0`` (the seam); row ``-1`` is row
     ``0`` and row ``H`` is row ``H - 1`` half a turn away (past the poles; corners included), the
     pixels :func:`_erp_bilinear_taps` reads. Padded pixel ``(r + 1, c + 1)`` is ERP pixel ``(r, c)``.
-    ``channels`` (more than the image's ``C``) pads the channel axis with zeros, e.g. 4 for
-    :func:`padded_erp`'s uint8 colour words. A numpy ``erp`` gives a numpy array aligned for a
-    zero-copy ``jax.device_put``; a jax one a jax array (traceable and differentiable).
+    A numpy ``erp`` gives a numpy array aligned for a zero-copy ``jax.device_put``; a jax one a
+    jax array (traceable and differentiable).
     """
     h, w = erp.shape[:2]
-    extra = 0 if channels is None else channels - erp.shape[2]
     if isinstance(erp, np.ndarray):
-        if extra == 1 and erp.dtype == np.uint8 and erp.shape[2] == 3 and sys.byteorder == "little":
-            return _pad_rgb_words(erp)
-        full = _aligned_empty((h + 2, w + 2) + ((channels,) if extra else erp.shape[2:]), erp.dtype)
-        out = full
-        if extra:
-            out = full[..., : erp.shape[2]]
-            full[..., erp.shape[2] :] = 0
+        out = _aligned_empty((h + 2, w + 2) + erp.shape[2:], erp.dtype)
         out[1 : h + 1, 1 : w + 1] = erp
         _fill_border(out, h, w)
-        return full
-    if extra:
-        erp = jnp.pad(erp, ((0, 0), (0, 0), (0, extra)))
+        return out
     rows = jnp.concatenate([jnp.roll(erp[:1], w // 2, axis=1), erp, jnp.roll(erp[-1:], w // 2, axis=1)], axis=0)
     return jnp.concatenate([rows[:, -1:], rows, rows[:, :1]], axis=1)
+
+
+def pad_words(erp):
+    """:func:`pad_erp` of a uint8 RGB or RGBA panorama as 32-bit words, ``(H + 2, W + 2)`` uint32.
+
+    A word holds a pixel's channels in its bytes (channel ``c`` in bits ``8c .. 8c + 7``; the fourth
+    byte of RGB is zero), so a bilinear row of two pixels is one 8-byte read instead of two of 3
+    bytes (a 1024x1024 view blends in about 0.75x the time). Samplers read words when given the
+    image's channel count with a 2-D panorama (:func:`blend_padded`). A numpy ``erp`` gives an
+    aligned numpy array; a jax one a jax array.
+    """
+    h, w, c = erp.shape
+    if c not in (3, 4) or np.dtype(erp.dtype) != np.uint8 or sys.byteorder != "little":
+        raise ValueError(f"pad_words takes uint8 images of 3 or 4 channels on little-endian hosts, got {erp.dtype} with {c}")
+    if isinstance(erp, np.ndarray):
+        rgba = _pad_rgb_words(erp) if c == 3 else pad_erp(erp)
+        return rgba.view(np.uint32).reshape(h + 2, w + 2)
+    return lax.bitcast_convert_type(pad_erp(jnp.pad(erp, ((0, 0), (0, 0), (0, 4 - c)))), jnp.uint32)
 
 
 def _fill_border(out: np.ndarray, h: int, w: int) -> None:
@@ -137,7 +145,7 @@ def _fill_border(out: np.ndarray, h: int, w: int) -> None:
 
 
 def _pad_rgb_words(erp: np.ndarray) -> np.ndarray:
-    """:func:`pad_erp` of uint8 RGB to 4 channels, written as 32-bit words (little-endian hosts).
+    """:func:`pad_erp` of uint8 RGB to 4 channels ``(H + 2, W + 2, 4)``, written as 32-bit words (little-endian hosts).
 
     Pixel ``i``'s word is the four bytes from byte ``3 i`` of the image, the fourth (the next
     pixel's first channel) masked off: one pass, where a copy into every fourth byte's gaps takes
@@ -162,14 +170,9 @@ def image_channels(erp) -> int | None:
     return erp.shape[2] if len(erp.shape) == 3 else None
 
 
-def word_channels(erp) -> int | None:
-    """4 when :func:`padded_erp` keeps ``erp`` as 32-bit words (uint8 with 3 or 4 channels), else ``None``.
-
-    A word holds a pixel's channels in its bytes (channel ``c`` in bits ``8c .. 8c + 7``; a zero byte
-    after RGB), so a bilinear row of two pixels is one 8-byte read instead of two of 3 bytes
-    (a 1024x1024 uint8 view blends in about 0.7x the time).
-    """
-    return 4 if np.dtype(erp.dtype) == np.uint8 and len(erp.shape) == 3 and erp.shape[2] in (3, 4) else None
+def takes_words(erp) -> bool:
+    """Whether :func:`padded_erp` keeps ``erp`` as :func:`pad_words` (a jax uint8 image of 3 or 4 channels, a little-endian host)."""
+    return np.dtype(erp.dtype) == np.uint8 and len(erp.shape) == 3 and erp.shape[2] in (3, 4) and sys.byteorder == "little"
 
 
 def _aligned_empty(shape: tuple[int, ...], dtype, align: int = 64) -> np.ndarray:
@@ -230,13 +233,13 @@ def blend_padded(padded: Array, index: Array, weights: tuple[Array, ...], channe
     """Read :func:`pad_erp`'s panorama at taps from :func:`padded_taps` and blend them: the second half of :func:`sample_padded`.
 
     Kept, ``(index, weights)`` are a precomputed sampler (how :func:`panogeo.e2c` reuses its map).
-    A uint8 ``padded`` of 4 channels (see :func:`word_channels`) is read as one 32-bit word per pixel
-    and its first ``channels`` channels returned (same pixels and weights, the same arithmetic).
-    Returns ``(*S)`` or ``(*S, C)`` of ``padded.dtype`` for taps of shape ``S``.
+    A 2-D ``padded`` given ``channels`` is :func:`pad_words`' words: its first ``channels`` byte
+    channels are returned (same pixels and weights, the same arithmetic).
+    Returns ``(*S)`` or ``(*S, C)`` of ``padded.dtype`` (uint8 for words) for taps of shape ``S``.
     """
     hp, wp = padded.shape[:2]
-    if padded.dtype == jnp.uint8 and padded.ndim == 3 and padded.shape[2] == 4:
-        return _blend_words(padded, index, weights, channels or padded.shape[2])
+    if padded.ndim == 2 and channels is not None:
+        return _blend_words(padded, index, weights, channels)
     flat = padded.reshape((hp * wp,) + padded.shape[2:])
     if not weights:
         return _gather(flat, index)
@@ -253,9 +256,11 @@ def blend_padded(padded: Array, index: Array, weights: tuple[Array, ...], channe
 
 
 def _blend_words(padded: Array, index: Array, weights: tuple[Array, ...], channels: int) -> Array:
-    """:func:`blend_padded` of uint8 ``(H + 2, W + 2, 4)`` read as words: each row's two taps are one two-word window."""
-    hp, wp = padded.shape[:2]
-    words = lax.bitcast_convert_type(padded, jnp.uint32).reshape(hp * wp)
+    """:func:`blend_padded` of :func:`pad_words`' ``(H + 2, W + 2)`` words: each row's two taps are one two-word window."""
+    hp, wp = padded.shape
+    # Reshaped, not bitcast from bytes here: XLA's CPU bitcast-convert of a (.., 4) array copies it
+    # (a 5952x2976 panorama's 71 MB in every call), so the words are made once, when padding.
+    words = padded.reshape(hp * wp)
     shifts = jnp.arange(channels, dtype=jnp.uint32) * 8
 
     def channels_of(w):
@@ -326,7 +331,8 @@ blend_padded_jit = jax.jit(blend_padded, static_argnames=("channels",))
 padded_taps_jit = jax.jit(padded_taps, static_argnames=("erp_hw", "mode"))
 """The jitted :func:`padded_taps` (``erp_hw`` and ``mode`` static)."""
 
-_pad_erp_jit = jax.jit(pad_erp, static_argnames=("channels",))
+_pad_erp_jit = jax.jit(pad_erp)
+_pad_words_jit = jax.jit(pad_words)
 _PADDED_KEPT = 2
 _padded: dict[int, tuple[weakref.ref, Array]] = {}
 _padded_lock = threading.Lock()  # callers may gaze from several threads (pap eval --workers)
@@ -342,8 +348,8 @@ def padded_erp(erp) -> Array:
     A numpy panorama is padded on the host into an aligned buffer that ``jax.device_put`` shares
     (the pad replaces the copy to the device). A jax panorama is padded once and the result kept
     (the last :data:`_PADDED_KEPT` of them, dropped with their source array): jax arrays are
-    immutable, so views of one image pay for the pad once; a kept uint8 colour panorama is padded to
-    4 channels (:func:`word_channels`). Pass :func:`image_channels` of ``erp`` to the samplers.
+    immutable, so views of one image pay for the pad once; a kept uint8 colour panorama is kept as
+    words (:func:`pad_words`). Pass :func:`image_channels` of ``erp`` to the samplers.
     """
     if isinstance(erp, np.ndarray):
         # Not kept, so bytes: padding into words costs more than their faster blend saves.
@@ -354,10 +360,11 @@ def padded_erp(erp) -> Array:
         kept = _padded.get(key)
     if kept is not None and kept[0]() is erp:
         return kept[1]
+    pad, pad_jit = (pad_words, _pad_words_jit) if takes_words(erp) else (pad_erp, _pad_erp_jit)
     if _on_cpu(erp):
-        out = jax.device_put(pad_erp(np.asarray(erp), word_channels(erp)), next(iter(erp.devices())))  # numpy views the CPU buffer: no copy
+        out = jax.device_put(pad(np.asarray(erp)), next(iter(erp.devices())))  # numpy views the CPU buffer: no copy
     else:
-        out = _pad_erp_jit(erp, word_channels(erp))
+        out = pad_jit(erp)
     with _padded_lock:
         _padded[key] = (weakref.ref(erp, lambda _, key=key: _padded.pop(key, None)), out)
         while len(_padded) > _PADDED_KEPT:

@@ -56,18 +56,22 @@ def test_sample_padded_reads_exactly_the_pixels_of_the_unpadded_sampler(dtype, c
 
 @pytest.mark.parametrize("hw", [(H, W), (1, 2), (3, 6)])
 def test_kept_uint8_colour_is_padded_to_words_of_four_bytes(hw):
-    """A kept (jax) RGB panorama gets a zero fourth byte (one 32-bit word per pixel); host and jitted pads agree; RGBA keeps its alpha."""
+    """A kept (jax) RGB panorama is one uint32 word per pixel, a zero fourth byte; host and jitted pads agree; RGBA keeps its alpha."""
     rgb = RNG.integers(0, 255, hw + (3,)).astype(np.uint8)
     padded = np.asarray(sampling.padded_erp(jnp.asarray(rgb)))
-    assert padded.shape == (hw[0] + 2, hw[1] + 2, 4)
-    np.testing.assert_array_equal(padded[..., :3], sampling.pad_erp(rgb))
-    assert not padded[..., 3].any()
-    np.testing.assert_array_equal(sampling.pad_erp(rgb, 4), padded)  # the host's word pad (its last pixel assembled alone)
-    np.testing.assert_array_equal(np.asarray(sampling._pad_erp_jit(jnp.asarray(rgb), 4)), padded)  # the accelerators' pad
-    assert np.asarray(sampling.padded_erp(rgb)).shape[2] == 3  # numpy panoramas are not kept: bytes, no word pad
+    assert padded.shape == (hw[0] + 2, hw[1] + 2) and padded.dtype == np.uint32
+    as_bytes = padded.view(np.uint8).reshape(hw[0] + 2, hw[1] + 2, 4)
+    np.testing.assert_array_equal(as_bytes[..., :3], sampling.pad_erp(rgb))
+    assert not as_bytes[..., 3].any()
+    np.testing.assert_array_equal(sampling.pad_words(rgb), padded)  # the host's pad (its last pixel assembled alone)
+    np.testing.assert_array_equal(np.asarray(sampling._pad_words_jit(jnp.asarray(rgb))), padded)  # the accelerators' pad
+    assert np.asarray(sampling.padded_erp(rgb)).shape == (hw[0] + 2, hw[1] + 2, 3)  # numpy panoramas are not kept: bytes
     rgba = RNG.integers(0, 255, hw + (4,)).astype(np.uint8)
-    np.testing.assert_array_equal(np.asarray(sampling.padded_erp(jnp.asarray(rgba))), sampling.pad_erp(rgba))
-    assert sampling.word_channels(rgb.astype(np.float32)) is None and sampling.word_channels(rgb[..., 0]) is None
+    words = np.asarray(sampling.padded_erp(jnp.asarray(rgba)))
+    np.testing.assert_array_equal(words.view(np.uint8).reshape(hw[0] + 2, hw[1] + 2, 4), sampling.pad_erp(rgba))
+    assert not sampling.takes_words(rgb.astype(np.float32)) and not sampling.takes_words(rgb[..., 0])
+    with pytest.raises(ValueError, match="uint8 images of 3 or 4 channels"):
+        sampling.pad_words(rgb[..., :2])
 
 
 def test_padded_tap_index_is_the_top_left_tap():
