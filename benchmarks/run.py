@@ -36,7 +36,9 @@ def measure(fns: dict, repeat: int, warmup: int = 3) -> dict:
     """``{name: (cold, warm)}`` ms for each function, the timed calls interleaved round-robin.
 
     Interleaving puts every library through the same moments of a noisy machine, so the ratios of
-    one run are comparable even when the absolute times drift. A function faster than
+    one run are comparable even when the absolute times drift; the order is shuffled every round
+    (in one fixed order, panogeo's first row of 16 float32 views ran 1.6x slower than its second, on
+    the same code path, issue 19). A function faster than
     :data:`SETTLE_S` gets one untimed call of its own before each timed call: on this shared
     2-core machine a call right after another library's single-threaded work (or an idle moment)
     runs up to 1.5x slower, whichever library it is (issue 19), and the settling call gives every
@@ -49,8 +51,12 @@ def measure(fns: dict, repeat: int, warmup: int = 3) -> dict:
         cold[k] = time.perf_counter() - t
         for _ in range(warmup - 1):
             jax.block_until_ready(fn())
+    order = list(fns)
+    rng = np.random.default_rng(0)
     for _ in range(repeat):
-        for k, fn in fns.items():
+        rng.shuffle(order)  # a new order every round: no library always runs after the same one
+        for k in order:
+            fn = fns[k]
             if cold[k] < SETTLE_S or (times[k] and times[k][-1] < SETTLE_S):
                 jax.block_until_ready(fn())
             t = time.perf_counter()
@@ -254,7 +260,7 @@ def to_markdown(sections, before_label: str | None = None) -> str:
         f"Machine: {platform.machine()}, {jax.device_count()} JAX device(s) ({jax.devices()[0].platform}), "
         f"Python {platform.python_version()}, jax {jax.__version__}. Cold: the case's first call in the process "
         "(compiles included where the case is the first to need a kernel shape); warm: the median of the timed calls "
-        "after 3, in ms, every library's calls interleaved round-robin, each call under 0.1 s preceded by an untimed "
+        "after 3, in ms, every library's calls interleaved round-robin in a new order every round, each call under 0.1 s preceded by an untimed "
         "settling call of its own (a call right after another library's single-threaded work runs up to 1.5x slower, "
         "whichever library it is). The views repeat one camera: py360convert's `(cached map)` rows reuse its kept "
         "samplers and `panogeo` rows panogeo's kept taps (a camera's second call keeps them); the `a new camera each "

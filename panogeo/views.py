@@ -31,7 +31,7 @@ from jax import Array, lax
 from . import _validation as V
 from .camera import Camera, is_concrete, tile_params
 from .conventions import axis_center, focal_from_fov, lat_to_v, lon_to_u, pixel_ray_coefficients, rotation_from_ypr, xyz_to_lonlat
-from ._kept import KeptLRU  # noqa: F401  (tests build fresh stores)
+from ._kept import KeptLRU
 from .sampling import blend_padded_jit, compute_dtype, image_channels, pack_uv, packed_taps_jit, padded_erp, sample_erp_uv, sample_packed_jit, unpack_uv
 from .tiles import CHUNK, chunk_rows_cols, plan_chunks, run_chunks
 
@@ -215,7 +215,10 @@ def gaze(erp, camera: Camera, *, mode: str = "bilinear") -> Array:
       ``(*B, height, width)`` or ``(*B, height, width, C)`` array of
       ``erp.dtype``: numpy when the camera and the image are concrete (tiled
       kernel, bounded compiles), jax under jit/vmap/grad. Differentiable
-      w.r.t. ``erp`` and every camera angle and FoV (bilinear mode).
+      w.r.t. ``erp`` and every camera angle and FoV (bilinear mode). Concrete
+      calls keep the sampler of cameras seen a second time
+      (:data:`KEPT_VIEW_PIXELS`): later calls with them read the same pixels
+      without computing the map again.
 
     Raises:
       ValueError: a non-2:1 image, a bad mode, bilinear on a boolean mask,
