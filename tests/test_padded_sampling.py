@@ -212,14 +212,25 @@ def test_kept_view_samplers_are_bounded_and_can_be_turned_off(monkeypatch):
     cams = [pg.Camera.from_degrees(10.0 * k, 0.0, 0.0, 90.0, width=64, height=64) for k in range(5)]
     for cam in cams:
         pg.gaze(erp, cam), pg.gaze(erp, cam)
-    assert len(views._kept_taps) == 3 and views._kept_taps._used == 3 * 64 * 64  # the least recently used dropped
-    assert views._kept_taps.get(views._kept_taps._items and next(iter(views._kept_taps._items))) is not None
+    assert len(views._kept_taps) == 3 and views._kept_taps._used == 3 * 64 * 64
+
+    def reads_kept_taps(cam):
+        """The call blends taps it did not compute."""
+        calls = []
+        monkeypatch.setattr(views, "blend_padded_jit", lambda *a, **kw: calls.append("blend") or sampling.blend_padded_jit(*a, **kw))
+        monkeypatch.setattr(views, "packed_taps_jit", lambda *a, **kw: calls.append("taps") or sampling.packed_taps_jit(*a, **kw))
+        pg.gaze(erp, cam)
+        monkeypatch.setattr(views, "blend_padded_jit", sampling.blend_padded_jit)
+        monkeypatch.setattr(views, "packed_taps_jit", sampling.packed_taps_jit)
+        return "blend" in calls and "taps" not in calls
+
+    assert reads_kept_taps(cams[4]) and reads_kept_taps(cams[2])
+    assert not reads_kept_taps(cams[0])  # the least recently used were dropped (this call keeps it again)
     big = pg.Camera.from_degrees(0.0, 0.0, 0.0, 90.0, width=200, height=200)  # above the whole budget: never kept
     pg.gaze(erp, big), pg.gaze(erp, big)
-    assert len(views._kept_taps) == 3
+    assert len(views._kept_taps) == 3 and not reads_kept_taps(big)
     monkeypatch.setattr(views, "KEPT_VIEW_PIXELS", 0)
-    pg.gaze(erp, cams[-1])
-    assert len(views._kept_taps) == 0
+    assert not reads_kept_taps(cams[4]) and len(views._kept_taps) == 0
 
 
 def test_kept_lru_drops_the_least_recently_used():
