@@ -77,16 +77,11 @@ def faces_to_format(faces, *, cube_format: str = "dice"):
         return {k: faces[i] for i, k in enumerate(FACE_KEYS)}
     if cube_format == "horizon":
         return xp.concatenate(list(faces), axis=1)
-    w = faces.shape[1]
-    if xp is np:
-        dice = np.zeros((3 * w, 4 * w) + faces.shape[3:], faces.dtype)
-        for i, (sx, sy) in enumerate(DICE_SLOTS):
-            dice[sy * w : (sy + 1) * w, sx * w : (sx + 1) * w] = faces[i]
-        return dice
-    dice = jnp.zeros((3 * w, 4 * w) + faces.shape[3:], faces.dtype)
-    for i, (sx, sy) in enumerate(DICE_SLOTS):
-        dice = dice.at[sy * w : (sy + 1) * w, sx * w : (sx + 1) * w].set(faces[i])
-    return dice
+    # The dice as rows of face-sized blocks, empty slots zero: one concatenation for numpy and jax alike.
+    slot = {(sx, sy): i for i, (sx, sy) in enumerate(DICE_SLOTS)}
+    empty = xp.zeros_like(faces[0])
+    rows = [xp.concatenate([faces[slot[sx, sy]] if (sx, sy) in slot else empty for sx in range(4)], axis=1) for sy in range(3)]
+    return xp.concatenate(rows, axis=0)
 
 
 def faces_from_format(cubemap, *, cube_format: str = "dice") -> Array:

@@ -127,9 +127,9 @@ def pad_words(erp):
     image's channel count with a 2-D panorama (:func:`blend_padded`). A numpy ``erp`` gives an
     aligned numpy array; a jax one a jax array.
     """
+    if not takes_words(erp):
+        raise ValueError(f"pad_words takes uint8 images of 3 or 4 channels on little-endian hosts, got {erp.dtype} of shape {erp.shape}")
     h, w, c = erp.shape
-    if c not in (3, 4) or np.dtype(erp.dtype) != np.uint8 or sys.byteorder != "little":
-        raise ValueError(f"pad_words takes uint8 images of 3 or 4 channels on little-endian hosts, got {erp.dtype} with {c}")
     if isinstance(erp, np.ndarray):
         rgba = _pad_rgb_words(erp) if c == 3 else pad_erp(erp)
         return rgba.view(np.uint32).reshape(h + 2, w + 2)
@@ -274,11 +274,9 @@ def _blend_words(padded: Array, index: Array, weights: tuple[Array, ...], channe
         pair = channels_of(_gather_pair(words, index + offset)).astype(jnp.float32)  # (*S, 2, channels)
         return pair[..., 0, :] * (1 - fu) + pair[..., 1, :] * fu
 
-    # A bilinear blend of bytes lies in [0, 255], so cast_back's clip is not needed: adding 1.5 * 2**23
-    # rounds to the nearest integer (half to even, as jnp.round) into the low mantissa bits, whose
-    # low byte is the result (NaN gives 0, as cast_back). 15% of the blend's time on CPU.
-    blended = row(0) * (1 - fv) + row(wp) * fv
-    return lax.bitcast_convert_type(blended + 12582912.0, jnp.uint32).astype(jnp.uint8)
+    # A bilinear blend of bytes lies in [0, 255], so cast_back's clip is not needed: small_int rounds
+    # half to even, as jnp.round, and the low byte is the result (NaN gives 0, as cast_back).
+    return small_int(row(0) * (1 - fv) + row(wp) * fv).astype(jnp.uint8)
 
 
 def _gather_pair(flat: Array, index: Array) -> Array:
@@ -324,6 +322,7 @@ sample_packed_jit = jax.jit(sample_packed, static_argnames=("mode", "channels"))
 def packed_taps_jit(uv: Array, erp_hw: tuple[int, int], mode: str, dtype) -> tuple[Array, tuple[Array, ...]]:
     """:func:`padded_taps` at a map packed by :func:`pack_uv` (jitted): a sampler to keep, for :func:`blend_padded`."""
     return padded_taps(*unpack_uv(uv), erp_hw, mode, dtype)
+
 
 blend_padded_jit = jax.jit(blend_padded, static_argnames=("channels",))
 """The jitted :func:`blend_padded`: the per-call kernel of :func:`panogeo.e2c` (its taps are kept)."""

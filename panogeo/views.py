@@ -135,9 +135,12 @@ def _gaze_chunks(padded, params, origins, chunk, mode, convention, channels):
     return sample_packed_jit(padded, uv, mode=mode, channels=channels)
 
 
-def _chunked(camera: Camera, kernel):
-    """Run a per-chunk view kernel over every view of a concrete camera; ``(*B, h, w, ...)`` numpy per kernel output."""
-    params = tile_params(camera)
+def _chunked(camera: Camera, kernel, params=None):
+    """Run a per-chunk view kernel over every view of a concrete camera; ``(*B, h, w, ...)`` numpy per kernel output.
+
+    ``params``: the camera's ``tile_params`` when the caller has them already.
+    """
+    params = tile_params(camera) if params is None else params
     plan = plan_chunks(len(params), (camera.height, camera.width))
     outs = [o.reshape(camera.batch_shape + o.shape[1:]) for o in run_chunks(kernel, plan, params[plan.item], plan.origin)]
     return outs[0] if len(outs) == 1 else tuple(outs)
@@ -160,21 +163,22 @@ def _gaze_concrete(padded: Array, camera: Camera, mode: str, channels: int | Non
     if n_pixels > KEPT_VIEW_PIXELS:
         return _chunked(camera, fresh)
     dtype = compute_dtype(padded.dtype)
-    key = (tile_params(camera).tobytes(), camera.batch_shape, camera.height, camera.width, camera.convention, hw, mode, dtype.name)
+    params = tile_params(camera)
+    key = (params.tobytes(), camera.batch_shape, camera.height, camera.width, camera.convention, hw, mode, dtype.name)
     kept = _kept_taps.get(key)
     if kept is not None:
         taps = iter(kept)
-        return _chunked(camera, lambda p, o: blend_padded_jit(padded, *next(taps), channels=channels))
+        return _chunked(camera, lambda p, o: blend_padded_jit(padded, *next(taps), channels=channels), params)
     if _seen_once.get(key) is None:
         _seen_once.put(key, True, 1)
-        return _chunked(camera, fresh)
+        return _chunked(camera, fresh, params)
     computed = []
 
     def kernel(p, o):
         computed.append(packed_taps_jit(_uv_chunks(p, o, hw, CHUNK, camera.convention), hw, mode, dtype))
         return blend_padded_jit(padded, *computed[-1], channels=channels)
 
-    out = _chunked(camera, kernel)
+    out = _chunked(camera, kernel, params)
     _kept_taps.put(key, tuple(computed), n_pixels)
     return out
 
