@@ -1,8 +1,8 @@
-"""Where the per-sample work of ``pap eval`` and ``pap dataset pseudo`` runs: threads here, or a Ray actor pool.
+"""Where the per-task work of ``pap eval`` and the data engine runs: threads here, or a Ray actor pool.
 
-Both commands hand an executor the same three things:
+``pap eval``, ``pap dataset pseudo`` and ``pap dataset qa`` hand an executor the same three things:
 
-- ``tasks``: the work list (samples, or (panorama, question) pairs);
+- ``tasks``: the work list (samples, (panorama, question) pairs, or panoramas);
 - ``setup``: a picklable ``() -> compute`` called once per worker *process*
   (once here for the local executor, whose threads share what it builds; once
   in every Ray actor, so each actor builds its own backends);

@@ -11,6 +11,7 @@ class FakeServer:
 
     def __init__(self):
         self.script = []  # items: ("ok", text) | ("status", code) | ("malformed", body) | ("sleep", seconds)
+        self.reply = None  # or body -> text: the answer chosen from the request (the script is not read)
         self.requests = []
         server = self
 
@@ -24,6 +25,8 @@ class FakeServer:
             def do_POST(self):
                 body = json.loads(self.rfile.read(int(self.headers["Content-Length"])))
                 server.requests.append(dict(body=body, auth=self.headers.get("Authorization")))
+                if server.reply is not None:
+                    return self._send(200, json.dumps({"choices": [{"message": {"role": "assistant", "content": server.reply(body)}}]}).encode())
                 kind, val = server.script.pop(0) if len(server.script) > 1 else server.script[0]
                 if kind == "sleep":
                     time.sleep(val)
@@ -50,3 +53,4 @@ class FakeServer:
 
     def close(self):
         self.httpd.shutdown()
+        self.httpd.server_close()  # the listening socket too (left open, it is a ResourceWarning at exit)

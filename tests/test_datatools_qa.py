@@ -1,6 +1,7 @@
 """The question-generation agent: the seven images, robust parsing, merging of models, resumable runs."""
 
 import json
+import threading
 
 import numpy as np
 import panogeo as pg
@@ -134,3 +135,77 @@ def test_find_panoramas_layouts(tmp_path):
     write_image(tmp_path / "gym" / "k1.jpg", img)
     with pytest.raises(ValueError, match="two panoramas"):
         find_panoramas(tmp_path, scene_type="x")
+
+
+class Meeting:
+    """The first call to :meth:`arrive` waits (up to 10 s) for a second one: ``met`` says whether two calls overlapped."""
+
+    def __init__(self):
+        self.lock = threading.Lock()
+        self.calls = 0
+        self.second = threading.Event()
+        self.met = None
+
+    def arrive(self):
+        with self.lock:
+            self.calls += 1
+            first = self.calls == 1
+        if first:
+            self.met = self.second.wait(10.0)
+        else:
+            self.second.set()
+
+
+class MeetingVLM(RecordingVLM):
+    """A RecordingVLM that arrives at a :class:`Meeting` before answering."""
+
+    def __init__(self, answers, meeting):
+        super().__init__(answers)
+        self.meeting = meeting
+
+    def chat_many(self, images, prompt, *, system=None):
+        self.meeting.arrive()
+        return super().chat_many(images, prompt, system=system)
+
+
+def test_workers_ask_panoramas_at_once_and_write_what_one_worker_writes(tmp_path, monkeypatch):
+    import pap_agent.datatools.qa as qa
+
+    from pap_agent.executors import ExecutorSpec
+
+    panos = find_panoramas(generate(tmp_path / "synth", n_scenes=4, objects_per_scene=1, erp_hw=(128, 256), seed=5))
+    answers = ['{"object": "red chair", "affordance_question": "Where can I sit?"}', '{"object": "lamp", "affordance_question": "What lights the room?"}']
+    made = []
+    real_images = qa.qa_images
+    monkeypatch.setattr(qa, "qa_images", lambda *a, **k: made.append(1) or real_images(*a, **k))
+
+    def stripped(out):
+        return sorted(json.dumps({k: v for k, v in r.items() if k not in ("seconds", "worker")}, sort_keys=True) for r in map(json.loads, (out / "answers.jsonl").read_text().splitlines()))
+
+    one = tmp_path / "one"
+    run_qa(panos, {"m1": RecordingVLM(answers[:1]), "m2": RecordingVLM(answers[1:])}, one, erp_width=200, face_size=32, progress=False)
+    assert len(made) == 4  # one set of seven images per panorama, shared by its two models
+    meeting = Meeting()
+    m1, m2 = MeetingVLM(answers[:1], meeting), MeetingVLM(answers[1:], meeting)
+    many = tmp_path / "many"
+    run_qa(panos, {"m1": m1, "m2": m2}, many, erp_width=200, face_size=32, progress=False, executor=ExecutorSpec("local", 3))
+    assert meeting.met is True  # a second panorama was asked while the first waited: the workers overlap
+    assert len(made) == 8 and len(m1.calls) == len(m2.calls) == 4
+    assert (many / "queue.jsonl").read_bytes() == (one / "queue.jsonl").read_bytes()
+    assert stripped(many) == stripped(one)
+    assert {r["worker"] for r in map(json.loads, (many / "answers.jsonl").read_text().splitlines())} == {f"{__import__('socket').gethostname()}:{__import__('os').getpid()}"}
+
+
+def test_qa_command_takes_workers_and_refuses_ray_flags_without_ray(synth, tmp_path, capsys):
+    from pap_agent.cli import main as cli_main
+
+    script = tmp_path / "qa.json"
+    script.write_text(json.dumps(['{"object": "red chair", "affordance_question": "Where can I sit?"}']))
+    base = ["dataset", "qa", str(synth), "--scripted-vlm", str(script), "--no-progress", "--erp-width", "200", "--face-size", "32"]
+    assert cli_main(base + ["--out", str(tmp_path / "a"), "--workers", "2"]) == 0
+    assert len((tmp_path / "a" / "answers.jsonl").read_text().splitlines()) == len(find_panoramas(synth))
+    capsys.readouterr()
+    assert cli_main(base + ["--out", str(tmp_path / "b"), "--ray-address", "auto"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["pap dataset qa: error: --ray-address and --ray-gpus-per-worker need --executor ray"]
+    assert not (tmp_path / "b").exists()

@@ -18,13 +18,14 @@ from panogeo.io import read_image, write_image
 
 from pap_agent.cli import main as cli_main
 from pap_agent.files import read_jsonl
+from tests.fake_server import FakeServer
 from tests.flaky_server import FlakyServer
 from tests.latency_server import LatencyServer
 
 ROUTE = '{"grid_boxes": [5, 6, 7, 8], "object_name": "red box", "object_part": "red box", "small": false}'
 QA = "\n".join(json.dumps(dict(object=o, affordance_question=q)) for o, q in [("red box", "Where can I put my cup?"), ("red box", "Which object holds my keys?"), ("grey wall", "What can I lean on?")])
 STANDINS = ["--detector", "color:220,40,40", "--segmenter", "box", "--view-size", "96", "--no-progress"]
-TIMING = ("seconds", "when", "started", "host")
+TIMING = ("seconds", "when", "started", "host", "worker")
 
 
 @pytest.fixture(scope="module")
@@ -76,7 +77,7 @@ def _files(ds: Path) -> dict:
             out[rel] = sorted(json.dumps(_strip(r), sort_keys=True) for r in read_jsonl(p))
         elif p.name == "run.json":
             info = json.loads(p.read_text())
-            out[rel] = _strip(dict(info, invocations=[{k: v for k, v in i.items() if k != "executor"} for i in info["invocations"]]))
+            out[rel] = _strip(dict(info, invocations=[{k: v for k, v in i.items() if k != "executor"} for i in info.get("invocations", [])]))
         elif p.suffix == ".json":
             out[rel] = _strip(json.loads(p.read_text()))
         else:
@@ -105,6 +106,33 @@ def test_local_and_ray_write_the_same_labels_and_logs(inputs, ray_instance, tmp_
     assert {p.name: p.read_bytes() for p in (ea / "masks").iterdir()} == {p.name: p.read_bytes() for p in (eb / "masks").iterdir()}
     # Every label is scored against itself: IoU 1.
     assert [r["iou"] for r in read_jsonl(ea / "results.jsonl")] == [1.0] * 6
+
+
+def test_the_qa_step_runs_on_the_commands_executor(inputs, ray_instance, tmp_path):
+    """Without --queue, pseudo asks the QA questions itself: in the Ray actors under --executor ray, with the same queue and labels as threads."""
+    import os
+
+    from pap_agent.datatools.qa import QA_SYSTEM_PROMPT
+
+    server = FakeServer()
+    server.reply = lambda body: QA if body["messages"][0]["content"] == QA_SYSTEM_PROMPT else ROUTE
+    http = ["--vlm-base-url", server.url, "--vlm-model", "m", "--vlm-retries", "0"]
+    runs = {}
+    try:
+        for kind in ("local", "ray"):
+            out = tmp_path / kind
+            cmd = ["dataset", "pseudo", str(inputs / "panos"), "--out", str(out), *http, *STANDINS, "--workers", "2", "--executor", kind]
+            assert cli_main(cmd) == 0
+            runs[kind] = out
+    finally:
+        server.close()
+    workers = {k: {r["worker"].split(":")[1] for r in read_jsonl(out / ".pap_pseudo" / "qa" / "answers.jsonl")} for k, out in runs.items()}
+    assert workers["local"] == {str(os.getpid())}
+    assert workers["ray"] and str(os.getpid()) not in workers["ray"]  # the actors asked, not this process
+    queues = {k: (out / ".pap_pseudo" / "qa" / "queue.jsonl").read_bytes() for k, out in runs.items()}
+    assert queues["local"] == queues["ray"] and queues["local"].count(b"\n") == 6  # per panorama: the red box and the grey wall
+    fa, fb = _files(runs["local"]), _files(runs["ray"])
+    assert [k for k in fa if fa[k] != fb[k]] == [] and fa.keys() == fb.keys()
 
 
 def test_ray_actors_use_the_drivers_compilation_cache(ray_instance, tmp_path):

@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from ..executors import add_executor_flags
 from ..preflight import Parser, nonnegative_int, port_number, positive_float, positive_int
 
 
@@ -37,20 +38,22 @@ def qa_parser() -> argparse.ArgumentParser:
     p.add_argument("--erp-width", type=positive_int, default=2000, help="width of the panorama image sent (default 2000, the paper's routing size)")
     p.add_argument("--face-size", type=positive_int, default=1024, help="side of each cube face sent (default 1024)")
     p.add_argument("--limit", type=positive_int, help="first N panoramas only")
+    p.add_argument("--workers", type=positive_int, default=1, help="panoramas asked at once: threads, or Ray actors with --executor ray (default 1)")
+    add_executor_flags(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
 
 def run_qa_command(argv: list[str]) -> int:
-    from .qa import find_panoramas, qa_models, run_qa
+    from .qa import find_panoramas, qa_executor, run_qa
 
     args = qa_parser().parse_args(argv)
     try:
         panos = find_panoramas(args.input, args.scene_type)
         if args.limit is not None:
             panos = panos[: max(0, args.limit)]
-        vlms = qa_models(args)
-        cands = run_qa(panos, vlms, args.out, erp_width=args.erp_width, face_size=args.face_size, progress=not args.no_progress)
+        executor, vlms = qa_executor(args)
+        cands = run_qa(panos, vlms, args.out, erp_width=args.erp_width, face_size=args.face_size, progress=not args.no_progress, executor=executor)
     except ValueError as e:
         return _fail("pap dataset qa", str(e))
     except OSError as e:
@@ -60,7 +63,7 @@ def run_qa_command(argv: list[str]) -> int:
     latest = {r["key"]: r for r in read_jsonl(args.out / "answers.jsonl") if "key" in r}.values()
     failed = [r for r in latest if r.get("failure") and not r.get("error")]
     errored = [r for r in latest if r.get("error")]
-    print(f"{len(panos)} panorama(s), {len(vlms)} model(s): {len(cands)} candidate object(s), {sum(len(c.questions) for c in cands)} question(s) in {args.out / 'queue.jsonl'}")
+    print(f"{len(panos)} panorama(s), {len(vlms.labels)} model(s): {len(cands)} candidate object(s), {sum(len(c.questions) for c in cands)} question(s) in {args.out / 'queue.jsonl'}")
     if failed:
         print(f"{len(failed)} answer(s) could not be used (their failure is in answers.jsonl)", file=sys.stderr)
     if errored:

@@ -80,15 +80,16 @@ def _questions(args, panos) -> list:
             raise ArgError(f"--queue {e}") from None
     if args.scripted_vlm:
         raise ArgError("--scripted-vlm cannot propose questions: run 'pap dataset qa INPUT --out QA --scripted-vlm FILE' and give --queue QA")
-    from .qa import qa_models
+    from .qa import qa_executor
 
     qa_args = SimpleNamespace(
         vlm_base_url=[args.vlm_base_url] if args.vlm_base_url else [], vlm_model=[args.vlm_model] if args.vlm_model else [], vlm_api_key_env=args.vlm_api_key_env,
         vlm_timeout=max(args.vlm_timeout, 300.0), vlm_retries=args.vlm_retries, max_tokens=4096, vlm=[args.vlm] if args.vlm else [], scripted_vlm=[], device=args.device, dtype=args.dtype,
+        executor=args.executor, workers=args.workers, ray_address=args.ray_address, ray_gpus_per_worker=args.ray_gpus_per_worker, ray_cpus_per_worker=args.ray_cpus_per_worker,
     )
-    try:
-        vlms = qa_models(qa_args)
-        return run_qa(panos, vlms, run_dir_of(args.out) / "qa", progress=not args.no_progress)
+    try:  # the QA step runs on the command's executor too: --workers threads, or the Ray actors
+        executor, vlms = qa_executor(qa_args)
+        return run_qa(panos, vlms, run_dir_of(args.out) / "qa", progress=not args.no_progress, executor=executor)
     except ValueError as e:
         raise ArgError(f"the QA step: {e}") from None
 

@@ -12,25 +12,31 @@ A run folder holds:
 
 - ``run.json``: the image options (a rerun must use the same);
 - ``answers.jsonl``: one fsynced line per (panorama, model) with the raw answer,
-  the parsed pairs, warnings and the failure if any. A rerun skips every pair
-  with a line except backend errors (server down, timeout), which are retried;
+  the parsed pairs, warnings, the failure if any and the worker (``host:pid``)
+  that asked. A rerun skips every pair with a line except backend errors
+  (server down, timeout), which are retried;
 - ``queue.jsonl``: the merged candidates, one per line, rewritten atomically
   after every run (see :class:`Candidate`).
 
 VLM backends need ``chat_many(images, prompt, *, system=None) -> str`` (several
-images in one user turn).
+images in one user turn). Panoramas are the tasks of an executor
+(:mod:`pap_agent.executors`): ``--workers`` threads here, or a Ray actor pool
+whose actors build their own models (:class:`QAModels`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import hashlib
 import json
+import os
 import re
+import socket
 import time
 from pathlib import Path
-from typing import Mapping, Protocol, Sequence, runtime_checkable
+from typing import Callable, Mapping, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 import panogeo as pg
@@ -416,15 +422,80 @@ def _answer_key(pano: Panorama, model: str) -> str:
     return f"{pano.key}|{model}"
 
 
-def run_qa(panoramas: Sequence[Panorama], vlms: Mapping[str, object], out_dir, *, erp_width: int = 2000, face_size: int = 1024, progress: bool = True) -> list[Candidate]:
+@dataclasses.dataclass(frozen=True)
+class QAModels:
+    """The QA models by label, built where they run.
+
+    Attributes:
+      labels: the model labels, in the order each panorama asks them (stored with every proposal).
+      build: ``() -> {label: VLM}``, called once per worker process (once here for threads, which
+        share what it builds; once in every Ray actor, so each builds its own). Picklable for Ray.
+    """
+
+    labels: tuple[str, ...]
+    build: Callable[[], Mapping[str, object]]
+
+    @classmethod
+    def built(cls, vlms: Mapping[str, object]) -> "QAModels":
+        """Models already built here (threads share them; Ray actors get pickled copies)."""
+        return cls(tuple(vlms), _Built(dict(vlms)))
+
+
+@dataclasses.dataclass(frozen=True)
+class _Built:
+    vlms: dict
+
+    def __call__(self) -> dict:
+        return self.vlms
+
+
+def _answers(pano: Panorama, vlms: Mapping[str, object], erp_width: int, face_size: int) -> list[dict]:
+    """One answers.jsonl record per model of ``vlms`` for one panorama (its seven images made once)."""
+    recs, images = [], None
+    for model, vlm in vlms.items():
+        t0 = time.perf_counter()
+        rec = dict(key=_answer_key(pano, model), panorama=str(pano.path), scene_type=pano.scene_type, scene_id=pano.scene_id, model=model, raw=None, pairs=[], warnings=[], failure=None, error=False)
+        try:
+            if images is None:
+                images = qa_images(PanoramaSource(pano.path), erp_width=erp_width, face_size=face_size)
+            raw = _ask(vlm, images)
+            pairs, warnings, failure = parse_qa_answer(raw)
+            rec.update(raw=raw, pairs=[p.to_dict() for p in pairs], warnings=warnings, failure=failure)
+        except BackendError as e:  # infrastructure: retried by the next run
+            rec.update(failure=f"backend error: {e}", error=True)
+        except ValueError as e:  # an unreadable panorama is final
+            rec.update(failure=f"unusable panorama: {e}")
+        rec["seconds"] = round(time.perf_counter() - t0, 3)
+        rec["worker"] = f"{socket.gethostname()}:{os.getpid()}"  # which process asked (a thread here, or a Ray actor)
+        recs.append(rec)
+    return recs
+
+
+def run_qa(
+    panoramas: Sequence[Panorama],
+    vlms: Mapping[str, object] | QAModels,
+    out_dir,
+    *,
+    erp_width: int = 2000,
+    face_size: int = 1024,
+    progress: bool = True,
+    executor=None,
+) -> list[Candidate]:
     """Ask every model about every panorama (skipping what a previous run finished) and write the queue.
+
+    Each panorama is one task of the executor: its seven images are made once and every model
+    still to answer is asked in turn; its records are written (fsynced) as soon as the task ends,
+    whichever worker ran it, so a crash loses only the panoramas in flight.
 
     Args:
       panoramas: from :func:`find_panoramas`.
-      vlms: model label -> VLM with ``chat_many``; labels are stored with every proposal.
+      vlms: model label -> VLM with ``chat_many`` (built here), or :class:`QAModels` (built in
+        each worker process: what a Ray run of in-process models needs); labels are stored with
+        every proposal.
       out_dir: the run folder (created; rerun to resume or to add models).
       erp_width, face_size: sizes of the seven images (:func:`qa_images`).
       progress: show a progress bar.
+      executor: a :class:`~pap_agent.executors.ExecutorSpec` (default: one worker, here).
 
     Returns:
       The merged candidates (also written to ``queue.jsonl``).
@@ -432,7 +503,10 @@ def run_qa(panoramas: Sequence[Panorama], vlms: Mapping[str, object], out_dir, *
     Raises:
       ValueError: no model, or the folder holds a run with other image options.
     """
-    if not vlms:
+    from ..executors import ExecutorSpec, run_tasks
+
+    models = vlms if isinstance(vlms, QAModels) else QAModels.built(vlms)
+    if not models.labels:
         raise ValueError("vlms must name at least one model")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -442,35 +516,35 @@ def run_qa(panoramas: Sequence[Panorama], vlms: Mapping[str, object], out_dir, *
         old = json.loads(meta.read_text(encoding="utf-8"))
         if old.get("options") != options:
             raise ValueError(f"{out} holds a QA run with other options ({old.get('options')}); use a new --out folder")
-    models = sorted(set(json.loads(meta.read_text(encoding="utf-8")).get("models", [])) | set(vlms)) if meta.is_file() else sorted(vlms)
-    write_json(meta, dict(options=options, models=models))
+    labels = sorted(set(json.loads(meta.read_text(encoding="utf-8")).get("models", [])) | set(models.labels)) if meta.is_file() else sorted(models.labels)
+    write_json(meta, dict(options=options, models=labels))
     done = {r["key"] for r in read_jsonl(out / "answers.jsonl") if "key" in r and not r.get("error")}
-    todo = [(p, m) for p in panoramas for m in vlms if _answer_key(p, m) not in done]
+    tasks = [(p, todo) for p in panoramas if (todo := tuple(m for m in models.labels if _answer_key(p, m) not in done))]
+    total = len(panoramas) * len(models.labels)
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(panoramas) * len(vlms), initial=len(panoramas) * len(vlms) - len(todo), desc="pap dataset qa", unit="answer", dynamic_ncols=True)
+        bar = tqdm(total=total, initial=total - sum(len(t) for _, t in tasks), desc="pap dataset qa", unit="answer", dynamic_ncols=True)
     writer = JsonlWriter(out / "answers.jsonl")
-    try:
-        images_of: tuple[Path, list[np.ndarray]] | None = None
-        for pano, model in todo:
-            t0 = time.perf_counter()
-            rec = dict(key=_answer_key(pano, model), panorama=str(pano.path), scene_type=pano.scene_type, scene_id=pano.scene_id, model=model, raw=None, pairs=[], warnings=[], failure=None, error=False)
-            try:
-                if images_of is None or images_of[0] != pano.path:
-                    images_of = (pano.path, qa_images(PanoramaSource(pano.path), erp_width=erp_width, face_size=face_size))
-                raw = _ask(vlms[model], images_of[1])
-                pairs, warnings, failure = parse_qa_answer(raw)
-                rec.update(raw=raw, pairs=[p.to_dict() for p in pairs], warnings=warnings, failure=failure)
-            except BackendError as e:  # infrastructure: retried by the next run
-                rec.update(failure=f"backend error: {e}", error=True)
-            except ValueError as e:  # an unreadable panorama is final
-                rec.update(failure=f"unusable panorama: {e}")
-            rec["seconds"] = round(time.perf_counter() - t0, 3)
+
+    def setup():
+        built = models.build()
+
+        def compute(task):
+            pano, todo = task
+            return _answers(pano, {m: built[m] for m in todo}, erp_width, face_size)
+
+        return compute
+
+    def sink(task, recs: list[dict]) -> None:
+        for rec in recs:
             writer.write(rec)
-            if bar is not None:
-                bar.update(1)
+        if bar is not None:
+            bar.update(len(recs))
+
+    try:
+        run_tasks(tasks, setup, sink, executor or ExecutorSpec())
     finally:
         writer.close()
         if bar is not None:
@@ -503,40 +577,95 @@ class ReplayMany:
         return self.vlm.chat(images[0], prompt, system=system)
 
 
+def _model_builders(args) -> dict[str, Callable[[], object]]:
+    """Model label -> ``() -> VLM`` of the repeatable model flags of ``pap dataset qa`` (nothing built or probed yet).
+
+    Raises:
+      ValueError: no model, a model given twice, or URLs that do not pair with the model names.
+    """
+    out: dict[str, Callable[[], object]] = {}
+
+    def add(label: str, build: Callable[[], object]) -> None:
+        if label in out:
+            raise ValueError(f"model {label!r} given twice")
+        out[label] = build
+
+    urls, names = args.vlm_base_url, args.vlm_model
+    if names or urls:
+        if not names or not urls or len(urls) not in (1, len(names)):
+            raise ValueError("give --vlm-model with one --vlm-base-url for all of them, or one --vlm-base-url per --vlm-model")
+        for i, name in enumerate(names):
+            add(name, functools.partial(_http_vlm, args, urls[0] if len(urls) == 1 else urls[i], name))
+    for spec in args.vlm:
+        add(spec, functools.partial(_in_process_vlm, args, spec))
+    for path in args.scripted_vlm:
+        add(f"scripted:{path.name}", functools.partial(_scripted_vlm, path))
+    if not out:
+        raise ValueError("name at least one model: --vlm-base-url URL --vlm-model NAME, --vlm qwen:PATH, or --scripted-vlm FILE")
+    return out
+
+
+def _http_vlm(args, url: str, name: str):
+    from ..backends.openai_chat import OpenAIChatClient, OpenAIVLM
+    from ..preflight import probe_server
+
+    client = OpenAIChatClient(url, name, api_key_env=args.vlm_api_key_env, timeout=args.vlm_timeout, retries=args.vlm_retries)
+    probe_server(client, "--vlm-base-url")  # before any panorama is decoded
+    return OpenAIVLM(client, max_tokens=args.max_tokens)
+
+
+def _in_process_vlm(args, spec: str):
+    from ..backends.registry import make_vlm
+
+    return make_vlm(spec, args.device, args.dtype)
+
+
+def _scripted_vlm(path):
+    from ..backends import ScriptedVLM
+
+    return ReplayMany(ScriptedVLM.from_file(path))
+
+
+def _build_all(builders: Mapping[str, Callable[[], object]]) -> dict:
+    return {label: build() for label, build in builders.items()}
+
+
 def qa_models(args) -> dict:
     """Model label -> multi-image VLM, from the repeatable model flags of ``pap dataset qa`` (servers probed first).
 
     Raises:
       ValueError: no model, a model given twice, or URLs that do not pair with the model names.
     """
-    vlms: dict[str, object] = {}
+    return _build_all(_model_builders(args))
 
-    def add(label: str, vlm) -> None:
-        if label in vlms:
-            raise ValueError(f"model {label!r} given twice")
-        vlms[label] = vlm
 
-    urls, names = args.vlm_base_url, args.vlm_model
-    if names or urls:
-        if not names or not urls or len(urls) not in (1, len(names)):
-            raise ValueError("give --vlm-model with one --vlm-base-url for all of them, or one --vlm-base-url per --vlm-model")
-        from ..backends.openai_chat import OpenAIChatClient, OpenAIVLM
-        from ..preflight import probe_server
+def qa_model_set(args) -> QAModels:
+    """The models of the flags as a :class:`QAModels` that each worker process builds for itself (for Ray)."""
+    builders = _model_builders(args)
+    return QAModels(tuple(builders), functools.partial(_build_all, builders))
 
-        for i, name in enumerate(names):
-            url = urls[0] if len(urls) == 1 else urls[i]
-            client = OpenAIChatClient(url, name, api_key_env=args.vlm_api_key_env, timeout=args.vlm_timeout, retries=args.vlm_retries)
-            probe_server(client, "--vlm-base-url")  # before any panorama is decoded
-            add(name, OpenAIVLM(client, max_tokens=args.max_tokens))
-    if args.vlm:
-        from ..backends.registry import make_vlm
 
-        for spec in args.vlm:
-            add(spec, make_vlm(spec, args.device, args.dtype))
-    for path in args.scripted_vlm:
-        from ..backends import ScriptedVLM
+def qa_backends(args) -> dict:
+    """The QA models' kinds as ``run.json`` records backends (what the executor's GPU default reads)."""
+    out = {f"qa:{name}": dict(kind="openai-http") for name in args.vlm_model}
+    out.update({f"qa:{spec}": dict(kind=spec.split(":")[0]) for spec in args.vlm})
+    out.update({f"qa:scripted:{path.name}": dict(kind="scripted") for path in args.scripted_vlm})
+    return out
 
-        add(f"scripted:{path.name}", ReplayMany(ScriptedVLM.from_file(path)))
-    if not vlms:
-        raise ValueError("name at least one model: --vlm-base-url URL --vlm-model NAME, --vlm qwen:PATH, or --scripted-vlm FILE")
-    return vlms
+
+def qa_executor(args) -> tuple:
+    """``(ExecutorSpec, QAModels)``: the executor of the QA step and its models: built here for threads, in every actor for Ray (servers probed here first).
+
+    Raises:
+      ValueError: bad model flags; :class:`~pap_agent.preflight.ArgError` (a ValueError) for bad
+        executor flags or an unreachable server.
+    """
+    from ..executors import executor_from_args, has_in_process_model
+
+    backends = qa_backends(args)
+    executor = executor_from_args(args, backends)
+    if executor.kind == "local":
+        return executor, QAModels.built(qa_models(args))
+    if not has_in_process_model(backends):
+        qa_models(args)  # probes the servers: an unreachable one is one line, before any actor starts
+    return executor, qa_model_set(args)
