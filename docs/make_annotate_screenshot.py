@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import tempfile
 import time
@@ -51,6 +52,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("docs/img/annotate.png"), help="the zoomed view, seam in the middle")
     ap.add_argument("--fit-out", type=Path, default=Path("docs/img/annotate_fit.png"), help="the whole panorama (Fit)")
     args = ap.parse_args()
+    args.out, args.fit_out = args.out.resolve(), args.fit_out.resolve()  # before the chdir below
     work = Path(tempfile.mkdtemp(prefix="pap_annotate_shot_"))
     synth = generate(work / "synth", n_scenes=6, objects_per_scene=4, erp_hw=(2048, 4096), seed=7)
     info = [json.loads(x) for x in (synth / "synth_info.jsonl").read_text().splitlines()]
@@ -63,7 +65,8 @@ def main() -> None:
     rows, cols = np.nonzero(gt[:, -60:])  # a point of the object's part right of the seam
     k = len(rows) // 2
     cx, cy = gt.shape[1] - 60 + cols[k] + 0.5, rows[k] + 0.5
-    app = create_app(work / "dataset", segmenter=FillSegmenter(), candidates=queue, user="annotator", view_size=768)
+    os.chdir(work)  # the header shows the folder as given: "my_dataset", not this temporary path
+    app = create_app(Path("my_dataset"), segmenter=FillSegmenter(), candidates=queue, user="annotator", view_size=768)
     with BackgroundServer(app) as url, sync_playwright() as p:
         done = next(c for c in queue if c.id != item.id)  # one sample annotated already, through the same API the page uses
         name = next(r["object"] for r in scene if r["object"].replace("_", " ") == done.object)

@@ -9,6 +9,7 @@ API tests run the real SAM-2 path).
 import json
 import shutil
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -50,7 +51,7 @@ def _interior(mask, cols=None):
     return i + 0.5, j + 0.5
 
 
-def test_click_see_mask_save_find_file(tmp_path):
+def test_click_see_mask_save_find_file(tmp_path, monkeypatch):
     synth = generate(tmp_path / "synth", n_scenes=1, objects_per_scene=3, erp_hw=(1024, 2048), seed=29)  # a seam-split object and two others
     info = [json.loads(x) for x in (synth / "synth_info.jsonl").read_text().splitlines()]
     target = max((r for r in info if not r["hard"]), key=lambda r: r["pixel_fraction"])
@@ -61,7 +62,8 @@ def test_click_see_mask_save_find_file(tmp_path):
     queue = read_queue(tmp_path / "qa")
     item = next(c for c in queue if c.object == target["object"].replace("_", " "))
     x, y = _interior(gt)
-    app = create_app(tmp_path / "dataset", segmenter=FillSegmenter(), candidates=queue, user="browser", view_size=384)
+    monkeypatch.chdir(tmp_path)
+    app = create_app(Path("dataset"), segmenter=FillSegmenter(), candidates=queue, user="browser", view_size=384)
 
     with BackgroundServer(app) as url, playwright.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
@@ -70,6 +72,10 @@ def test_click_see_mask_save_find_file(tmp_path):
         page.on("pageerror", lambda e: errors.append(str(e)))
         page.on("request", lambda r: requested.append(r.url))
         page.goto(url + "/")
+        page.wait_for_function("document.querySelector('#dataset').textContent.length > 0", timeout=60000)
+        # The header names the folder as the command was given it; the resolved folder is on hover.
+        assert page.text_content("#dataset") == "dataset"
+        assert page.get_attribute("#dataset", "title") == str((tmp_path / "dataset").resolve())
         page.fill("#annotator", "Ada")
         page.dispatch_event("#annotator", "change")
         page.click(f"#items li[data-id='{item.id}']")

@@ -88,7 +88,8 @@ def create_app(
     """The FastAPI application for one dataset folder.
 
     Args:
-      dataset: the dataset folder (created).
+      dataset: the dataset folder (created); the page's header shows it as given here (the
+        resolved folder on hover).
       segmenter: a SAM-like segmenter (``segment(image, prompts, *, multimask)``).
       candidates: the review queue (:func:`~pap_agent.datatools.qa.read_queue`).
       token: when set, every request must carry it.
@@ -171,7 +172,7 @@ def create_app(
 
     @app.get("/api/info")
     def info():
-        return dict(dataset=str(store.root), user=default_user, review_round=store.review_round, tile=TILE, skipped=store.skipped)
+        return dict(dataset=str(store.root), shown_as=str(dataset), user=default_user, review_round=store.review_round, tile=TILE, skipped=store.skipped)
 
     @app.get("/api/items")
     def items():

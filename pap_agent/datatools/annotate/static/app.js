@@ -376,7 +376,8 @@ window.app = {
 (async function main() {
   makeViewer();
   const { data } = await api("GET", "/api/info");
-  $("#dataset").textContent = data.dataset;
+  $("#dataset").textContent = data.shown_as;
+  $("#dataset").title = data.dataset;
   if (!$("#annotator").value) $("#annotator").placeholder = data.user;
   await loadList();
   const wanted = new URLSearchParams(location.search).get("item");
