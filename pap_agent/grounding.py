@@ -17,7 +17,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .backends.base import Detections, Detector, Prompt, Segmenter, detect_views, segment_views
+from .backends.base import Detections, Detector, Prompt, Segmenter, detect_views, segment_views_scored
 from .config import PapConfig
 from .failures import Failure, FailureKind, backend_failure
 
@@ -36,6 +36,9 @@ class Grounding:
       crop: the part of the image the segmenter saw, or None for the whole image.
       queries: the queries tried, in order.
       failure: why the mask is empty (or a backend error), else None.
+      seconds: the time spent on this image.
+      mask_scores: ``(len(prompts),)`` the segmenter's own score of each prompt's mask (SAM/SAM-2:
+        the predicted IoU), or None when the segmenter gives none.
     """
 
     mask: np.ndarray
@@ -46,6 +49,7 @@ class Grounding:
     queries: list[str]
     failure: Failure | None
     seconds: float = 0.0
+    mask_scores: np.ndarray | None = None
 
     def to_dict(self) -> dict:
         """JSON-friendly summary (no pixels)."""
@@ -56,6 +60,7 @@ class Grounding:
             prompts=[p.to_dict() for p in self.prompts],
             segment_crop=None if self.crop is None else list(self.crop),
             mask_pixels=int(self.mask.sum()),
+            mask_scores=None if self.mask_scores is None else [round(float(x), 4) for x in self.mask_scores],
             failure=None if self.failure is None else self.failure.to_dict(),
             seconds=round(self.seconds, 4),
         )
@@ -240,18 +245,20 @@ def ground_views(
     todo = [i for i in range(n) if seg_prompts[i]]
     try:
         if announce is None:
-            results = segment_views(segmenter, [seg_images[i] for i in todo], [seg_prompts[i] for i in todo], config.multimask)
+            results = segment_views_scored(segmenter, [seg_images[i] for i in todo], [seg_prompts[i] for i in todo], config.multimask)
         else:
             results = []
             for i in todo:
                 announce(i, crops[i])
-                results += segment_views(segmenter, [seg_images[i]], [seg_prompts[i]], config.multimask)
+                results += segment_views_scored(segmenter, [seg_images[i]], [seg_prompts[i]], config.multimask)
     except Exception as e:
         for i in todo:
             failures[i] = backend_failure("segmentation", e)
         results = None
+    scores: list[np.ndarray | None] = [None] * n
     if results is not None:
-        for i, m in zip(todo, results, strict=True):
+        for i, (m, sc) in zip(todo, results, strict=True):
+            scores[i] = sc
             union = m.any(axis=0)
             c = crops[i]
             if c is None:
@@ -261,4 +268,4 @@ def ground_views(
             if failures[i] is None and not masks[i].any():
                 failures[i] = Failure(FailureKind.EMPTY_MASK, "segmentation", f"the segmenter returned empty masks for {len(seg_prompts[i])} prompt(s)")
     seconds = (time.perf_counter() - t0) / max(1, n)
-    return [Grounding(masks[i], raw[i], kept[i], prompts[i], crops[i], tried[i], failures[i], seconds) for i in range(n)]
+    return [Grounding(masks[i], raw[i], kept[i], prompts[i], crops[i], tried[i], failures[i], seconds, scores[i]) for i in range(n)]

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import panogeo as pg
 
-from .backends.base import Detections, Detector, Prompt, Segmenter, ViewAware, VLM, segment_views
+from .backends.base import Detections, Detector, Prompt, Segmenter, ViewAware, VLM, segment_views_scored
 from .config import PapConfig, get_preset
 from .failures import Failure, FailureKind, backend_failure
 from .gazing import GazePlan, plan_gaze
@@ -201,22 +201,22 @@ def _segment_carried(images: list[np.ndarray], prompts: list[list[Prompt]], name
     t0 = time.perf_counter()
     try:
         if announce is None:
-            found = segment_views(segmenter, images, prompts, config.multimask)
+            found = segment_views_scored(segmenter, images, prompts, config.multimask)
         else:
             found = []
             for i in range(len(images)):
                 announce(i, None)
-                found += segment_views(segmenter, [images[i]], [prompts[i]], config.multimask)
-        masks, failure = [m.any(axis=0) for m in found], [None] * len(images)
+                found += segment_views_scored(segmenter, [images[i]], [prompts[i]], config.multimask)
+        masks, scores, failure = [m.any(axis=0) for m, _ in found], [sc for _, sc in found], [None] * len(images)
     except Exception as e:  # a backend error is recorded for every view of the round
-        masks, failure = [np.zeros(im.shape[:2], bool) for im in images], [backend_failure("segmentation", e)] * len(images)
+        masks, scores, failure = [np.zeros(im.shape[:2], bool) for im in images], [None] * len(images), [backend_failure("segmentation", e)] * len(images)
     seconds = (time.perf_counter() - t0) / max(1, len(images))
     out = []
-    for m, ps, f in zip(masks, prompts, failure, strict=True):
+    for m, ps, f, sc in zip(masks, prompts, failure, scores, strict=True):
         carried = Detections(boxes=[p.box for p in ps if p.box is not None], points=np.concatenate([p.points for p in ps]) if ps else np.zeros((0, 2)), query=f"{name} (carried from the cut mask)")
         if f is None and not m.any():
             f = Failure(FailureKind.EMPTY_MASK, "segmentation", f"the segmenter returned empty masks for {len(ps)} carried prompt(s)")
-        out.append(Grounding(m, carried, carried, ps, None, [], f, seconds))
+        out.append(Grounding(m, carried, carried, ps, None, [], f, seconds, sc))
     return out
 
 

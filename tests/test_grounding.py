@@ -165,3 +165,34 @@ def test_a_backend_error_in_a_deeper_routing_round_is_an_error_not_a_result(erp)
     pred = predict(erp, "sit", PAPER, vlm=FailsSecond(), detector=BatchDetector(two_chairs), segmenter=BoxSegmenter())
     assert pred.errored and pred.failure.kind == FailureKind.BACKEND_ERROR and pred.failure.stage == "routing"
     assert not pred.mask.any() and len(pred.routing.rounds) == 2
+
+
+class ScoredSegmenter(BoxSegmenter):
+    """Box masks scored by a rule: ``segment_batch_scored`` as SAM's (one score per prompt)."""
+
+    def __init__(self, score=lambda box: 0.5 + box[0] / 1000, shape=None):
+        self.score, self.shape, self.calls = score, shape, 0
+
+    def segment_batch_scored(self, images, prompts, *, multimask="auto"):
+        self.calls += 1
+        out = []
+        for im, ps in zip(images, prompts, strict=True):
+            scores = np.array([self.score(p.box) for p in ps], np.float32)
+            out.append((BoxSegmenter.segment(self, im, ps), scores if self.shape is None else np.zeros(self.shape, np.float32)))
+        return out
+
+
+def test_the_segmenters_scores_reach_grounding_the_trace_and_the_quality_signals(erp):
+    from pap_agent.datatools.quality import quality_signals
+
+    img = np.zeros((120, 200, 3), np.uint8)
+    seg = ScoredSegmenter()
+    (g,) = ground_views([img], "chair", "chair", BatchDetector(two_chairs), seg, PAPER)
+    assert seg.calls == 1 and g.mask_scores.tolist() == pytest.approx([0.51, 0.6])  # one per prompt, in prompt order
+    assert g.to_dict()["mask_scores"] == [0.51, 0.6]
+    (plain,) = ground_views([img], "chair", "chair", BatchDetector(two_chairs), BoxSegmenter(), PAPER)
+    assert plain.mask_scores is None and plain.to_dict()["mask_scores"] is None
+    pred = predict(erp, "sit", PAPER, vlm=ScriptedVLM(answer([6])), detector=BatchDetector(two_chairs), segmenter=ScoredSegmenter(score=lambda box: 0.25 + box[0] / 1000))
+    assert quality_signals(pred)["segmenter_score"] == 0.26  # the weakest mask of the views
+    bad = predict(erp, "sit", PAPER, vlm=ScriptedVLM(answer([6])), detector=BatchDetector(two_chairs), segmenter=ScoredSegmenter(shape=(3,)))
+    assert bad.failure.kind == FailureKind.BACKEND_ERROR and "one finite score per prompt" in bad.failure.message

@@ -409,6 +409,27 @@ def test_sam2_inputs_match_the_reference_transforms(tiny, photo, big_photo):
 
 
 @pytest.mark.parametrize("name", ["sam", "sam2"])
+def test_sam_scores_are_the_decoders_predicted_iou_of_each_returned_mask(tiny, photo, name):
+    from pap_agent.backends.hf_sam import SamSegmenter, Sam2Segmenter, prompt_groups
+
+    seg = (SamSegmenter if name == "sam" else Sam2Segmenter)(tiny(name))
+    (scored,), _, call_kwargs, outputs = sam_capture(seg, lambda: seg.segment_batch_scored([photo], [PROMPTS], multimask="best"))
+    masks, scores = scored
+    assert scores.dtype == np.float32 and scores.shape == (len(PROMPTS),)
+    np.testing.assert_array_equal(masks, seg.segment(photo, PROMPTS, multimask="best"))  # the same masks as without scores
+    firsts = []
+    for kw, idx, out in zip(call_kwargs, list(prompt_groups(PROMPTS, "best").values()), outputs, strict=True):
+        assert kw["multimask_output"] is True  # "best": three candidates for every prompt
+        iou = out.iou_scores[0].float()
+        np.testing.assert_array_equal(scores[idx], iou[torch.arange(len(idx)), iou.argmax(-1)].numpy())  # the returned mask's own score
+        firsts += iou[:, 0].tolist()
+    if name == "sam":  # the tiny SAM's best candidate is not always the first: the check tells them apart (SAM-2's tiny model picks the first)
+        assert not np.array_equal(np.sort(scores), np.sort(firsts))
+    (single,), _, call_kwargs, outputs = sam_capture(seg, lambda: seg.segment_batch_scored([photo], [PROMPTS[:1]], multimask="single"))
+    assert call_kwargs[0]["multimask_output"] is False and single[1][0] == outputs[0].iou_scores[0, 0, 0].float().item()
+
+
+@pytest.mark.parametrize("name", ["sam", "sam2"])
 def test_sam_batches_views_and_prompts(tiny, photo, name):
     from pap_agent.backends.hf_sam import SamSegmenter, Sam2Segmenter
 

@@ -286,12 +286,16 @@ def test_quality_signals_from_the_views():
     cams = pg.Camera.from_degrees(yaw=[-10.0, 15.0], pitch=[0.0, 0.0], roll=[0.0, 0.0], fov_x=[80.0, 80.0], width=128, height=128)
     views = [np.asarray(pg.gaze(erp.astype(np.uint8) * 255, cams[i])) > 127 for i in range(2)]
 
-    def pred(masks, scores=(0.8, 0.5)):
-        vs = [NS(camera=cams[i], grounding=NS(mask=m, kept=NS(scores=np.array([s])))) for i, (m, s) in enumerate(zip(masks, scores))]
+    def pred(masks, scores=(0.8, 0.5), mask_scores=(None, None)):
+        vs = [NS(camera=cams[i], grounding=NS(mask=m, kept=NS(scores=np.array([s])), mask_scores=ms)) for i, (m, s, ms) in enumerate(zip(masks, scores, mask_scores))]
         return NS(views=vs, mask=erp)
 
     good = quality_signals(pred(views))
     assert good["view_agreement"] > 0.9 and good["detector_score"] == 0.8 and good["border_free"] == 1.0 and good["views"] == 2
+    assert good["segmenter_score"] is None  # a segmenter without scores
+    # The weakest mask of the views that hold one: the empty view's scores do not count.
+    assert quality_signals(pred(views, mask_scores=(np.array([0.9, 0.7]), np.array([0.95]))))["segmenter_score"] == 0.7
+    assert quality_signals(pred([views[0], np.zeros_like(views[1])], mask_scores=(np.array([0.9]), np.array([0.1]))))["segmenter_score"] == 0.9
     assert good["mask_fraction"] == round(erp.mean(), 6)
     assert 1.5 < good["sphere_fraction"] / good["mask_fraction"] < np.pi / 2  # an equator pixel holds pi/2 times the average solid angle
     shifted = np.roll(views[1], 30, axis=1)
@@ -302,8 +306,9 @@ def test_quality_signals_from_the_views():
     assert quality_signals(pred([views[0], cut]))["border_free"] == 0.5
     one = quality_signals(pred(views[:1]))
     assert one["view_agreement"] is None
-    rules = parse_min_quality("detector_score=0.9,view_agreement=0.95")
-    assert quality_failure(one, rules) == "detector_score 0.8 < 0.9"  # no overlap: the agreement rule does not apply
+    rules = parse_min_quality("detector_score=0.9,view_agreement=0.95,segmenter_score=0.5")
+    assert quality_failure(one, rules) == "detector_score 0.8 < 0.9"  # no overlap, no scores: those rules do not apply
+    assert quality_failure(dict(one, segmenter_score=0.4), rules) == "detector_score 0.8 < 0.9; segmenter_score 0.4 < 0.5"
     with pytest.raises(ValueError, match="KEY one of"):
         parse_min_quality("iou=3")
 

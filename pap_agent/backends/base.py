@@ -192,7 +192,12 @@ class Detector(Protocol):
 
 @runtime_checkable
 class Segmenter(Protocol):
-    """A promptable segmenter (SAM-like); may also define ``segment_batch(images, prompts, *, multimask)``."""
+    """A promptable segmenter (SAM-like).
+
+    It may also define ``segment_batch(images, prompts, *, multimask)`` (several images in one
+    call) and ``segment_batch_scored(images, prompts, *, multimask)`` (the same, with its own
+    score of every mask: ``(masks, scores)`` per image; see :func:`segment_views_scored`).
+    """
 
     def segment(self, image: np.ndarray, prompts: Sequence[Prompt], *, multimask: MultimaskPolicy = "auto") -> np.ndarray:
         """Masks ``(len(prompts), h, w)`` bool for ``image`` (``(h, w, 3)`` uint8 RGB), one per prompt."""
@@ -236,17 +241,38 @@ def segment_views(segmenter: Segmenter, images: Sequence[np.ndarray], prompts: S
 
     Images without prompts get an empty ``(0, h, w)`` result without a model call.
     """
+    return [m for m, _ in segment_views_scored(segmenter, images, prompts, multimask)]
+
+
+def segment_views_scored(segmenter: Segmenter, images: Sequence[np.ndarray], prompts: Sequence[Sequence[Prompt]], multimask: MultimaskPolicy = "auto") -> list[tuple[np.ndarray, np.ndarray | None]]:
+    """:func:`segment_views` with the segmenter's own score of every mask: ``(masks, scores)`` per image.
+
+    ``scores`` is ``(len(prompts),)`` float (SAM/SAM-2: the decoder's predicted IoU) from a
+    segmenter with ``segment_batch_scored(images, prompts, *, multimask)``, else None.
+
+    Raises:
+      BackendError: masks or scores of the wrong shape, or scores that are not finite.
+    """
     todo = [i for i, p in enumerate(prompts) if len(p)]
-    out = [np.zeros((0, *im.shape[:2]), bool) for im in images]
+    out: list[tuple[np.ndarray, np.ndarray | None]] = [(np.zeros((0, *im.shape[:2]), bool), None) for im in images]
+    scored = getattr(segmenter, "segment_batch_scored", None)
     batch = getattr(segmenter, "segment_batch", None)
-    if batch is not None and len(todo) > 1:
-        res = list(batch([images[i] for i in todo], [list(prompts[i]) for i in todo], multimask=multimask))
+    if scored is not None and todo:
+        res = list(scored([images[i] for i in todo], [list(prompts[i]) for i in todo], multimask=multimask))
+    elif batch is not None and len(todo) > 1:
+        res = [(m, None) for m in batch([images[i] for i in todo], [list(prompts[i]) for i in todo], multimask=multimask)]
     else:
-        res = [segmenter.segment(images[i], list(prompts[i]), multimask=multimask) for i in todo]
-    for i, m in zip(todo, res, strict=True):
+        res = [(segmenter.segment(images[i], list(prompts[i]), multimask=multimask), None) for i in todo]
+    if len(res) != len(todo):
+        raise BackendError(f"the segmenter returned {len(res)} results for {len(todo)} images")
+    for i, (m, sc) in zip(todo, res, strict=True):
         m = np.asarray(m, bool)
         m = m[None] if m.ndim == 2 else m
         if m.shape != (len(prompts[i]), *images[i].shape[:2]):
             raise BackendError(f"segmenter returned masks of shape {m.shape}, expected {(len(prompts[i]), *images[i].shape[:2])}")
-        out[i] = m
+        if sc is not None:
+            sc = np.asarray(sc, np.float32).reshape(-1)
+            if sc.shape != (len(prompts[i]),) or not np.isfinite(sc).all():
+                raise BackendError(f"segmenter returned scores {sc.tolist()} for {len(prompts[i])} prompt(s): one finite score per prompt expected")
+        out[i] = (m, sc)
     return out

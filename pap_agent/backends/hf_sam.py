@@ -14,6 +14,8 @@ the prompt encoder turns into zero embeddings).
 All prompts of one image that share a kind (box or not, points or not, one or
 three candidate masks) go through one prompt-encoder/mask-decoder call, and
 ``segment_batch`` runs the image encoder once for all images.
+``segment_batch_scored`` also returns the decoder's predicted IoU of every mask
+(the segmenter's own confidence, a quality signal of ``pap dataset pseudo``).
 """
 
 from __future__ import annotations
@@ -68,11 +70,12 @@ def prompt_arrays(prompts: Sequence[Prompt], sx: float, sy: float) -> dict[str, 
 
 
 def best_of(pred_masks, iou_scores):
-    """The highest-predicted-IoU candidate of each prompt: ``(n, 1, hm, wm)`` logits from ``(1, n, k, hm, wm)``."""
+    """The highest-predicted-IoU candidate of each prompt: ``(n, 1, hm, wm)`` logits from ``(1, n, k, hm, wm)``, and its predicted IoU ``(n,)``."""
     import torch
 
     idx = iou_scores[0].float().argmax(-1)  # (n,)
-    return pred_masks[0, torch.arange(len(idx)), idx][:, None]
+    rows = torch.arange(len(idx))
+    return pred_masks[0, rows, idx][:, None], iou_scores[0, rows, idx]
 
 
 class _SamBase:
@@ -92,11 +95,19 @@ class _SamBase:
 
     def segment_batch(self, images: Sequence[np.ndarray], prompts: Sequence[Sequence[Prompt]], *, multimask: str = "auto") -> list[np.ndarray]:
         """:meth:`segment` for several images; one image-encoder forward for all of them."""
+        return [m for m, _ in self.segment_batch_scored(images, prompts, multimask=multimask)]
+
+    def segment_batch_scored(self, images: Sequence[np.ndarray], prompts: Sequence[Sequence[Prompt]], *, multimask: str = "auto") -> list[tuple[np.ndarray, np.ndarray]]:
+        """:meth:`segment_batch` with the mask decoder's predicted IoU of each mask: ``(masks, scores)`` per image, scores ``(len(prompts),)`` float32.
+
+        The score is the decoder's ``iou_scores`` entry of the mask returned (the best of three
+        candidates under multimask output, as the mask itself).
+        """
         images = rgb_images(images)
         if len(prompts) != len(images):
             raise ValueError(f"{len(images)} images but {len(prompts)} prompt lists")
         groups = [prompt_groups(p, multimask) for p in prompts]
-        out = [np.zeros((len(p), *im.shape[:2]), bool) for im, p in zip(images, prompts, strict=True)]
+        out = [(np.zeros((len(p), *im.shape[:2]), bool), np.zeros(len(p), np.float32)) for im, p in zip(images, prompts, strict=True)]
         todo = [i for i, p in enumerate(prompts) if len(p)]
         if not todo:
             return out
@@ -107,8 +118,9 @@ class _SamBase:
                 for (_, _, multi), idx in groups[i].items():
                     arrays = prompt_arrays([prompts[i][j] for j in idx], *self._scale(batch, b))
                     res = self.model(image_embeddings=self._embedding(embeddings, b), multimask_output=multi, **to_model(arrays, self.model))
-                    masks = best_of(res.pred_masks, res.iou_scores) if multi else res.pred_masks[0]
-                    out[i][idx] = self._postprocess(masks.float(), batch, b)
+                    masks, scores = best_of(res.pred_masks, res.iou_scores) if multi else (res.pred_masks[0], res.iou_scores[0, :, 0])
+                    out[i][0][idx] = self._postprocess(masks.float(), batch, b)
+                    out[i][1][idx] = scores.float().cpu().numpy()
         return out
 
 

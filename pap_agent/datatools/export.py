@@ -9,7 +9,7 @@ exact bytes of its ``mask.png``. Columns:
 - ``pseudo`` (the mask is still the data engine's: nobody saved over it),
   ``status`` (the annotation store's: annotated, approved, flagged...);
 - the pseudo-label's quality signals (:mod:`.quality`; null for a label made
-  by people): ``detector_score``, ``view_agreement``, ``border_free``,
+  by people): ``detector_score``, ``segmenter_score``, ``view_agreement``, ``border_free``,
   ``border_touching_views``, ``views``, ``mask_fraction``, ``sphere_fraction``.
 
 ``datasets.load_dataset("parquet", data_files="OUT/*.parquet")`` reads them.
@@ -24,7 +24,7 @@ from pathlib import Path
 
 from ..eval.dataset import load_dataset
 
-QUALITY_COLUMNS = {"detector_score": "float64", "view_agreement": "float64", "border_free": "float64", "border_touching_views": "int64", "views": "int64", "mask_fraction": "float64", "sphere_fraction": "float64"}
+QUALITY_COLUMNS = {"detector_score": "float64", "segmenter_score": "float64", "view_agreement": "float64", "border_free": "float64", "border_touching_views": "int64", "views": "int64", "mask_fraction": "float64", "sphere_fraction": "float64"}
 
 
 def _schema():

@@ -37,7 +37,7 @@ def pseudo_parser():
     p.add_argument("--queue", type=Path, help="questions of a 'pap dataset qa' run (its folder or queue.jsonl); default: run the QA step here with the pipeline's VLM, into OUT/.pap_pseudo/qa")
     p.add_argument("--scene-type", help="scene type of every panorama (default: the first subfolder, else 'others')")
     p.add_argument("--preset", choices=sorted(PRESETS), default="paper", help="option preset (default: paper)")
-    p.add_argument("--min-quality", help="keep only labels whose signals reach these values, e.g. detector_score=0.3,border_free=1 (keys: detector_score, view_agreement, border_free, mask_fraction); the others are listed in OUT/.pap_pseudo/dropped.jsonl")
+    p.add_argument("--min-quality", help="keep only labels whose signals reach these values, e.g. detector_score=0.3,border_free=1 (keys: detector_score, segmenter_score, view_agreement, border_free, mask_fraction); the others are listed in OUT/.pap_pseudo/dropped.jsonl")
     p.add_argument("--export", choices=["parquet"], help="also write the dataset as Parquet shards (image path, question, object, mask PNG bytes, quality signals)")
     p.add_argument("--export-dir", type=Path, help="where the shards go (default: OUT/parquet)")
     p.add_argument("--rows-per-shard", type=positive_int, default=1000, help="rows per Parquet shard (default 1000)")

@@ -1,9 +1,12 @@
 """Quality signals of a pseudo-label, and the ``--min-quality`` rules that keep or drop it.
 
 Every signal comes from the prediction itself (:func:`quality_signals`); none
-needs ground truth. Higher is better for the four that rules can test:
+needs ground truth. Higher is better for the five that rules can test:
 
 - ``detector_score``: the best score among the detections grounding kept, over all views;
+- ``segmenter_score``: the segmenter's own score of its masks (SAM/SAM-2: the mask decoder's
+  predicted IoU), the lowest over the prompts of the views holding a mask (a label is as good as
+  its weakest mask); None for segmenters without scores (the box and fill stand-ins, oracles);
 - ``view_agreement``: where two gaze views overlap on the sphere, the IoU of
   their masks inside the overlap (the worst pair); None when no two views
   overlap with a mask in the overlap;
@@ -12,9 +15,6 @@ needs ground truth. Higher is better for the four that rules can test:
   object is seen whole in every view; less: it may go on outside a view);
 - ``mask_fraction``: the share of the panorama's pixels the mask covers
   (``sphere_fraction`` is the share of the sphere, recorded beside it).
-
-The segmenter's own confidence is not among them: the segmenter protocol
-returns masks only.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 import panogeo as pg
 
-RULE_KEYS = ("detector_score", "view_agreement", "border_free", "mask_fraction")
+RULE_KEYS = ("detector_score", "segmenter_score", "view_agreement", "border_free", "mask_fraction")
 AGREEMENT_HEIGHT = 256
 """ERP height on which view masks are compared (the signal, not the label, is computed at this size)."""
 
@@ -34,7 +34,7 @@ def quality_signals(pred, *, agreement_height: int = AGREEMENT_HEIGHT) -> dict:
 
     Returns:
       ``{"views", "views_with_mask", "border_touching_views", "border_free",
-      "detector_score", "view_agreement", "mask_fraction", "sphere_fraction"}``;
+      "detector_score", "segmenter_score", "view_agreement", "mask_fraction", "sphere_fraction"}``;
       floats rounded to 6 digits, None where a signal does not apply.
     """
     views = getattr(pred, "views", ())  # a baseline method's prediction has none
@@ -42,6 +42,7 @@ def quality_signals(pred, *, agreement_height: int = AGREEMENT_HEIGHT) -> dict:
     gazed = [v for v in with_mask if v.camera is not None]  # not the ERP crops
     touching = sum(bool(pg.view_border_contact(v.grounding.mask, v.camera)) for v in gazed)
     scores = [float(s) for v in views for s in np.asarray(v.grounding.kept.scores)]
+    mask_scores = [float(s) for v in with_mask if getattr(v.grounding, "mask_scores", None) is not None for s in v.grounding.mask_scores]
     hw = (agreement_height, 2 * agreement_height)
     projected = [pg.backproject(v.grounding.mask, v.camera, hw) for v in gazed]
     ious = []
@@ -59,6 +60,7 @@ def quality_signals(pred, *, agreement_height: int = AGREEMENT_HEIGHT) -> dict:
     return dict(
         views=len(views), views_with_mask=len(with_mask), border_touching_views=int(touching),
         border_free=r(1 - touching / len(gazed)) if gazed else None, detector_score=r(max(scores)) if scores else None,
+        segmenter_score=r(min(mask_scores)) if mask_scores else None,
         view_agreement=r(min(ious)) if ious else None, mask_fraction=r(pred.mask.mean()), sphere_fraction=r(pg.solid_angle_fraction(pred.mask)),
     )
 
