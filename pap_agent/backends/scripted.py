@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import itertools
 import json
+from pathlib import Path
 from typing import Iterable, Sequence
 
 import numpy as np
@@ -27,7 +28,7 @@ class ScriptedVLM:
     @classmethod
     def from_file(cls, path) -> "ScriptedVLM":
         """Answers from a JSON list of strings, or a text file with answers separated by lines of '---'."""
-        text = open(path, encoding="utf-8").read()
+        text = Path(path).read_text(encoding="utf-8")
         try:
             data = json.loads(text)
             if isinstance(data, list) and all(isinstance(a, str) for a in data):
