@@ -108,6 +108,7 @@ def test_pap_annotate_serves_and_needs_a_token_off_loopback(panoramas, tmp_path)
     finally:
         proc.terminate()
         proc.wait(timeout=20)
+        proc.stdout.close()
     assert json.loads((tmp_path / "qa" / "run.json").read_text())["options"]["erp_width"] == 64
 
 

@@ -22,7 +22,8 @@ def _as8(v):
 def test_sixteen_bit_grey_png_is_scaled_not_clipped(tmp_path):
     a = _u16((64, 128))
     Image.fromarray(a).save(tmp_path / "g16.png")
-    assert Image.open(tmp_path / "g16.png").mode == "I;16"
+    with Image.open(tmp_path / "g16.png") as im:
+        assert im.mode == "I;16"
     rgb = read_image(tmp_path / "g16.png", "RGB")
     assert rgb.dtype == np.uint8 and np.abs(rgb[..., 0].astype(int) - _as8(a)).max() <= 1 and (rgb[..., 0] == rgb[..., 2]).all()
     assert np.abs(read_image(tmp_path / "g16.png", "L").astype(int) - _as8(a)).max() <= 1
@@ -65,7 +66,8 @@ def test_palette_alpha_and_bilevel(tmp_path):
 def test_float_images_in_unit_range_or_refused(tmp_path):
     f = RNG.random((32, 64)).astype(np.float32)
     cv2.imwrite(str(tmp_path / "f.tif"), f)
-    assert Image.open(tmp_path / "f.tif").mode == "F"
+    with Image.open(tmp_path / "f.tif") as im:
+        assert im.mode == "F"
     assert np.abs(read_image(tmp_path / "f.tif", "L").astype(int) - np.rint(f * 255)).max() <= 1
     cv2.imwrite(str(tmp_path / "big.tif"), f * 1000)
     with pytest.raises(ValueError, match=r"big\.tif: float values outside \[0, 1\]"):
