@@ -283,6 +283,19 @@ def describe_backends(args, need_vlm: bool = True, need_grounding: bool = True, 
     return out
 
 
+def http_client(args, url: str, model: str):
+    """The OpenAI-compatible client of the model flags (``--vlm-api-key-env``, ``--vlm-timeout``, ``--vlm-retries``).
+
+    It lets as many requests be in flight as the command has ``--workers`` threads sharing it
+    (and at least :data:`~pap_agent.backends.openai_chat.DEFAULT_MAX_CONCURRENCY`): with the
+    client's default bound, ``--workers 8`` asked 4 panoramas at a time.
+    """
+    from .backends.openai_chat import DEFAULT_MAX_CONCURRENCY, OpenAIChatClient
+
+    concurrency = max(DEFAULT_MAX_CONCURRENCY, int(getattr(args, "workers", 1) or 1))
+    return OpenAIChatClient(url, model, api_key_env=args.vlm_api_key_env, timeout=args.vlm_timeout, retries=args.vlm_retries, max_concurrency=concurrency)
+
+
 def probe_server(client, flag: str) -> None:
     """Fail fast when an HTTP server cannot be reached within the client's own timeout (``--vlm-timeout``)."""
     import httpx
@@ -309,12 +322,12 @@ def build_backends(args, need_vlm: bool = True, need_detector: bool = True) -> t
       ArgError: a server is unreachable or a model cannot be loaded (the flag named).
     """
     from .backends import ScriptedVLM
-    from .backends.openai_chat import OpenAIChatClient, OpenAIVLM
+    from .backends.openai_chat import OpenAIVLM
     from .backends.registry import make_detector, make_segmenter, make_vlm
     from .prompts import ROUTING_JSON_SCHEMA
 
     def client(url, model):
-        return OpenAIChatClient(url, model, api_key_env=args.vlm_api_key_env, timeout=args.vlm_timeout, retries=args.vlm_retries)
+        return http_client(args, url, model)
 
     vlm_client = client(args.vlm_base_url, args.vlm_model) if need_vlm and args.vlm_base_url else None
     grounder = getattr(args, "grounder", None)

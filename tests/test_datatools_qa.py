@@ -209,3 +209,34 @@ def test_qa_command_takes_workers_and_refuses_ray_flags_without_ray(synth, tmp_p
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["pap dataset qa: error: --ray-address and --ray-gpus-per-worker need --executor ray"]
     assert not (tmp_path / "b").exists()
+
+
+def test_workers_are_not_held_back_by_the_http_clients_bound(tmp_path):
+    """--workers 6 has six requests in flight at once on one server (the client's default bound of 4 held them to 4)."""
+    from pap_agent.backends.openai_chat import DEFAULT_MAX_CONCURRENCY
+    from pap_agent.cli import main as cli_main
+    from tests.fake_server import FakeServer
+
+    workers = DEFAULT_MAX_CONCURRENCY + 2
+    panos = generate(tmp_path / "synth", n_scenes=workers, objects_per_scene=1, erp_hw=(64, 128), seed=11)
+    lock, in_flight, peak, all_in = threading.Lock(), [0], [0], threading.Event()
+
+    def reply(body):
+        with lock:
+            in_flight[0] += 1
+            peak[0] = max(peak[0], in_flight[0])
+            if in_flight[0] == workers:
+                all_in.set()
+        all_in.wait(10.0)  # every request waits (at most 10 s) until all of them are in flight
+        with lock:
+            in_flight[0] -= 1
+        return '{"object": "red chair", "affordance_question": "Where can I sit?"}'
+
+    server = FakeServer()
+    server.reply = reply
+    try:
+        argv = ["dataset", "qa", str(panos), "--out", str(tmp_path / "qa"), "--vlm-base-url", server.url, "--vlm-model", "m", "--no-progress", "--erp-width", "128", "--face-size", "16", "--workers", str(workers)]
+        assert cli_main(argv) == 0
+    finally:
+        server.close()
+    assert peak[0] == workers and all_in.is_set()

@@ -15,6 +15,10 @@ from .base import BackendError, ChatRequest, Detections
 from .encoding import image_data_url, parse_image_encoding
 
 
+DEFAULT_MAX_CONCURRENCY = 4
+"""Requests one :class:`OpenAIChatClient` has in flight at once unless told otherwise."""
+
+
 class OpenAIChatClient:
     """A small, thread-safe client for ``POST {base_url}/chat/completions``.
 
@@ -26,10 +30,11 @@ class OpenAIChatClient:
       timeout: seconds per request.
       retries: extra attempts after a timeout, connection error, HTTP 429/5xx
         or a malformed body, with exponential backoff.
-      max_concurrency: requests in flight at once across threads.
+      max_concurrency: requests in flight at once across threads (the commands raise it to their
+        ``--workers``, so the threads sharing a client are never held back by it).
     """
 
-    def __init__(self, base_url: str, model: str, *, api_key_env: str | None = "OPENAI_API_KEY", timeout: float = 120.0, retries: int = 3, backoff: float = 1.0, max_concurrency: int = 4, transport: httpx.BaseTransport | None = None):
+    def __init__(self, base_url: str, model: str, *, api_key_env: str | None = "OPENAI_API_KEY", timeout: float = 120.0, retries: int = 3, backoff: float = 1.0, max_concurrency: int = DEFAULT_MAX_CONCURRENCY, transport: httpx.BaseTransport | None = None):
         if not base_url:
             raise ValueError("base_url must not be empty")
         self.base_url = base_url.rstrip("/")

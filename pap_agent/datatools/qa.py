@@ -606,10 +606,10 @@ def _model_builders(args) -> dict[str, Callable[[], object]]:
 
 
 def _http_vlm(args, url: str, name: str):
-    from ..backends.openai_chat import OpenAIChatClient, OpenAIVLM
-    from ..preflight import probe_server
+    from ..backends.openai_chat import OpenAIVLM
+    from ..preflight import http_client, probe_server
 
-    client = OpenAIChatClient(url, name, api_key_env=args.vlm_api_key_env, timeout=args.vlm_timeout, retries=args.vlm_retries)
+    client = http_client(args, url, name)
     probe_server(client, "--vlm-base-url")  # before any panorama is decoded
     return OpenAIVLM(client, max_tokens=args.max_tokens)
 
