@@ -1,10 +1,12 @@
-"""Throughput of `pap dataset pseudo` and `pap eval` against a loopback VLM server with a fixed latency per request.
+"""Throughput of `pap dataset pseudo`, `pap eval` and `pap dataset qa` against a loopback VLM server with a fixed latency per request.
 
 Both commands run in this process through the CLI (`pap ... --vlm-base-url URL`), with the colour detector and
 box segmenter stand-ins, on small generated panoramas (256x128, a red box in each, two questions per panorama;
 the routing image 512 px wide, `--route-width 512`, not the default 2000 px that would upscale them). Every
 question costs one routing request, answered `--delay` seconds after it arrives (the server answers requests
 concurrently), so with W workers the ideal is W / delay questions per second until something else saturates.
+For `pap dataset qa` a task is one panorama: one request with its seven images (the 256x128 panorama and six
+32 px faces), answered with two questions.
 
 For each command, executor (local threads, Ray actors) and worker count, it reports the wall time of the
 command, the questions per second over the whole command, and the steady rate between the first and the last
@@ -16,6 +18,8 @@ mostly wait on the server). Each run writes into a fresh folder, so nothing is r
     python benchmarks/engine_throughput.py --command pseudo --executor ray
     python benchmarks/engine_throughput.py --command eval --executor local
     python benchmarks/engine_throughput.py --command eval --executor ray
+    python benchmarks/engine_throughput.py --command qa --executor local
+    python benchmarks/engine_throughput.py --command qa --executor ray
     python benchmarks/engine_throughput.py --table     # writes the section of benchmarks/RESULTS.md
 
 Each invocation adds its rows to benchmarks/engine_throughput.json (the table reads them all).
@@ -83,6 +87,9 @@ def run_one(command: str, executor: str, workers: int, root: Path, url: str, dat
     if command == "pseudo":
         argv = ["dataset", "pseudo", str(root / "panos"), "--out", str(out / "ds"), "--queue", str(root / "qa"), *http, *STANDINS]
         log = out / "ds" / ".pap_pseudo" / "results.jsonl"
+    elif command == "qa":
+        argv = ["dataset", "qa", str(root / "panos"), "--out", str(out / "qa"), *http, "--erp-width", "256", "--face-size", "32", "--no-progress", "--vlm-retries", "0"]
+        log = out / "qa" / "answers.jsonl"
     else:
         argv = ["eval", str(dataset), "--out", str(out / "run"), *http, *STANDINS]
         log = out / "run" / "results.jsonl"
@@ -106,7 +113,7 @@ def run_one(command: str, executor: str, workers: int, root: Path, url: str, dat
 def measure(args) -> None:
     root = Path(tempfile.mkdtemp(prefix="pap-engine-bench-"))
     make_inputs(root, args.panoramas)
-    server = LatencyServer(ROUTE, delay=args.delay)
+    server = LatencyServer(QA if args.command == "qa" else ROUTE, delay=args.delay)
     dataset = None
     if args.command == "eval":  # the labels of a local pseudo run are the dataset
         from pap_agent.cli import main as cli_main
@@ -141,26 +148,29 @@ def table() -> None:
         "## Data engine and evaluation throughput (`benchmarks/engine_throughput.py`)",
         "",
         f"Loopback VLM server answering each request {rows[0]['delay_s']:g} s after it arrives (concurrently), colour detector and box segmenter",
-        f"stand-ins, {rows[0]['questions']} questions (256x128 panoramas, `--route-width 512`, one routing request each); {rows[0]['cores']} cores, shared with other jobs (load average in",
-        "the table). Ray: a local instance with 8 logical CPUs, one actor per worker. *q/s* is over the whole command; *steady q/s*",
+        f"stand-ins, {next(r['questions'] for r in rows if r['command'] != 'qa')} questions (256x128 panoramas, `--route-width 512`, one routing request each); {rows[0]['cores']} cores, shared with other jobs (load average in",
+        "the table). `pap dataset qa`: one task per panorama (one request with its seven images). Ray: a local instance with 8 logical",
+        "CPUs, one actor per worker. *q/s* (tasks per second) is over the whole command; *steady q/s*",
         "between the first and the last result (without the actors' start); *speedup* is q/s over local with 1 worker of the same command.",
         "",
         "| command | executor | workers | wall s | q/s | steady q/s | first result s | speedup | load |",
         "|---|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    for r in sorted(rows, key=lambda r: (r["command"] != "pseudo", r["executor"], r["workers"])):
+    names = {"pseudo": "dataset pseudo", "eval": "eval", "qa": "dataset qa"}
+    for r in sorted(rows, key=lambda r: (list(names).index(r["command"]), r["executor"], r["workers"])):
         speed = r["per_s"] / base[r["command"]]["per_s"] if r["command"] in base else float("nan")
-        lines.append(f"| `pap {'dataset pseudo' if r['command'] == 'pseudo' else 'eval'}` | {r['executor']} | {r['workers']} | {r['wall_s']:.1f} | {r['per_s']:.2f} | {r['steady_per_s']:.2f} | {r['first_result_s']:.1f} | {speed:.2f}x | {r['load']} |")
+        lines.append(f"| `pap {names[r['command']]}` | {r['executor']} | {r['workers']} | {r['wall_s']:.1f} | {r['per_s']:.2f} | {r['steady_per_s']:.2f} | {r['first_result_s']:.1f} | {speed:.2f}x | {r['load']} |")
     lines += [
         "",
         "The server never saturates here (it answers every request concurrently after 1 s); the two shared cores do. Local threads",
-        "follow the worker count to 2 workers and then flatten, as each question also costs the pipeline's own CPU work (routing",
-        "image, gaze views, back-projection, PNG encoding). Ray's steady rate grows with the actors in the same way, but every actor",
-        "is a new process that imports the pipeline and compiles its JAX kernels before its first result (*first result s*: about",
-        "20 s for one actor and 80-100 s for eight on these two cores), which dominates a 24-question run: on one small machine",
-        "threads win end to end. The actor pool is for a cluster, where actors start on their own cores and GPUs and a job lasts",
-        "hours. The local runs' steady rate includes their own JAX compiles (in the first questions), which is why one local",
-        "worker's steady rate is below one Ray actor's.",
+        "grow less than the worker count (`pap dataset pseudo` 1.64x at 2 workers, 2.52x at 4, 3.08x at 8), as each question also",
+        "costs the pipeline's own CPU work (routing image, gaze views, back-projection, PNG encoding). `pap dataset qa` does little",
+        "besides waiting (seven small images per panorama), so its threads follow the worker count to 8; before the commands' HTTP",
+        "clients let `--workers` requests be in flight (a client allowed 4), 8 QA workers ran 3.84 tasks/s against 3.80 for 4 (16",
+        "panoramas, the same session). Ray's steady rate grows with the actors in the same way, but every actor is a new process",
+        "that imports the pipeline and compiles its JAX kernels before its first result (*first result s*: 10-12 s for one actor",
+        "and about 30 s for eight on these two cores), which dominates a run this short: on one small machine threads win end to",
+        "end. The actor pool is for a cluster, where actors start on their own cores and GPUs and a job lasts hours.",
     ]
     replace_section(Path(__file__).with_name("RESULTS.md"), "<!-- engine -->", "\n".join(lines) + "\n")
     print("\n".join(lines))
@@ -168,7 +178,7 @@ def table() -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--command", choices=["pseudo", "eval"], default="pseudo")
+    ap.add_argument("--command", choices=["pseudo", "eval", "qa"], default="pseudo")
     ap.add_argument("--executor", choices=["local", "ray"], default="local")
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2, 4, 8])
     ap.add_argument("--panoramas", type=int, default=16, help="panoramas (two questions each)")

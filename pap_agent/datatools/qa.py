@@ -36,7 +36,7 @@ import re
 import socket
 import time
 from pathlib import Path
-from typing import Callable, Mapping, Protocol, Sequence, runtime_checkable
+from typing import TYPE_CHECKING, Callable, Mapping, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 import panogeo as pg
@@ -45,6 +45,9 @@ from ..backends.base import BackendError
 from ..eval.dataset import IMAGE_SUFFIXES, slug
 from ..imaging import PanoramaSource, as_source, resize
 from ..files import JsonlWriter, atomic_write, read_jsonl, write_json
+
+if TYPE_CHECKING:
+    from ..executors import ExecutorSpec
 
 FACE_NAMES = ("Front", "Right", "Back", "Left", "Top", "Bottom")
 """Cube faces in the order the prompt names them (panogeo's ``e2c`` order F R B L U D)."""
@@ -479,7 +482,7 @@ def run_qa(
     erp_width: int = 2000,
     face_size: int = 1024,
     progress: bool = True,
-    executor=None,
+    executor: ExecutorSpec | None = None,
 ) -> list[Candidate]:
     """Ask every model about every panorama (skipping what a previous run finished) and write the queue.
 
@@ -653,7 +656,7 @@ def qa_backends(args) -> dict:
     return out
 
 
-def qa_executor(args) -> tuple:
+def qa_executor(args) -> tuple[ExecutorSpec, QAModels]:
     """``(ExecutorSpec, QAModels)``: the executor of the QA step and its models: built here for threads, in every actor for Ray (servers probed here first).
 
     Raises:
