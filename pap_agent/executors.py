@@ -21,6 +21,7 @@ actors (``concurrency``), each asking for ``gpus_per_worker`` GPUs.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import math
@@ -276,16 +277,36 @@ def _connect(spec: ExecutorSpec) -> bool:
     return True
 
 
+@contextlib.contextmanager
+def ray_session(spec: ExecutorSpec):
+    """Ray joined (or a local instance started) for the whole ``with`` block when ``spec.kind`` is ``"ray"``; nothing for ``"local"``.
+
+    Every :func:`run_tasks` inside the block uses that connection, so a command with several steps
+    on Ray (``pap dataset pseudo``'s QA step, then the pipeline) starts one instance, not one per
+    step. An instance started here is shut down when the block ends; one already running is left.
+    """
+    if spec.kind != "ray":
+        yield
+        return
+    import ray
+
+    started = _connect(spec)
+    try:
+        yield
+    finally:
+        if started:
+            ray.shutdown()
+
+
 def _run_ray(tasks: Sequence[T], setup, on_result, spec: ExecutorSpec, stop: threading.Event) -> None:
     from ray import cloudpickle
     import ray
 
-    started = _connect(spec)
-    ctx = ray.data.DataContext.get_current()
-    ctx.enable_progress_bars = False  # the command's own bar counts the results as they are written
-    ctx.print_on_execution_start = False
-    logging.getLogger("ray.data").setLevel(logging.WARNING)
-    try:
+    with ray_session(spec):
+        ctx = ray.data.DataContext.get_current()
+        ctx.enable_progress_bars = False  # the command's own bar counts the results as they are written
+        ctx.print_on_execution_start = False
+        logging.getLogger("ray.data").setLevel(logging.WARNING)
         items = [{"index": i, "task": pickle.dumps(t)} for i, t in enumerate(tasks)]
         ds = ray.data.from_items(items, override_num_blocks=len(items))  # one task per block: spread, and streamed back one by one
         kwargs = dict(num_gpus=spec.gpus_per_worker) if spec.gpus_per_worker else {}
@@ -297,6 +318,3 @@ def _run_ray(tasks: Sequence[T], setup, on_result, spec: ExecutorSpec, stop: thr
             if stop.is_set():
                 break
             on_result(tasks[int(row["index"])], cloudpickle.loads(row["result"]))
-    finally:
-        if started:
-            ray.shutdown()

@@ -102,7 +102,7 @@ def run_pseudo_command(argv: list[str]) -> int:
     from ..eval.commands import method_identity
     from ..eval.runner import prepare_run_dir
     from ..methods import get_method
-    from ..executors import executor_from_args, has_in_process_model
+    from ..executors import executor_from_args, has_in_process_model, ray_session
     from .pseudo import read_dropped, run_dir_of, run_pseudo, tasks_of
     from .qa import find_panoramas
     from .quality import parse_min_quality
@@ -137,22 +137,23 @@ def run_pseudo_command(argv: list[str]) -> int:
         prepare_run_dir(run_dir_of(args.out), identity, invocation, args.allow_mismatch, dry_run=True)
     except provenance.RunMismatch as e:
         raise ArgError(f"--out {e}") from None
-    candidates = _questions(args, panos)
-    tasks, skipped = tasks_of(candidates, panos)
-    if not tasks:
-        raise ArgError(f"no questions for the {len(panos)} panorama(s) under {args.input} ({skipped} queued object(s) belong to other scenes)")
-    if executor.kind == "local":
-        real = preflight.build_backends(args, **needs)
-        make_backends = lambda: real  # noqa: E731 - the threads share one set, as pap eval's do
-    else:
-        if not has_in_process_model(backends):
-            preflight.build_backends(args, **needs)  # probes the servers here: an unreachable one is one line, before any actor starts
-        make_backends = functools.partial(preflight.build_backends, args, **needs)
-    try:
-        outcome = run_pseudo(tasks, args.out, config, make_backends, method=method, identity=identity, invocation=invocation, executor=executor, rules=rules, allow_mismatch=args.allow_mismatch, max_errors=args.max_errors, progress=not args.no_progress)
-    except KeyboardInterrupt:
-        print(f"pap: interrupted: the log in {run_dir_of(args.out)} keeps every finished question; the same command resumes", file=sys.stderr)
-        return EXIT_INTERRUPTED
+    with ray_session(executor):  # one Ray instance for the QA step and the pipeline
+        candidates = _questions(args, panos)
+        tasks, skipped = tasks_of(candidates, panos)
+        if not tasks:
+            raise ArgError(f"no questions for the {len(panos)} panorama(s) under {args.input} ({skipped} queued object(s) belong to other scenes)")
+        if executor.kind == "local":
+            real = preflight.build_backends(args, **needs)
+            make_backends = lambda: real  # noqa: E731 - the threads share one set, as pap eval's do
+        else:
+            if not has_in_process_model(backends):
+                preflight.build_backends(args, **needs)  # probes the servers here: an unreachable one is one line, before any actor starts
+            make_backends = functools.partial(preflight.build_backends, args, **needs)
+        try:
+            outcome = run_pseudo(tasks, args.out, config, make_backends, method=method, identity=identity, invocation=invocation, executor=executor, rules=rules, allow_mismatch=args.allow_mismatch, max_errors=args.max_errors, progress=not args.no_progress)
+        except KeyboardInterrupt:
+            print(f"pap: interrupted: the log in {run_dir_of(args.out)} keeps every finished question; the same command resumes", file=sys.stderr)
+            return EXIT_INTERRUPTED
     lay = outcome.layout
     print(f"{len(panos)} panorama(s), {len(tasks)} question(s): {lay['written'] + lay['unchanged']} pseudo-label(s) in {args.out} "
           f"({lay['written']} written now, {outcome.evaluated} question(s) run now), {lay['people']} kept as people left them, {lay['rejected']} rejected in review")
