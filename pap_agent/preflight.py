@@ -326,14 +326,11 @@ def build_backends(args, need_vlm: bool = True, need_detector: bool = True) -> t
     from .backends.registry import make_detector, make_segmenter, make_vlm
     from .prompts import ROUTING_JSON_SCHEMA
 
-    def client(url, model):
-        return http_client(args, url, model)
-
-    vlm_client = client(args.vlm_base_url, args.vlm_model) if need_vlm and args.vlm_base_url else None
+    vlm_client = http_client(args, args.vlm_base_url, args.vlm_model) if need_vlm and args.vlm_base_url else None
     grounder = getattr(args, "grounder", None)
     det_url = args.detector_base_url or (None if grounder else args.vlm_base_url)
     http_detector = need_detector and (detector_spec(args) == "rex-omni-http" if not grounder else not args.detector)
-    det_client = client(det_url, args.detector_model) if det_url and http_detector else None
+    det_client = http_client(args, det_url, args.detector_model) if det_url and http_detector else None
     if vlm_client is not None:
         probe_server(vlm_client, "--vlm-base-url")
     if det_client is not None and (vlm_client is None or det_url != args.vlm_base_url):

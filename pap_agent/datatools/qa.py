@@ -441,15 +441,7 @@ class QAModels:
     @classmethod
     def built(cls, vlms: Mapping[str, object]) -> "QAModels":
         """Models already built here (threads share them; Ray actors get pickled copies)."""
-        return cls(tuple(vlms), _Built(dict(vlms)))
-
-
-@dataclasses.dataclass(frozen=True)
-class _Built:
-    vlms: dict
-
-    def __call__(self) -> dict:
-        return self.vlms
+        return cls(tuple(vlms), functools.partial(dict, vlms))
 
 
 def _answers(pano: Panorama, vlms: Mapping[str, object], erp_width: int, face_size: int) -> list[dict]:
