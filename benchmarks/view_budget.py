@@ -9,19 +9,27 @@ with a kept camera and with a new camera every call. Every case runs once untime
 call, in a new order every round; medians over the rounds. The sum of the map and the sampling is
 what a new camera costs at the least, so it says how close a fresh view can come to a target.
 
-    python benchmarks/view_budget.py [--repeat 15]    # prints the table and writes its RESULTS.md section
+`--views 16` times a job of 16 views (16.7M pixels, one kernel call per view) against 16 `cv2.remap`
+calls: `gaze`, with its results' memory recycled (`tiles.KEPT_RESULT_BYTES`) and without; its
+kernels alone, each call's output dropped (the least the job computes); and the kernels writing in
+place into one donated job buffer, reused once the result is dropped (no copy into the result: an
+experiment kept here, not a library path).
+
+    python benchmarks/view_budget.py [--repeat 15] [--views 16]    # prints the table and writes its RESULTS.md section
 """
 
 from __future__ import annotations
 
 import argparse
-import itertools
 import sys
 import time
+import weakref
+from functools import partial
 from pathlib import Path
 
 import jax
 import numpy as np
+from jax import lax
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -29,12 +37,16 @@ import panogeo as pg  # noqa: E402
 from panogeo import sampling, tiles, views  # noqa: E402
 from panogeo.camera import tile_params  # noqa: E402
 
-PEER, FLOOR = "py360convert (cached map)", "cv2.remap (precomputed map)"
+from _floor import FLOOR, remap_floor  # noqa: E402
+from _fresh import fresh_cameras  # noqa: E402
+
+PEER = "py360convert (cached map)"
+IN_PLACE = "panogeo kernels in place into one reused job buffer (experiment)"
+NOT_RECYCLED = "panogeo gaze, new cameras each call, results not recycled (`KEPT_RESULT_BYTES = 0`)"
 
 
 def cases(erp: np.ndarray) -> dict:
     """The timed functions for one panorama (its dtype decides py360convert's and panogeo's paths)."""
-    import cv2
     import py360convert
 
     e_j = jax.device_put(erp)
@@ -51,16 +63,78 @@ def cases(erp: np.ndarray) -> dict:
     taps = sampling.packed_taps_jit(uv, hw, "bilinear", sampling.compute_dtype(padded.dtype))
     u, v = pg.gaze_coordinates(cam, hw)
     mu, mv = (np.asarray(u) % hw[1]).astype(np.float32), np.asarray(v).astype(np.float32)
-    fresh = itertools.cycle([pg.Camera.from_degrees(7.0 + 1e-3 * k, 10.0, 0.0, 90.0, width=1024, height=1024) for k in range(1, 101)])
+    fresh = fresh_cameras(7.0)
     return {
         PEER: lambda: py360convert.e2p(erp, 90, 7.0, 10, (1024, 1024)),
-        FLOOR: lambda: cv2.remap(erp, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP),
+        FLOOR: remap_floor(erp, mu[None], mv[None]),
         "panogeo map kernel alone": map_kernel,
         "panogeo sampling kernel, from the map": lambda: sampling.sample_packed_jit(padded, uv, mode="bilinear", channels=channels),
         "panogeo blend, from kept taps": lambda: sampling.blend_padded_jit(padded, *taps, channels=channels),
         "panogeo map + sampling kernels, back to back": lambda: sampling.sample_packed_jit(padded, map_kernel(), mode="bilinear", channels=channels),
         "panogeo gaze, kept camera": lambda: pg.gaze(e_j, cam),
         "panogeo gaze, a new camera each call": lambda: pg.gaze(e_j, next(fresh)),
+    }
+
+
+def cases_16(erp: np.ndarray) -> dict:
+    """The timed functions of a 16-view job (one 1024x1024 view per kernel call), against 16 ``cv2.remap`` calls."""
+    e_j = jax.device_put(erp)
+    padded, channels = sampling.padded_erp(e_j), sampling.image_channels(e_j)
+    hw = erp.shape[:2]
+    yaws = np.linspace(-180, 180, 16, endpoint=False) + 7.0
+    cams = pg.Camera.from_degrees(yaws, 10.0, 0.0, 90.0, width=1024, height=1024)
+    plan = tiles.plan_chunks(16, (1024, 1024))
+    params, origins = tile_params(cams)[plan.item], plan.origin
+    calls = plan.calls()
+    u, v = pg.gaze_coordinates(cams, hw)
+    mu = (np.asarray(u) % hw[1]).astype(np.float32).reshape(16, 1024, 1024)
+    mv = np.asarray(v).astype(np.float32).reshape(16, 1024, 1024)
+    fresh = fresh_cameras(yaws)
+
+    def call(idx):
+        return sampling.sample_packed_jit(padded, views._uv_chunks(params[idx], origins[idx], hw, tiles.CHUNK, cams.convention), mode="bilinear", channels=channels)
+
+    def kernels_only():
+        last = None
+        for idx, _ in calls:
+            out = call(idx)
+            if last is not None:
+                last.block_until_ready()
+            last = out
+        return last
+
+    @jax.jit
+    def write(buf, out, start):
+        return lax.dynamic_update_slice(buf, out, (start,) + (0,) * (out.ndim - 1))
+
+    @partial(jax.jit, donate_argnums=0)
+    def sample_into(buf, start, uv):
+        return write(buf, sampling.sample_packed(padded, uv, "bilinear", channels), start)
+
+    spare: list = []
+
+    def in_place():
+        buf = spare.pop() if spare else jax.numpy.zeros((plan.size, tiles.CHUNK) + erp.shape[2:], erp.dtype)
+        for idx, _ in calls:
+            buf = sample_into(buf, np.int32(idx[0]), views._uv_chunks(params[idx], origins[idx], hw, tiles.CHUNK, cams.convention))
+        out = np.from_dlpack(buf)  # read-only, no copy; the buffer is reused once this array is dropped
+        weakref.finalize(out, spare.append, buf)
+        return out.reshape((16, 1024, 1024) + erp.shape[2:])
+
+    def not_recycled():
+        budget, tiles.KEPT_RESULT_BYTES = tiles.KEPT_RESULT_BYTES, 0
+        try:
+            return pg.gaze(e_j, next(fresh))
+        finally:
+            tiles.KEPT_RESULT_BYTES = budget
+
+    return {
+        FLOOR: remap_floor(erp, mu, mv),
+        "panogeo kernels alone, each call's output dropped": kernels_only,
+        IN_PLACE: in_place,
+        "panogeo gaze, kept cameras (above the kept budget: computed)": lambda: pg.gaze(e_j, cams),
+        "panogeo gaze, new cameras each call": lambda: pg.gaze(e_j, next(fresh)),
+        NOT_RECYCLED: not_recycled,
     }
 
 
@@ -84,9 +158,12 @@ def measure(fns: dict, repeat: int) -> dict[str, float]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeat", type=int, default=15, help="rounds")
+    ap.add_argument("--views", type=int, choices=(1, 16), default=1, help="one view (beside py360convert) or a job of 16")
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     erp8 = rng.integers(0, 255, (1000, 2000, 3)).astype(np.uint8)
+    if args.views == 16:
+        return main_16(erp8, args.repeat)
     lines = [
         "<!-- budget -->",
         "## One view's budget (`benchmarks/view_budget.py`)",
@@ -112,6 +189,43 @@ def main() -> None:
     from _results import replace_section
 
     replace_section(Path(__file__).with_name("RESULTS.md"), "<!-- budget -->", "\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+def main_16(erp8: np.ndarray, repeat: int) -> None:
+    """The 16-view table and its RESULTS.md section."""
+    lines = [
+        "<!-- budget-16 -->",
+        "## A 16-view job's budget (`benchmarks/view_budget.py --views 16`)",
+        "",
+        "16 views of 1024x1024 (one kernel call each) from 2000x1000, every row interleaved in one process (a settling call",
+        f"before each timed call, a new order each of {repeat} rounds), ms and ratio to 16 `cv2.remap` calls with precomputed maps",
+        "(`benchmarks/_floor.py`).",
+        "",
+        "| dtype | case | warm median ms | vs floor |",
+        "|---|---|---:|---:|",
+    ]
+    rows = {}
+    for dtype, erp in (("uint8", erp8), ("float32", erp8.astype(np.float32) / 255)):
+        rows[dtype] = ms = measure(cases_16(erp), repeat)
+        lines += [f"| {dtype} | {k} | {m:.1f} | {m / ms[FLOOR]:.2f} |" for k, m in ms.items()]
+
+    def ratios(a: str, b: str) -> str:
+        return " and ".join(f"{rows[d][a] / rows[d][b]:.2f}x ({d})" for d in rows)
+
+    slower = all(ms[IN_PLACE] > ms["panogeo gaze, new cameras each call"] for ms in rows.values())
+    lines += [
+        "",
+        "The floor writes into outputs allocated once, so it pays no page faults; the kernels alone write each call's output",
+        "into the same few buffers, which stay in the 16 MB L3 cache, so it is the least the job computes. A job that returns",
+        "16 views writes 50-201 MB of new results. Recycling the dropped results' memory (`tiles.KEPT_RESULT_BYTES`) runs at",
+        f"{ratios('panogeo gaze, new cameras each call', NOT_RECYCLED)} the time of fresh memory in this table; writing the",
+        f"kernels' outputs in place into one donated buffer runs at {ratios(IN_PLACE, 'panogeo gaze, new cameras each call')}",
+        "`gaze`'s time" + (", so the library copies into recycled memory instead." if slower else "."),
+    ]
+    from _results import replace_section
+
+    replace_section(Path(__file__).with_name("RESULTS.md"), "<!-- budget-16 -->", "\n".join(lines) + "\n")
     print("\n".join(lines))
 
 

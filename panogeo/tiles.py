@@ -20,6 +20,8 @@ import math
 
 import numpy as np
 
+from ._recycled import RecycledResults
+
 TILE = 128
 """Tile side in pixels."""
 
@@ -30,6 +32,17 @@ Two sizes mean at most two compiles per kernel, panorama size, dtype and mode, a
 of padding per job. Calls of 64 chunks (one 1024x1024 view) beat calls of 8 on a quiet 2-core
 machine (one float32 view 19 ms against 25 ms, issue 19): fewer dispatches of the small per-call
 work; the calls of 8 keep the padding of small views and of each job's tail small."""
+
+KEPT_RESULT_BYTES = 256 << 20
+"""Bytes of dropped job results kept for the next jobs' results (0 keeps none).
+
+A job of several kernel calls (16 float32 views of 1024x1024: 201 MB) copies its calls' pixels into
+one new array. Memory that large is mapped anew by every job and faulted in as it is written (tens of
+ms of system time per such job, more once the process's memory is fragmented); a result of the same
+size that the caller has dropped (no view of it left) lends its memory instead. Results under 32 MB
+are plain ``np.empty`` (the C allocator reuses those itself)."""
+
+_results = RecycledResults(KEPT_RESULT_BYTES)
 
 CHUNK = TILE * TILE
 """Pixels per chunk of a view: the views' kernel computes runs of pixels in row-major order (see :class:`ChunkPlan`)."""
@@ -139,10 +152,12 @@ def run_chunks(kernel, plan: ChunkPlan, *per_chunk: np.ndarray) -> list[np.ndarr
 
     Returns:
       Numpy arrays, each written once from the kernel outputs (a zero-copy view of them when one
-      call covers the job and the images fill their chunks exactly). At most two calls are in
-      flight: each call is dispatched while the one before is copied.
+      call covers the job and the images fill their chunks exactly; else in memory of a dropped
+      earlier result when one of the size is kept, :data:`KEPT_RESULT_BYTES`). At most two calls
+      are in flight: each call is dispatched while the one before is copied.
     """
     calls = plan.calls()
+    _results.set_budget(KEPT_RESULT_BYTES)
     n_items, (h, w) = plan.size // plan.per_item, plan.shape
     if len(calls) == 1:
         (res, _, _), = _one_call_ahead(kernel, calls, per_chunk)
@@ -151,7 +166,7 @@ def run_chunks(kernel, plan: ChunkPlan, *per_chunk: np.ndarray) -> list[np.ndarr
         flats = None
         for res, idx, count in _one_call_ahead(kernel, calls, per_chunk):
             if flats is None:
-                flats = [np.empty((plan.size * plan.chunk,) + r.shape[2:], r.dtype) for r in res]
+                flats = [_results.empty((plan.size * plan.chunk,) + r.shape[2:], r.dtype) for r in res]
             first = int(idx[0]) * plan.chunk
             for r, flat in zip(res, flats, strict=True):
                 flat[first : first + count * plan.chunk] = np.asarray(r)[:count].reshape((-1,) + flat.shape[1:])

@@ -1,0 +1,84 @@
+"""Large result arrays whose memory a later job reuses once the caller has dropped every view of them.
+
+A job of many views returns one large array (16 float32 views of 1024x1024: 201 MB). Fresh memory
+that large is mapped anew by every job and faulted in page by page as the kernels' pixels are copied
+in: zeroed huge pages at best, and 4K pages once the process's memory is fragmented (after a peer
+library's large temporaries: 25k page faults per job, issue 19). Memory of a dropped result of the
+same size is reused instead.
+
+A result is handed out as a numpy array over a *lease*, a small object that every view of the array
+keeps alive (numpy's ``base`` chain); when the last view is gone the lease is collected and its memory
+goes back to a pool of at most ``budget`` idle bytes, the oldest dropped first. Memory is never
+reused while any view of it is alive, and the arrays are ordinary writable numpy arrays.
+"""
+
+from __future__ import annotations
+
+import collections
+import threading
+import weakref
+
+import numpy as np
+
+MIN_BYTES = 32 << 20
+"""Results smaller than this are plain ``np.empty``: the C allocator reuses memory of that size itself (glibc maps anew only above 32 MB)."""
+
+
+class _Lease:
+    """Exposes ``raw``'s bytes as an array of ``shape`` and ``dtype`` (numpy's array interface); alive while any view is."""
+
+    def __init__(self, raw: np.ndarray, shape: tuple[int, ...], dtype: np.dtype):
+        self.raw = raw
+        self.__array_interface__ = {"data": (raw.ctypes.data, False), "shape": shape, "typestr": dtype.str, "version": 3}
+
+
+class RecycledResults:
+    """A pool of result memory: :meth:`empty` hands out arrays, and their memory comes back when they are dropped."""
+
+    def __init__(self, budget: int):
+        self.budget = int(budget)
+        self._idle: list[np.ndarray] = []  # raw uint8 buffers, oldest first
+        self._returned: collections.deque = collections.deque()  # filled by finalizers: an atomic append, no lock (they run inside any allocation)
+        self._lock = threading.Lock()
+
+    def empty(self, shape: tuple[int, ...], dtype) -> np.ndarray:
+        """An uninitialised writable array, like ``np.empty``; its memory is a dropped result's when one of its size is idle."""
+        dtype = np.dtype(dtype)
+        shape = tuple(int(s) for s in shape)
+        nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+        if nbytes < MIN_BYTES or self.budget <= 0 or dtype.hasobject:
+            return np.empty(shape, dtype)
+        raw = self._take(nbytes)
+        if raw is None:
+            raw = np.empty(nbytes, np.uint8)
+        lease = _Lease(raw, shape, dtype)
+        weakref.finalize(lease, self._returned.append, raw)
+        return np.asarray(lease)
+
+    def _take(self, nbytes: int) -> np.ndarray | None:
+        with self._lock:
+            self._collect()
+            for i, raw in enumerate(self._idle):
+                if raw.nbytes == nbytes:
+                    return self._idle.pop(i)
+        return None
+
+    def _collect(self) -> None:
+        """Move returned buffers into the idle list and trim it to the budget (lock held)."""
+        while self._returned:
+            self._idle.append(self._returned.popleft())
+        used = sum(r.nbytes for r in self._idle)
+        while self._idle and used > self.budget:
+            used -= self._idle.pop(0).nbytes
+
+    def idle_bytes(self) -> int:
+        """Bytes of dropped results kept for reuse."""
+        with self._lock:
+            self._collect()
+            return sum(r.nbytes for r in self._idle)
+
+    def set_budget(self, budget: int) -> None:
+        """Change the budget of idle bytes, dropping the oldest beyond it (0 keeps none and reuses nothing)."""
+        with self._lock:
+            self.budget = int(budget)
+            self._collect()
