@@ -109,14 +109,21 @@ def test_click_see_mask_save_find_file(tmp_path, monkeypatch):
         right_x, right_y = _interior(seam_gt, np.arange(0, W // 8))
         # Frame both parts with the seam in the middle (viewport units: the panorama is 1 wide).
         x0, x1 = left_x / W - 0.05, (right_x + W) / W + 0.05
-        page.evaluate(f"window.app.S.viewer.viewport.fitBounds(new OpenSeadragon.Rect({x0}, {min(left_y, right_y) / W - 0.05}, {x1 - x0}, 0.1), true)")
-        page.wait_for_timeout(300)
-        page.wait_for_function("window.app.ready()", timeout=60000)
-        pl = page.evaluate(f"window.app.imageToPage({left_x}, {left_y})")
-        pr = page.evaluate(f"window.app.imageToPage({right_x + W}, {right_y})")  # the wrapped copy, right of the seam
-        box = page.locator("#viewer").bounding_box()
+
+        def inside(q, box):
+            return box["x"] < q["x"] < box["x"] + box["width"] and box["y"] < q["y"] < box["y"] + box["height"]
+
+        for _ in range(5):  # the panel may still change the viewer's size just after an item loads: fit again then
+            page.evaluate(f"window.app.S.viewer.viewport.fitBounds(new OpenSeadragon.Rect({x0}, {min(left_y, right_y) / W - 0.05}, {x1 - x0}, 0.1), true)")
+            page.wait_for_timeout(300)
+            page.wait_for_function("window.app.ready()", timeout=60000)
+            pl = page.evaluate(f"window.app.imageToPage({left_x}, {left_y})")
+            pr = page.evaluate(f"window.app.imageToPage({right_x + W}, {right_y})")  # the wrapped copy, right of the seam
+            box = page.locator("#viewer").bounding_box()
+            if inside(pl, box) and inside(pr, box):
+                break
         for q in (pl, pr):
-            assert box["x"] < q["x"] < box["x"] + box["width"] and box["y"] < q["y"] < box["y"] + box["height"], (q, box)
+            assert inside(q, box), (q, box)
         shot0 = page.screenshot()
         page.mouse.click(pl["x"], pl["y"])
         page.wait_for_function("Number(document.querySelector('#maskinfo').dataset.pixels || 0) > 0", timeout=60000)
