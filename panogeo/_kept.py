@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import threading
 from collections import OrderedDict
-from collections.abc import Hashable
+from collections.abc import Callable, Hashable
 from typing import Any
 
 
@@ -51,6 +51,22 @@ class KeptLRU:
             self._trim(size)
             self._items[key] = (size, value)
             self._used += size
+
+    def take(self, match: Callable[[Hashable], bool]) -> Any | None:
+        """Remove and return the least recently used value whose key satisfies ``match``, or ``None``."""
+        with self._lock:
+            for key, (size, value) in self._items.items():
+                if match(key):
+                    del self._items[key]
+                    self._used -= size
+                    return value
+        return None
+
+    @property
+    def used(self) -> int:
+        """Units of the values kept now."""
+        with self._lock:
+            return self._used
 
     def clear(self) -> None:
         """Drop every kept value."""

@@ -15,10 +15,12 @@ reused while any view of it is alive, and the arrays are ordinary writable numpy
 from __future__ import annotations
 
 import collections
-import threading
+import itertools
 import weakref
 
 import numpy as np
+
+from ._kept import KeptLRU
 
 MIN_BYTES = 32 << 20
 """Results smaller than this are plain ``np.empty``: the C allocator reuses memory of that size itself (glibc maps anew only above 32 MB)."""
@@ -36,49 +38,40 @@ class RecycledResults:
     """A pool of result memory: :meth:`empty` hands out arrays, and their memory comes back when they are dropped."""
 
     def __init__(self, budget: int):
-        self.budget = int(budget)
-        self._idle: list[np.ndarray] = []  # raw uint8 buffers, oldest first
+        self._idle = KeptLRU(budget)  # raw uint8 buffers under (nbytes, serial), oldest dropped first
         self._returned: collections.deque = collections.deque()  # filled by finalizers: an atomic append, no lock (they run inside any allocation)
-        self._lock = threading.Lock()
+        self._serial = itertools.count()
 
     def empty(self, shape: tuple[int, ...], dtype) -> np.ndarray:
         """An uninitialised writable array, like ``np.empty``; its memory is a dropped result's when one of its size is idle."""
         dtype = np.dtype(dtype)
         shape = tuple(int(s) for s in shape)
         nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
-        if nbytes < MIN_BYTES or self.budget <= 0 or dtype.hasobject:
+        if nbytes < MIN_BYTES or self._idle.budget <= 0 or dtype.hasobject:
             return np.empty(shape, dtype)
-        raw = self._take(nbytes)
+        self._collect()
+        raw = self._idle.take(lambda key: key[0] == nbytes)
         if raw is None:
             raw = np.empty(nbytes, np.uint8)
         lease = _Lease(raw, shape, dtype)
         weakref.finalize(lease, self._returned.append, raw)
         return np.asarray(lease)
 
-    def _take(self, nbytes: int) -> np.ndarray | None:
-        with self._lock:
-            self._collect()
-            for i, raw in enumerate(self._idle):
-                if raw.nbytes == nbytes:
-                    return self._idle.pop(i)
-        return None
-
     def _collect(self) -> None:
-        """Move returned buffers into the idle list and trim it to the budget (lock held)."""
-        while self._returned:
-            self._idle.append(self._returned.popleft())
-        used = sum(r.nbytes for r in self._idle)
-        while self._idle and used > self.budget:
-            used -= self._idle.pop(0).nbytes
+        """Move the returned buffers into the idle store (which drops the oldest beyond the budget)."""
+        while True:
+            try:
+                raw = self._returned.popleft()
+            except IndexError:  # empty (another thread may have taken the last one)
+                return
+            self._idle.put((raw.nbytes, next(self._serial)), raw, raw.nbytes)
 
     def idle_bytes(self) -> int:
         """Bytes of dropped results kept for reuse."""
-        with self._lock:
-            self._collect()
-            return sum(r.nbytes for r in self._idle)
+        self._collect()
+        return self._idle.used
 
     def set_budget(self, budget: int) -> None:
         """Change the budget of idle bytes, dropping the oldest beyond it (0 keeps none and reuses nothing)."""
-        with self._lock:
-            self.budget = int(budget)
-            self._collect()
+        self._idle.set_budget(budget)
+        self._collect()
