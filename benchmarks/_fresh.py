@@ -18,7 +18,7 @@ def fresh_cameras(yaws, n: int = 100):
     Offsets come from one counter for the whole process: ``gaze`` keeps the taps of cameras it sees
     a second time, keyed by the camera, the panorama's size and the compute dtype, so a float32 and
     a uint8 case that drew the same offsets would time the second one's sightings as keeping taps
-    (13 ms for one uint8 view, against 7 for a new camera). ``n`` exceeds what panogeo remembers
+    (one float32 view in ``view_budget.py``: 13.0 ms, against 8.0 for a new camera). ``n`` exceeds what panogeo remembers
     (``views._seen_once``), so a cycle that comes round again is new again.
     """
     yaws = np.asarray(yaws, dtype=np.float64)

@@ -39,6 +39,7 @@ from panogeo.camera import tile_params  # noqa: E402
 
 from _floor import FLOOR, remap_floor  # noqa: E402
 from _fresh import fresh_cameras  # noqa: E402
+from _results import replace_section  # noqa: E402
 
 PEER = "py360convert (cached map)"
 IN_PLACE = "panogeo kernels in place into one reused job buffer (experiment)"
@@ -91,8 +92,11 @@ def cases_16(erp: np.ndarray) -> dict:
     mv = np.asarray(v).astype(np.float32).reshape(16, 1024, 1024)
     fresh = fresh_cameras(yaws)
 
+    def uv(idx):
+        return views._uv_chunks(params[idx], origins[idx], hw, tiles.CHUNK, cams.convention)
+
     def call(idx):
-        return sampling.sample_packed_jit(padded, views._uv_chunks(params[idx], origins[idx], hw, tiles.CHUNK, cams.convention), mode="bilinear", channels=channels)
+        return sampling.sample_packed_jit(padded, uv(idx), mode="bilinear", channels=channels)
 
     def kernels_only():
         last = None
@@ -116,7 +120,7 @@ def cases_16(erp: np.ndarray) -> dict:
     def in_place():
         buf = spare.pop() if spare else jax.numpy.zeros((plan.size, tiles.CHUNK) + erp.shape[2:], erp.dtype)
         for idx, _ in calls:
-            buf = sample_into(buf, np.int32(idx[0]), views._uv_chunks(params[idx], origins[idx], hw, tiles.CHUNK, cams.convention))
+            buf = sample_into(buf, np.int32(idx[0]), uv(idx))
         out = np.from_dlpack(buf)  # read-only, no copy; the buffer is reused once this array is dropped
         weakref.finalize(out, spare.append, buf)
         return out.reshape((16, 1024, 1024) + erp.shape[2:])
@@ -186,8 +190,6 @@ def main() -> None:
         "peers' own times move between runs and scripts (py360convert's uint8 view took 12.5-14.4 ms in `run.py`'s six runs and",
         "16-20 ms alone in this session), so compare ratios within one table.",
     ]
-    from _results import replace_section
-
     replace_section(Path(__file__).with_name("RESULTS.md"), "<!-- budget -->", "\n".join(lines) + "\n")
     print("\n".join(lines))
 
@@ -223,8 +225,6 @@ def main_16(erp8: np.ndarray, repeat: int) -> None:
         f"kernels' outputs in place into one donated buffer runs at {ratios(IN_PLACE, 'panogeo gaze, new cameras each call')}",
         "`gaze`'s time" + (", so the library copies into recycled memory instead." if slower else "."),
     ]
-    from _results import replace_section
-
     replace_section(Path(__file__).with_name("RESULTS.md"), "<!-- budget-16 -->", "\n".join(lines) + "\n")
     print("\n".join(lines))
 
