@@ -72,7 +72,7 @@ def kernel_cache_sizes() -> dict[str, int]:
         mod = importlib.import_module(f"panogeo.{info.name}")
         for name, obj in vars(mod).items():
             # A jitted function imported into other modules is counted once, under its own module.
-            if hasattr(obj, "_cache_size") and getattr(obj, "__module__", "") == mod.__name__ and id(obj) not in seen:
+            if not isinstance(obj, type) and hasattr(obj, "_cache_size") and getattr(obj, "__module__", "") == mod.__name__ and id(obj) not in seen:
                 seen.add(id(obj))
                 out[f"{info.name}.{name}"] = obj._cache_size()
     return out

@@ -52,15 +52,18 @@ class KeptLRU:
             self._items[key] = (size, value)
             self._used += size
 
-    def take(self, match: Callable[[Hashable], bool]) -> Any | None:
-        """Remove and return the least recently used value whose key satisfies ``match``, or ``None``."""
+    def take(self, match: Callable[[Hashable], bool], spare: int = 0) -> Any | None:
+        """Remove and return the least recently used value whose key satisfies ``match``, or ``None``.
+
+        ``spare``: leave the ``spare`` most recently used matches (``None`` when there are no more).
+        """
         with self._lock:
-            for key, (size, value) in self._items.items():
-                if match(key):
-                    del self._items[key]
-                    self._used -= size
-                    return value
-        return None
+            keys = [key for key in self._items if match(key)]
+            if len(keys) <= spare:
+                return None
+            size, value = self._items.pop(keys[0])
+            self._used -= size
+            return value
 
     @property
     def used(self) -> int:

@@ -33,6 +33,7 @@ import numpy as np
 from jax import Array, lax
 
 from . import _validation as V
+from ._donated import DonatingKernel
 from ._math import small_int
 from .conventions import lat_to_v, lon_to_u
 from .spherical import wrap_lon
@@ -314,8 +315,8 @@ def sample_packed(padded: Array, uv: Array, mode: str = "bilinear", channels: in
     return sample_padded(padded, *unpack_uv(uv), mode, channels)
 
 
-sample_packed_jit = jax.jit(sample_packed, static_argnames=("mode", "channels"))
-"""The jitted :func:`sample_packed`: the sampling kernel of the chunked views."""
+sample_packed_jit = DonatingKernel(sample_packed, static_argnames=("mode", "channels"))
+"""The jitted :func:`sample_packed`: the sampling kernel of the chunked views (it writes into a dead output when one fits, :mod:`panogeo._donated`)."""
 
 
 @partial(jax.jit, static_argnames=("erp_hw", "mode", "dtype"))
@@ -324,8 +325,8 @@ def packed_taps_jit(uv: Array, erp_hw: tuple[int, int], mode: str, dtype) -> tup
     return padded_taps(*unpack_uv(uv), erp_hw, mode, dtype)
 
 
-blend_padded_jit = jax.jit(blend_padded, static_argnames=("channels",))
-"""The jitted :func:`blend_padded`: the per-call kernel of :func:`panogeo.e2c` (its taps are kept)."""
+blend_padded_jit = DonatingKernel(blend_padded, static_argnames=("channels",))
+"""The jitted :func:`blend_padded`: the per-call kernel of kept samplers (:func:`panogeo.gaze`, :func:`panogeo.e2c`); it writes into a dead output when one fits."""
 
 padded_taps_jit = jax.jit(padded_taps, static_argnames=("erp_hw", "mode"))
 """The jitted :func:`padded_taps` (``erp_hw`` and ``mode`` static)."""

@@ -20,6 +20,7 @@ import math
 
 import numpy as np
 
+from ._donated import DEAD
 from ._recycled import RecycledResults
 
 TILE = 128
@@ -43,6 +44,15 @@ size that the caller has dropped (no view of it left) lends its memory instead. 
 are plain ``np.empty`` (the C allocator reuses those itself)."""
 
 _results = RecycledResults(KEPT_RESULT_BYTES)
+
+KEPT_DEAD_OUTPUT_BYTES = 64 << 20
+"""Bytes of dead kernel outputs kept for the next kernel calls of the same shape to write into (0 keeps none).
+
+Each call of a multi-call job gets a new output buffer from XLA, which on CPU the C allocator often
+maps anew and the kernel faults in (5k-21k page faults per 16-view float32 job). Once a call's
+outputs are copied into the job's result, they are given to :data:`panogeo._donated.DEAD`; the
+views' kernels donate them to their next calls of the same shape (a 16-view float32 job keeps about
+34 MB)."""
 
 CHUNK = TILE * TILE
 """Pixels per chunk of a view: the views' kernel computes runs of pixels in row-major order (see :class:`ChunkPlan`)."""
@@ -158,6 +168,7 @@ def run_chunks(kernel, plan: ChunkPlan, *per_chunk: np.ndarray) -> list[np.ndarr
     """
     calls = plan.calls()
     _results.set_budget(KEPT_RESULT_BYTES)
+    DEAD.set_budget(KEPT_DEAD_OUTPUT_BYTES)
     n_items, (h, w) = plan.size // plan.per_item, plan.shape
     if len(calls) == 1:
         (res, _, _), = _one_call_ahead(kernel, calls, per_chunk)
@@ -170,6 +181,7 @@ def run_chunks(kernel, plan: ChunkPlan, *per_chunk: np.ndarray) -> list[np.ndarr
             first = int(idx[0]) * plan.chunk
             for r, flat in zip(res, flats, strict=True):
                 flat[first : first + count * plan.chunk] = np.asarray(r)[:count].reshape((-1,) + flat.shape[1:])
+            DEAD.give(*res)  # copied: a later call writes into them
     return [flat.reshape((n_items, plan.per_item * plan.chunk) + flat.shape[1:])[:, : h * w].reshape((n_items, h, w) + flat.shape[1:]) for flat in flats]
 
 

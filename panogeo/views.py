@@ -31,6 +31,7 @@ from jax import Array, lax
 from . import _validation as V
 from .camera import Camera, is_concrete, tile_params
 from .conventions import axis_center, focal_from_fov, lat_to_v, lon_to_u, pixel_ray_coefficients, rotation_from_ypr, xyz_to_lonlat
+from ._donated import DEAD, DonatingKernel
 from ._kept import KeptLRU
 from .sampling import blend_padded_jit, compute_dtype, image_channels, pack_uv, packed_taps_jit, padded_erp, sample_erp_uv, sample_packed_jit, unpack_uv
 from .tiles import CHUNK, chunk_rows_cols, plan_chunks, run_chunks
@@ -114,14 +115,17 @@ def _gaze(erp: Array, camera: Camera, mode: str) -> Array:
     return _map_cameras(lambda c: sample_erp_uv(erp, *_camera_uv(c, hw), mode), camera)
 
 
-@partial(jax.jit, static_argnames=("erp_hw", "chunk", "convention"))
-def _uv_chunks(params, origins, erp_hw, chunk, convention):
+def _uv_chunks_of(params, origins, erp_hw, chunk, convention):
     """``u + i v`` (complex, :func:`~panogeo.sampling.pack_uv`) ``(K, chunk)`` of ``K`` chunks of views: the map kernel.
 
     Packed, ``u`` and ``v`` come out of one loop that computes each pixel's ray once (as two
     outputs XLA computes them in two loops, each with its own ray: 1.3x the time).
     """
     return jax.vmap(lambda p, o: pack_uv(*_chunk_uv(p, o, chunk, convention, erp_hw)))(params, origins)
+
+
+_uv_chunks = DonatingKernel(_uv_chunks_of, static_argnames=("erp_hw", "chunk", "convention"))
+"""The jitted map kernel :func:`_uv_chunks_of` (it writes into a dead map when one fits, :mod:`panogeo._donated`)."""
 
 
 def _gaze_chunks(padded, params, origins, chunk, mode, convention, channels):
@@ -132,7 +136,9 @@ def _gaze_chunks(padded, params, origins, chunk, mode, convention, channels):
     """
     hp, wp = padded.shape[:2]
     uv = _uv_chunks(params, origins, (hp - 2, wp - 2), chunk, convention)
-    return sample_packed_jit(padded, uv, mode=mode, channels=channels)
+    out = sample_packed_jit(padded, uv, mode=mode, channels=channels)
+    DEAD.give(uv)  # the next call's map writes into it, once this sampling has read it (jax orders the two)
+    return out
 
 
 def _chunked(camera: Camera, kernel, params=None):
@@ -175,7 +181,9 @@ def _gaze_concrete(padded: Array, camera: Camera, mode: str, channels: int | Non
     computed = []
 
     def kernel(p, o):
-        computed.append(packed_taps_jit(_uv_chunks(p, o, hw, CHUNK, camera.convention), hw, mode, dtype))
+        uv = _uv_chunks(p, o, hw, CHUNK, camera.convention)
+        computed.append(packed_taps_jit(uv, hw, mode, dtype))
+        DEAD.give(uv)
         return blend_padded_jit(padded, *computed[-1], channels=channels)
 
     out = _chunked(camera, kernel, params)

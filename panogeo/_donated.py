@@ -1,0 +1,134 @@
+"""Dead kernel outputs that the next kernel call of the same shape writes into (XLA buffer donation).
+
+A job of several kernel calls (16 float32 views of 1024x1024: 16 sampling calls of 12.6 MB and 16
+maps of 8.4 MB) gets a new output buffer from XLA for every call. On CPU those come from the C
+allocator, which maps buffers of that size anew whenever its heap was trimmed, and the kernel then
+faults them in page by page: 5k-21k page faults per 16-view float32 job, a quarter of its time
+(issue 19). Once a call's output is dead (copied into the job's result, or read by the next kernel),
+:meth:`DeadBuffers.give` keeps it, and a :class:`DonatingKernel` call whose output has its shape,
+dtype and devices donates it to XLA (``donate_argnames``), which writes the output there: the
+memory is already mapped and warm. Only buffers nothing else refers to are given: jax copies into
+new memory instead when a numpy view of a donated buffer is still alive, so a donation never
+changes what a caller holds.
+"""
+
+from __future__ import annotations
+
+import functools
+import inspect
+import itertools
+from collections.abc import Callable
+
+import jax
+import numpy as np
+
+from ._kept import KeptLRU
+
+
+def _devices(a) -> frozenset:
+    return frozenset(a.devices())
+
+
+class DeadBuffers:
+    """Dead jax arrays kept under a budget of bytes (the oldest dropped first), taken back by shape, dtype and devices."""
+
+    def __init__(self, budget: int):
+        self._idle = KeptLRU(budget)  # arrays under (shape, dtype, devices, serial)
+        self._serial = itertools.count()
+
+    def set_budget(self, budget: int) -> None:
+        """Change the budget of idle bytes (0 keeps none: every call gets new memory from XLA)."""
+        self._idle.set_budget(budget)
+
+    def give(self, *arrays) -> None:
+        """Keep ``arrays`` (jax arrays the caller will not use again; anything else is ignored) for later calls."""
+        for a in arrays:
+            if isinstance(a, jax.Array) and not a.is_deleted() and a.is_fully_addressable:
+                self._idle.put((a.shape, a.dtype, _devices(a), next(self._serial)), a, a.nbytes)
+
+    def take(self, shape: tuple[int, ...], dtype, devices: frozenset) -> jax.Array | None:
+        """The oldest kept array of ``shape``, ``dtype`` on ``devices``, removed from the store, or ``None``.
+
+        The newest such array is never taken: it may be an input of the computation dispatched last
+        (a map given as soon as its sampling is dispatched), and a call writing into it would wait
+        for that computation instead of running beside it. So two buffers of a shape take turns.
+        """
+        dtype = np.dtype(dtype)
+        return self._idle.take(lambda key: key[0] == shape and key[1] == dtype and key[2] == devices, spare=1)
+
+    @property
+    def idle_bytes(self) -> int:
+        """Bytes of dead buffers kept now."""
+        return self._idle.used
+
+    def clear(self) -> None:
+        """Drop every kept buffer."""
+        self._idle.clear()
+
+
+DEAD = DeadBuffers(64 << 20)
+"""The process's dead kernel outputs: ``panogeo.tiles.run_chunks`` gives each call's outputs once copied and sets the
+budget (``panogeo.tiles.KEPT_DEAD_OUTPUT_BYTES``)."""
+
+
+def _default_devices() -> frozenset:
+    """The devices of a computation whose inputs are all host arrays (jax's default device)."""
+    d = jax.config.jax_default_device
+    if d is None:
+        d = jax.devices()[0]
+    elif isinstance(d, str):
+        d = jax.devices(d)[0]
+    return frozenset([d])
+
+
+class DonatingKernel:
+    """A jitted one-output function that writes its output into a dead buffer from :data:`DEAD` when one fits.
+
+    ``kernel(*args, **kwargs)`` returns exactly what ``jax.jit(fn, static_argnames=...)`` returns:
+    with a kept buffer of the output's shape, dtype and devices it runs a second compiled version that
+    takes the buffer as a donated, unused argument (XLA aliases it to the output); without one, the
+    plain version (XLA allocates). The output's shape comes from ``jax.eval_shape``, once per argument
+    shapes and static arguments. ``fn``'s static parameters come after its array parameters; they may
+    be passed by position or by name.
+    """
+
+    def __init__(self, fn: Callable, static_argnames: tuple[str, ...]):
+        params = list(inspect.signature(fn).parameters)
+        self._arrays = params[: len(params) - len(static_argnames)]
+        if set(params[len(self._arrays) :]) != set(static_argnames):
+            raise ValueError(f"{fn.__name__}: static parameters {static_argnames} must come after the array parameters")
+        self._signature = inspect.signature(fn)
+        self.plain = jax.jit(fn, static_argnames=static_argnames)
+
+        def into(donated, *args, **static):
+            del donated  # only its memory is used, as the output's
+            return fn(*args, **static)
+
+        self.into = jax.jit(into, static_argnames=static_argnames, donate_argnums=0, keep_unused=True)
+        self._out: dict = {}  # (argument shapes and dtypes, static arguments) -> the output's (shape, dtype)
+        functools.update_wrapper(self, fn)
+
+    def __call__(self, *args, **kwargs):
+        bound = self._signature.bind(*args, **kwargs)
+        bound.apply_defaults()
+        arrays = [bound.arguments[n] for n in self._arrays]
+        static = {n: v for n, v in bound.arguments.items() if n not in self._arrays}
+        leaves, tree = jax.tree.flatten(arrays)
+        key = (tree, tuple((np.shape(a), np.result_type(a)) for a in leaves), tuple(sorted(static.items())))
+        out = self._out.get(key)
+        if out is None:
+            s = jax.eval_shape(functools.partial(self.plain, **static), *arrays)
+            out = self._out[key] = (tuple(s.shape), np.dtype(s.dtype))
+        on = [_devices(a) for a in leaves if isinstance(a, jax.Array)]
+        buf = DEAD.take(*out, on[0] if on else _default_devices())
+        if buf is None:
+            return self.plain(*arrays, **static)
+        return self.into(buf, *arrays, **static)
+
+    def lower(self, *args, **kwargs):
+        """``jax.jit(fn).lower``: the plain version's lowering (the donating one compiles the same computation)."""
+        return self.plain.lower(*args, **kwargs)
+
+    def _cache_size(self) -> int:
+        """Compiled versions held by both jits (what ``jax.jit``'s ``_cache_size`` counts)."""
+        return self.plain._cache_size() + self.into._cache_size()

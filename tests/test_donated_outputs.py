@@ -1,0 +1,107 @@
+"""Dead kernel outputs donated to later calls: the same values, the memory reused, never while a caller can see it."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import panogeo as pg
+from panogeo import _donated, tiles, views
+
+ERP = np.random.default_rng(5).integers(0, 255, (128, 256, 3)).astype(np.uint8)
+
+
+@pytest.fixture
+def pool(monkeypatch):
+    """A fresh pool of dead buffers for the test (the process's one is shared by every test)."""
+    fresh = _donated.DeadBuffers(1 << 30)
+    monkeypatch.setattr(_donated, "DEAD", fresh)
+    monkeypatch.setattr(views, "DEAD", fresh)
+    monkeypatch.setattr(tiles, "DEAD", fresh)
+    monkeypatch.setattr(tiles, "KEPT_DEAD_OUTPUT_BYTES", 1 << 30)
+    return fresh
+
+
+def _affine(x, scale, shift=1.0):
+    return x * scale + shift
+
+
+def test_a_dead_buffer_is_written_once_another_of_its_shape_is_dead_too(pool):
+    kernel = _donated.DonatingKernel(_affine, static_argnames=("scale", "shift"))
+    x = jnp.arange(4096.0).reshape(64, 64)
+    first = kernel(x, 3.0)
+    np.testing.assert_array_equal(np.asarray(first), np.arange(4096.0).reshape(64, 64) * 3 + 1)
+    ptr = first.unsafe_buffer_pointer()
+    pool.give(first)
+    second = kernel(x, 3.0)  # the only dead buffer is the newest: left alone, XLA allocates
+    assert not first.is_deleted() and second.unsafe_buffer_pointer() != ptr
+    pool.give(second)
+    third = kernel(x, scale=2.0, shift=0.5)  # by name or by position, the same kernel
+    assert first.is_deleted(), "the oldest dead buffer was not donated"
+    assert third.unsafe_buffer_pointer() == ptr, "XLA did not write into the donated buffer"
+    np.testing.assert_array_equal(np.asarray(third), np.arange(4096.0).reshape(64, 64) * 2 + 0.5)
+    assert not second.is_deleted() and pool.idle_bytes == second.nbytes
+
+
+def test_other_shapes_dtypes_and_an_empty_budget_take_nothing(pool):
+    kernel = _donated.DonatingKernel(_affine, static_argnames=("scale", "shift"))
+    pool.give(jnp.zeros((64, 64), jnp.float16), jnp.zeros((64, 64), jnp.float16), jnp.zeros((32, 64)), jnp.zeros((32, 64)))
+    out = kernel(jnp.ones((64, 64)), 2.0)
+    assert out.dtype == jnp.float32 and float(out[0, 0]) == 3.0 and pool.idle_bytes == 2 * 64 * 64 * 2 + 2 * 32 * 64 * 4
+    pool.set_budget(0)
+    pool.give(jnp.zeros((64, 64)), jnp.zeros((64, 64)))
+    assert pool.idle_bytes == 0 and pool.take((64, 64), jnp.float32, frozenset(jax.devices()[:1])) is None
+
+
+def test_a_numpy_view_of_a_given_buffer_keeps_its_pixels(pool):
+    """Giving a buffer whose memory a caller still sees must not let a later call overwrite it."""
+    kernel = _donated.DonatingKernel(_affine, static_argnames=("scale", "shift"))
+    x = jnp.ones((256, 256))
+    held = kernel(x, 5.0)
+    seen = np.asarray(held)  # a zero-copy view on CPU
+    pool.give(held, kernel(x, 5.0))
+    later = kernel(x, 7.0)
+    np.testing.assert_array_equal(seen, 6.0)
+    np.testing.assert_array_equal(np.asarray(later), 8.0)
+
+
+def test_a_donation_waits_for_the_calls_that_read_the_buffer():
+    """What the views rely on when they give a map as soon as its sampling is dispatched: jax orders the two."""
+    kernel = _donated.DonatingKernel(_affine, static_argnames=("scale", "shift"))
+    read = jax.jit(lambda a: jnp.cumsum(jnp.sin(a) ** 2, axis=0))
+    for k in range(5):
+        buf = kernel(jnp.full((512, 4096), float(k)), 1.0)
+        expected = read(jnp.full((512, 4096), float(k) + 1))
+        pending = read(buf)  # dispatched, maybe not run yet
+        written = kernel.into(buf, jnp.zeros((512, 4096)), scale=1.0, shift=-3.0)  # overwrite buf's memory
+        np.testing.assert_allclose(np.asarray(pending), np.asarray(expected), rtol=1e-6)
+        np.testing.assert_array_equal(np.asarray(written), -3.0)
+
+
+@pytest.mark.parametrize("image", ["uint8", "float32"])
+def test_multi_call_views_write_into_dead_outputs_and_keep_their_pixels(pool, image, monkeypatch):
+    erp = ERP if image == "uint8" else ERP.astype(np.float32) / 255
+    e_j = jax.device_put(erp)
+    monkeypatch.setattr(views, "KEPT_VIEW_PIXELS", 0)  # every job computes its map and samples it
+
+    def cams(yaw):
+        # 3 views of 224x224: 12 chunks, two kernel calls of 8 chunks: a job assembled on the host.
+        return pg.Camera.from_degrees(np.array([0.0, 120.0, 240.0]) + yaw, 10.0, 0.0, 80.0, width=224, height=224)
+
+    yaws = (3.0, 17.0, 41.0, 3.0)
+    monkeypatch.setattr(tiles, "KEPT_DEAD_OUTPUT_BYTES", 0)
+    plain = [pg.gaze(e_j, cams(yaw)) for yaw in yaws]  # every call in memory XLA allocates
+    monkeypatch.setattr(tiles, "KEPT_DEAD_OUTPUT_BYTES", 1 << 30)
+    taken = []
+    take = pool.take
+    monkeypatch.setattr(pool, "take", lambda shape, *a: taken.append((shape, take(shape, *a))) or taken[-1][1])
+    jobs = [pg.gaze(e_j, cams(yaw)) for yaw in yaws]
+    reused = [shape for shape, buf in taken if buf is not None]
+    assert (8, tiles.CHUNK) in reused, "no map was written into a dead map"
+    assert (8, tiles.CHUNK, 3) in reused, "no sampling call was written into a dead output"
+    for yaw, got, ref in zip(yaws, jobs, plain, strict=True):
+        np.testing.assert_array_equal(got, ref)
+        full = np.asarray(views._gaze(jnp.asarray(erp), cams(yaw), "bilinear"))  # one computation at full size
+        # Vectorised and scalar float code may round the last bit apart: a grey level (uint8), 1e-4 (float).
+        assert np.abs(got.astype(np.float64) - full.astype(np.float64)).max() <= (1 if image == "uint8" else 1e-4)
+    np.testing.assert_array_equal(jobs[0], jobs[3])
