@@ -58,7 +58,7 @@ def cases(erp: np.ndarray) -> dict:
     params, origins = jax.device_put(tile_params(cam)[plan.item]), jax.device_put(plan.origin)
 
     def map_kernel():
-        return views._uv_chunks(params, origins, hw, tiles.CHUNK, cam.convention)
+        return views._uv_chunks(params, origins, erp_hw=hw, chunk=tiles.CHUNK, convention=cam.convention)
 
     uv = map_kernel()
     taps = sampling.packed_taps_jit(uv, hw, "bilinear", sampling.compute_dtype(padded.dtype))
@@ -93,7 +93,7 @@ def cases_16(erp: np.ndarray) -> dict:
     fresh = fresh_cameras(yaws)
 
     def uv(idx):
-        return views._uv_chunks(params[idx], origins[idx], hw, tiles.CHUNK, cams.convention)
+        return views._uv_chunks(params[idx], origins[idx], erp_hw=hw, chunk=tiles.CHUNK, convention=cams.convention)
 
     def call(idx):
         return sampling.sample_packed_jit(padded, uv(idx), mode="bilinear", channels=channels)

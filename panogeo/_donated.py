@@ -15,7 +15,6 @@ changes what a caller holds.
 from __future__ import annotations
 
 import functools
-import inspect
 import itertools
 from collections.abc import Callable
 
@@ -84,50 +83,43 @@ def _default_devices() -> frozenset:
 class DonatingKernel:
     """A jitted one-output function that writes its output into a dead buffer from :data:`DEAD` when one fits.
 
-    ``kernel(*args, **kwargs)`` returns exactly what ``jax.jit(fn, static_argnames=...)`` returns:
-    with a kept buffer of the output's shape, dtype and devices it runs a second compiled version that
-    takes the buffer as a donated, unused argument (XLA aliases it to the output); without one, the
-    plain version (XLA allocates). The output's shape comes from ``jax.eval_shape``, once per argument
-    shapes and static arguments. ``fn``'s static parameters come after its array parameters; they may
-    be passed by position or by name.
+    ``kernel(*arrays, **static)`` returns exactly what ``jax.jit(fn, static_argnames=...)`` returns
+    (array arguments by position, static ones by name): with a kept buffer of the output's shape,
+    dtype and devices it runs a second compiled version that takes the buffer as a donated, unused
+    argument (XLA aliases it to the output); without one, the plain version (XLA allocates). The
+    output's shape comes from ``jax.eval_shape``, once per argument shapes and static arguments.
     """
 
     def __init__(self, fn: Callable, static_argnames: tuple[str, ...]):
-        params = list(inspect.signature(fn).parameters)
-        self._arrays = params[: len(params) - len(static_argnames)]
-        if set(params[len(self._arrays) :]) != set(static_argnames):
-            raise ValueError(f"{fn.__name__}: static parameters {static_argnames} must come after the array parameters")
-        self._signature = inspect.signature(fn)
+        self._static = frozenset(static_argnames)
         self.plain = jax.jit(fn, static_argnames=static_argnames)
 
-        def into(donated, *args, **static):
+        def into(donated, *arrays, **static):
             del donated  # only its memory is used, as the output's
-            return fn(*args, **static)
+            return fn(*arrays, **static)
 
         self.into = jax.jit(into, static_argnames=static_argnames, donate_argnums=0, keep_unused=True)
-        self._out: dict = {}  # (argument shapes and dtypes, static arguments) -> the output's (shape, dtype)
+        self._out: dict = {}  # (static arguments, argument structure, shapes and dtypes) -> the output's (shape, dtype)
         functools.update_wrapper(self, fn)
 
-    def __call__(self, *args, **kwargs):
-        bound = self._signature.bind(*args, **kwargs)
-        bound.apply_defaults()
-        arrays = [bound.arguments[n] for n in self._arrays]
-        static = {n: v for n, v in bound.arguments.items() if n not in self._arrays}
+    def __call__(self, *arrays, **static):
+        if static.keys() - self._static:
+            raise TypeError(f"{self.__name__}: {sorted(static.keys() - self._static)} are not static arguments; pass arrays by position")
         leaves, tree = jax.tree.flatten(arrays)
-        key = (tree, tuple((np.shape(a), np.result_type(a)) for a in leaves), tuple(sorted(static.items())))
+        key = (tuple(static.items()), tree, *((a.shape, a.dtype) if hasattr(a, "dtype") else (np.shape(a), type(a)) for a in leaves))
         out = self._out.get(key)
         if out is None:
             s = jax.eval_shape(functools.partial(self.plain, **static), *arrays)
             out = self._out[key] = (tuple(s.shape), np.dtype(s.dtype))
-        on = [_devices(a) for a in leaves if isinstance(a, jax.Array)]
-        buf = DEAD.take(*out, on[0] if on else _default_devices())
+        on = next((a for a in leaves if isinstance(a, jax.Array)), None)
+        buf = DEAD.take(*out, _devices(on) if on is not None else _default_devices())
         if buf is None:
             return self.plain(*arrays, **static)
         return self.into(buf, *arrays, **static)
 
-    def lower(self, *args, **kwargs):
+    def lower(self, *arrays, **static):
         """``jax.jit(fn).lower``: the plain version's lowering (the donating one compiles the same computation)."""
-        return self.plain.lower(*args, **kwargs)
+        return self.plain.lower(*arrays, **static)
 
     def _cache_size(self) -> int:
         """Compiled versions held by both jits (what ``jax.jit``'s ``_cache_size`` counts)."""

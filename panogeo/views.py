@@ -135,7 +135,7 @@ def _gaze_chunks(padded, params, origins, chunk, mode, convention, channels):
     sampling loop and recomputed there (about twice the time).
     """
     hp, wp = padded.shape[:2]
-    uv = _uv_chunks(params, origins, (hp - 2, wp - 2), chunk, convention)
+    uv = _uv_chunks(params, origins, erp_hw=(hp - 2, wp - 2), chunk=chunk, convention=convention)
     out = sample_packed_jit(padded, uv, mode=mode, channels=channels)
     DEAD.give(uv)  # the next call's map writes into it, once this sampling has read it (jax orders the two)
     return out
@@ -181,7 +181,7 @@ def _gaze_concrete(padded: Array, camera: Camera, mode: str, channels: int | Non
     computed = []
 
     def kernel(p, o):
-        uv = _uv_chunks(p, o, hw, CHUNK, camera.convention)
+        uv = _uv_chunks(p, o, erp_hw=hw, chunk=CHUNK, convention=camera.convention)
         computed.append(packed_taps_jit(uv, hw, mode, dtype))
         DEAD.give(uv)
         return blend_padded_jit(padded, *computed[-1], channels=channels)

@@ -29,14 +29,14 @@ def _affine(x, scale, shift=1.0):
 def test_a_dead_buffer_is_written_once_another_of_its_shape_is_dead_too(pool):
     kernel = _donated.DonatingKernel(_affine, static_argnames=("scale", "shift"))
     x = jnp.arange(4096.0).reshape(64, 64)
-    first = kernel(x, 3.0)
+    first = kernel(x, scale=3.0)
     np.testing.assert_array_equal(np.asarray(first), np.arange(4096.0).reshape(64, 64) * 3 + 1)
     ptr = first.unsafe_buffer_pointer()
     pool.give(first)
-    second = kernel(x, 3.0)  # the only dead buffer is the newest: left alone, XLA allocates
+    second = kernel(x, scale=3.0)  # the only dead buffer is the newest: left alone, XLA allocates
     assert not first.is_deleted() and second.unsafe_buffer_pointer() != ptr
     pool.give(second)
-    third = kernel(x, scale=2.0, shift=0.5)  # by name or by position, the same kernel
+    third = kernel(x, scale=2.0, shift=0.5)
     assert first.is_deleted(), "the oldest dead buffer was not donated"
     assert third.unsafe_buffer_pointer() == ptr, "XLA did not write into the donated buffer"
     np.testing.assert_array_equal(np.asarray(third), np.arange(4096.0).reshape(64, 64) * 2 + 0.5)
@@ -46,7 +46,7 @@ def test_a_dead_buffer_is_written_once_another_of_its_shape_is_dead_too(pool):
 def test_other_shapes_dtypes_and_an_empty_budget_take_nothing(pool):
     kernel = _donated.DonatingKernel(_affine, static_argnames=("scale", "shift"))
     pool.give(jnp.zeros((64, 64), jnp.float16), jnp.zeros((64, 64), jnp.float16), jnp.zeros((32, 64)), jnp.zeros((32, 64)))
-    out = kernel(jnp.ones((64, 64)), 2.0)
+    out = kernel(jnp.ones((64, 64)), scale=2.0)
     assert out.dtype == jnp.float32 and float(out[0, 0]) == 3.0 and pool.idle_bytes == 2 * 64 * 64 * 2 + 2 * 32 * 64 * 4
     pool.set_budget(0)
     pool.give(jnp.zeros((64, 64)), jnp.zeros((64, 64)))
@@ -57,12 +57,14 @@ def test_a_numpy_view_of_a_given_buffer_keeps_its_pixels(pool):
     """Giving a buffer whose memory a caller still sees must not let a later call overwrite it."""
     kernel = _donated.DonatingKernel(_affine, static_argnames=("scale", "shift"))
     x = jnp.ones((256, 256))
-    held = kernel(x, 5.0)
+    held = kernel(x, scale=5.0)
     seen = np.asarray(held)  # a zero-copy view on CPU
-    pool.give(held, kernel(x, 5.0))
-    later = kernel(x, 7.0)
+    pool.give(held, kernel(x, scale=5.0))
+    later = kernel(x, scale=7.0)
     np.testing.assert_array_equal(seen, 6.0)
     np.testing.assert_array_equal(np.asarray(later), 8.0)
+    with pytest.raises(TypeError, match="not static"):
+        kernel(x, scale=1.0, y=x)
 
 
 def test_a_donation_waits_for_the_calls_that_read_the_buffer():
@@ -70,7 +72,7 @@ def test_a_donation_waits_for_the_calls_that_read_the_buffer():
     kernel = _donated.DonatingKernel(_affine, static_argnames=("scale", "shift"))
     read = jax.jit(lambda a: jnp.cumsum(jnp.sin(a) ** 2, axis=0))
     for k in range(5):
-        buf = kernel(jnp.full((512, 4096), float(k)), 1.0)
+        buf = kernel(jnp.full((512, 4096), float(k)), scale=1.0)
         expected = read(jnp.full((512, 4096), float(k) + 1))
         pending = read(buf)  # dispatched, maybe not run yet
         written = kernel.into(buf, jnp.zeros((512, 4096)), scale=1.0, shift=-3.0)  # overwrite buf's memory
