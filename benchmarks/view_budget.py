@@ -10,7 +10,9 @@ call, in a new order every round; medians over the rounds. The sum of the map an
 what a new camera costs at the least, so it says how close a fresh view can come to a target.
 
 `--views 16` times a job of 16 views (16.7M pixels, one kernel call per view) against 16 `cv2.remap`
-calls: `gaze`, with its results' memory recycled (`tiles.KEPT_RESULT_BYTES`) and without; its
+calls, with the page faults of each call: `gaze`, with its results' memory recycled
+(`tiles.KEPT_RESULT_BYTES`) and without, with its calls writing into dead outputs of earlier calls
+(`tiles.KEPT_DEAD_OUTPUT_BYTES`) and without; its
 kernels alone, each call's output dropped (the least the job computes); and the kernels writing in
 place into one donated job buffer, reused once the result is dropped (no copy into the result: an
 experiment kept here, not a library path).
@@ -21,6 +23,7 @@ experiment kept here, not a library path).
 from __future__ import annotations
 
 import argparse
+import resource
 import sys
 import time
 import weakref
@@ -44,6 +47,8 @@ from _results import replace_section  # noqa: E402
 PEER = "py360convert (cached map)"
 IN_PLACE = "panogeo kernels in place into one reused job buffer (experiment)"
 NOT_RECYCLED = "panogeo gaze, new cameras each call, results not recycled (`KEPT_RESULT_BYTES = 0`)"
+NOT_DONATED = "panogeo gaze, new cameras each call, no dead outputs donated (`KEPT_DEAD_OUTPUT_BYTES = 0`)"
+FRESH_16 = "panogeo gaze, new cameras each call"
 
 
 def cases(erp: np.ndarray) -> dict:
@@ -125,37 +130,49 @@ def cases_16(erp: np.ndarray) -> dict:
         weakref.finalize(out, spare.append, buf)
         return out.reshape((16, 1024, 1024) + erp.shape[2:])
 
-    def not_recycled():
-        budget, tiles.KEPT_RESULT_BYTES = tiles.KEPT_RESULT_BYTES, 0
-        try:
-            return pg.gaze(e_j, next(fresh))
-        finally:
-            tiles.KEPT_RESULT_BYTES = budget
+    def without(budget_name: str):
+        def gaze_without():
+            budget = getattr(tiles, budget_name)
+            setattr(tiles, budget_name, 0)
+            try:
+                return pg.gaze(e_j, next(fresh))
+            finally:
+                setattr(tiles, budget_name, budget)
+
+        return gaze_without
 
     return {
         FLOOR: remap_floor(erp, mu, mv),
         "panogeo kernels alone, each call's output dropped": kernels_only,
         IN_PLACE: in_place,
         "panogeo gaze, kept cameras (above the kept budget: computed)": lambda: pg.gaze(e_j, cams),
-        "panogeo gaze, new cameras each call": lambda: pg.gaze(e_j, next(fresh)),
-        NOT_RECYCLED: not_recycled,
+        FRESH_16: lambda: pg.gaze(e_j, next(fresh)),
+        NOT_RECYCLED: without("KEPT_RESULT_BYTES"),
+        NOT_DONATED: without("KEPT_DEAD_OUTPUT_BYTES"),
     }
 
 
-def measure(fns: dict, repeat: int) -> dict[str, float]:
-    """Median ms of each function: a settling call before each timed call, a new order every round."""
+def measure(fns: dict, repeat: int, faults: dict | None = None) -> dict[str, float]:
+    """Median ms of each function: a settling call before each timed call, a new order every round.
+
+    ``faults``, when given, receives each function's median count of minor page faults per timed call.
+    """
     for fn in fns.values():
         for _ in range(3):
             jax.block_until_ready(fn())
     times: dict[str, list[float]] = {k: [] for k in fns}
+    counts: dict[str, list[int]] = {k: [] for k in fns}
     keys = list(fns)
     for r in range(repeat):
         for i in np.random.default_rng(r).permutation(len(keys)):
             fn = fns[keys[i]]
             jax.block_until_ready(fn())
-            t = time.perf_counter()
+            f, t = resource.getrusage(resource.RUSAGE_SELF).ru_minflt, time.perf_counter()
             jax.block_until_ready(fn())
             times[keys[i]].append(time.perf_counter() - t)
+            counts[keys[i]].append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f)
+    if faults is not None:
+        faults.update({k: int(np.median(v)) for k, v in counts.items()})
     return {k: 1e3 * float(np.median(v)) for k, v in times.items()}
 
 
@@ -204,25 +221,28 @@ def main_16(erp8: np.ndarray, repeat: int) -> None:
         f"before each timed call, a new order each of {repeat} rounds), ms and ratio to 16 `cv2.remap` calls with precomputed maps",
         "(`benchmarks/_floor.py`).",
         "",
-        "| dtype | case | warm median ms | vs floor |",
-        "|---|---|---:|---:|",
+        "| dtype | case | warm median ms | vs floor | page faults per call |",
+        "|---|---|---:|---:|---:|",
     ]
     rows = {}
     for dtype, erp in (("uint8", erp8), ("float32", erp8.astype(np.float32) / 255)):
-        rows[dtype] = ms = measure(cases_16(erp), repeat)
-        lines += [f"| {dtype} | {k} | {m:.1f} | {m / ms[FLOOR]:.2f} |" for k, m in ms.items()]
+        faults: dict[str, int] = {}
+        rows[dtype] = ms = measure(cases_16(erp), repeat, faults)
+        lines += [f"| {dtype} | {k} | {m:.1f} | {m / ms[FLOOR]:.2f} | {faults[k]} |" for k, m in ms.items()]
 
     def ratios(a: str, b: str) -> str:
         return " and ".join(f"{rows[d][a] / rows[d][b]:.2f}x ({d})" for d in rows)
 
-    slower = all(ms[IN_PLACE] > ms["panogeo gaze, new cameras each call"] for ms in rows.values())
+    slower = all(ms[IN_PLACE] > ms[FRESH_16] for ms in rows.values())
     lines += [
         "",
         "The floor writes into outputs allocated once, so it pays no page faults; the kernels alone write each call's output",
         "into the same few buffers, which stay in the 16 MB L3 cache, so it is the least the job computes. A job that returns",
         "16 views writes 50-201 MB of new results. Recycling the dropped results' memory (`tiles.KEPT_RESULT_BYTES`) runs at",
-        f"{ratios('panogeo gaze, new cameras each call', NOT_RECYCLED)} the time of fresh memory in this table; writing the",
-        f"kernels' outputs in place into one donated buffer runs at {ratios(IN_PLACE, 'panogeo gaze, new cameras each call')}",
+        f"{ratios(FRESH_16, NOT_RECYCLED)} the time of fresh memory in this table, and writing each call into a dead",
+        f"output of an earlier call (`tiles.KEPT_DEAD_OUTPUT_BYTES`) at {ratios(FRESH_16, NOT_DONATED)} the time of XLA's",
+        "own new buffers (a row without it empties the pool, so the next call of the other rows refills it: their settling",
+        f"call). Writing the kernels' outputs in place into one donated job buffer runs at {ratios(IN_PLACE, FRESH_16)}",
         "`gaze`'s time" + (", so the library copies into recycled memory instead." if slower else "."),
     ]
     replace_section(Path(__file__).with_name("RESULTS.md"), "<!-- budget-16 -->", "\n".join(lines) + "\n")
