@@ -2,9 +2,9 @@
 
 A job of several kernel calls (16 float32 views of 1024x1024: 16 sampling calls of 12.6 MB and 16
 maps of 8.4 MB) gets a new output buffer from XLA for every call. On CPU those come from the C
-allocator, which maps buffers of that size anew whenever its heap was trimmed, and the kernel then
-faults them in page by page: 5k-21k page faults per 16-view float32 job, a quarter of its time
-(issue 19). Once a call's output is dead (copied into the job's result, or read by the next kernel),
+allocator, which often maps buffers of that size anew, and the kernel then faults them in page by
+page: 5k-27k page faults per 16-view float32 job in a script of repeated jobs, up to a quarter of
+its time (issue 19). Once a call's output is dead (copied into the job's result, or read by the next kernel),
 :meth:`DeadBuffers.give` keeps it, and a :class:`DonatingKernel` call whose output has its shape,
 dtype and devices donates it to XLA (``donate_argnames``), which writes the output there: the
 memory is already mapped and warm. Only buffers nothing else refers to are given: jax copies into

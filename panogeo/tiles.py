@@ -9,7 +9,8 @@ the host assembles the tiles and crops the padding (:func:`run_tiles`). Tiles ar
 calls of :data:`TILES_PER_CALL` tiles (the last call of a job is padded with
 repeats of its first tile), so a kernel compiles at most
 ``len(TILES_PER_CALL)`` times per image size, dtype and mode, whatever the
-view and window sizes. Every pixel is computed exactly as at full size: the
+view and window sizes (the views' kernels twice that: each also has a version
+writing into a dead buffer of an earlier call, :mod:`panogeo._donated`). Every pixel is computed exactly as at full size: the
 output after cropping is identical.
 """
 
@@ -29,7 +30,7 @@ TILE = 128
 TILES_PER_CALL = (64, 8)
 """Tiles (or chunks) computed per kernel call: full calls of the largest size, then the rest in calls of the next sizes.
 
-Two sizes mean at most two compiles per kernel, panorama size, dtype and mode, and at most 7 chunks
+Two sizes mean at most two compiles per kernel version, panorama size, dtype and mode, and at most 7 chunks
 of padding per job. Calls of 64 chunks (one 1024x1024 view) beat calls of 8 on a quiet 2-core
 machine (one float32 view 19 ms against 25 ms, issue 19): fewer dispatches of the small per-call
 work; the calls of 8 keep the padding of small views and of each job's tail small."""
@@ -49,7 +50,8 @@ KEPT_DEAD_OUTPUT_BYTES = 64 << 20
 """Bytes of dead kernel outputs kept for the next kernel calls of the same shape to write into (0 keeps none).
 
 Each call of a multi-call job gets a new output buffer from XLA, which on CPU the C allocator often
-maps anew and the kernel faults in (5k-21k page faults per 16-view float32 job). Once a call's
+maps anew and the kernel faults in (5k-27k page faults per 16-view float32 job in a script of repeated
+jobs). Once a call's
 outputs are copied into the job's result, they are given to :data:`panogeo._donated.DEAD`; the
 views' kernels donate them to their next calls of the same shape (a 16-view float32 job keeps about
 34 MB)."""

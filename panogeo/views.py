@@ -14,7 +14,9 @@ Two paths compute the same pixels with the same primitives:
   panorama is sampled padded by one pixel (:func:`panogeo.sampling.pad_erp`,
   kept for the next call with the same jax array), which reads the same
   pixels with a single tap index; the taps of cameras seen a second time are
-  kept (:data:`KEPT_VIEW_PIXELS`), so their next calls only blend;
+  kept (:data:`KEPT_VIEW_PIXELS`), so their next calls only blend; each kernel call writes into the
+  buffer of an earlier, already copied call of the same shape when one is kept
+  (:mod:`panogeo._donated`), not into new memory;
 - traced cameras or panoramas: one jitted computation at the camera's size,
   vmapped over the camera batch, returning a jax array (differentiable).
 """

@@ -53,8 +53,9 @@ def test_compiles_are_bounded_by_the_call_sizes():
         pg.gaze(erp, cam)
         pg.backproject_window(np.ones((height, width), bool), cam, hw)
     # The kernels are keyed on the panorama, dtype, mode and the number of tiles per call only; back-projection
-    # also on its view buffer, padded to 2**17, 2**19, ... pixels (here all 2**17).
-    assert views._uv_chunks._cache_size() - before_g <= len(tiles.TILES_PER_CALL)
+    # also on its view buffer, padded to 2**17, 2**19, ... pixels (here all 2**17). The map kernel counts its
+    # two versions: XLA's own output buffer, or a dead one of an earlier call (panogeo._donated).
+    assert views._uv_chunks._cache_size() - before_g <= 2 * len(tiles.TILES_PER_CALL)
     assert backprojection._backproject_tiles._cache_size() - before_b <= len(tiles.TILES_PER_CALL)
 
 
