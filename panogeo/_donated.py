@@ -14,8 +14,10 @@ changes what a caller holds.
 
 from __future__ import annotations
 
+import collections
 import functools
 import itertools
+import weakref
 from collections.abc import Callable
 
 import jax
@@ -28,12 +30,49 @@ def _devices(a) -> frozenset:
     return frozenset(a.devices())
 
 
+class _Loan:
+    """A CPU jax array's memory as a writable numpy array (numpy's array interface); alive while any view is.
+
+    The pointer comes from ``unsafe_buffer_pointer``, not from a numpy view made by jax: jax counts
+    those as outside references and would then copy instead of donating the buffer later.
+    """
+
+    def __init__(self, a: jax.Array):
+        self.__array_interface__ = {"data": (a.unsafe_buffer_pointer(), False), "shape": a.shape, "typestr": a.dtype.str, "version": 3}
+
+
 class DeadBuffers:
     """Dead jax arrays kept under a budget of bytes (the oldest dropped first), taken back by shape, dtype and devices."""
 
     def __init__(self, budget: int):
         self._idle = KeptLRU(budget)  # arrays under (shape, dtype, devices, serial)
         self._serial = itertools.count()
+        self._returned: collections.deque = collections.deque()  # lent arrays whose last view is gone (finalizers append: no lock)
+
+    def lend(self, a: jax.Array) -> np.ndarray:
+        """``a`` as a writable numpy array in its own memory (on CPU; elsewhere a host copy), ``a`` given back once every view of it is gone.
+
+        A kernel output handed to a caller (the result of a one-call job) is new memory XLA faults
+        in when it maps it anew; lent instead, its memory serves a later call once the caller has
+        dropped the result. The array sits on a small object that every numpy view keeps alive
+        (``base``), and its finalizer returns ``a``; it joins the store at the next :meth:`take`, when
+        no view of it can be left.
+        """
+        if not all(d.platform == "cpu" for d in a.devices()) or a.dtype.hasobject:
+            out = np.asarray(a)
+            self.give(a)  # the host copy is the caller's; the device buffer is dead
+            return out
+        loan = _Loan(a.block_until_ready())  # the pointer does not wait for the kernel: numpy must not read before it is done
+        weakref.finalize(loan, self._returned.append, a)
+        return np.asarray(loan)
+
+    def _collect(self) -> None:
+        while True:
+            try:
+                a = self._returned.popleft()
+            except IndexError:  # empty (another thread may have taken the last one)
+                return
+            self.give(a)
 
     def set_budget(self, budget: int) -> None:
         """Change the budget of idle bytes (0 keeps none: every call gets new memory from XLA)."""
@@ -53,11 +92,13 @@ class DeadBuffers:
         for that computation instead of running beside it. So two buffers of a shape take turns.
         """
         dtype = np.dtype(dtype)
+        self._collect()
         return self._idle.take(lambda key: key[0] == shape and key[1] == dtype and key[2] == devices, spare=1)
 
     @property
     def idle_bytes(self) -> int:
-        """Bytes of dead buffers kept now."""
+        """Bytes of dead buffers kept now (lent arrays count once their last view is gone)."""
+        self._collect()
         return self._idle.used
 
     def clear(self) -> None:

@@ -163,10 +163,11 @@ def run_chunks(kernel, plan: ChunkPlan, *per_chunk: np.ndarray) -> list[np.ndarr
       per_chunk: arrays with a leading axis of ``plan.size``.
 
     Returns:
-      Numpy arrays, each written once from the kernel outputs (a zero-copy view of them when one
-      call covers the job and the images fill their chunks exactly; else in memory of a dropped
-      earlier result when one of the size is kept, :data:`KEPT_RESULT_BYTES`). At most two calls
-      are in flight: each call is dispatched while the one before is copied.
+      Writable numpy arrays, each written once from the kernel outputs (when one call covers the
+      job, a view of its output, whose memory a later call writes into once every view of it is
+      dropped, :data:`KEPT_DEAD_OUTPUT_BYTES`; else in memory of a dropped earlier result when one
+      of the size is kept, :data:`KEPT_RESULT_BYTES`). At most two calls are in flight: each call is
+      dispatched while the one before is copied.
     """
     calls = plan.calls()
     _results.set_budget(KEPT_RESULT_BYTES)
@@ -174,7 +175,7 @@ def run_chunks(kernel, plan: ChunkPlan, *per_chunk: np.ndarray) -> list[np.ndarr
     n_items, (h, w) = plan.size // plan.per_item, plan.shape
     if len(calls) == 1:
         (res, _, _), = _one_call_ahead(kernel, calls, per_chunk)
-        flats = [np.asarray(r).reshape((-1,) + r.shape[2:])[: plan.size * plan.chunk] for r in res]
+        flats = [DEAD.lend(r).reshape((-1,) + r.shape[2:])[: plan.size * plan.chunk] for r in res]  # a later call's buffer once dropped
     else:
         flats = None
         for res, idx, count in _one_call_ahead(kernel, calls, per_chunk):

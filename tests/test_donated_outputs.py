@@ -107,3 +107,28 @@ def test_multi_call_views_write_into_dead_outputs_and_keep_their_pixels(pool, im
         # Vectorised and scalar float code may round the last bit apart: a grey level (uint8), 1e-4 (float).
         assert np.abs(got.astype(np.float64) - full.astype(np.float64)).max() <= (1 if image == "uint8" else 1e-4)
     np.testing.assert_array_equal(jobs[0], jobs[3])
+
+
+def test_a_one_call_result_is_lent_and_its_memory_reused_only_once_dropped(pool):
+    """A one-call job returns its kernel output itself; once the caller drops it, a later call writes into it."""
+    erp = ERP.astype(np.float32) / 255
+    e_j = jax.device_put(erp)
+
+    def cam(yaw):
+        return pg.Camera.from_degrees(yaw, 5.0, 0.0, 70.0, width=300, height=200)  # 4 chunks: one kernel call
+
+    held = pg.gaze(e_j, cam(10.0))
+    expected = held.copy()
+    assert held.flags.writeable
+    pointers = []
+    for k in range(6):
+        out = pg.gaze(e_j, cam(20.0 + k))
+        pointers.append(out.__array_interface__["data"][0])
+        full = np.asarray(views._gaze(jnp.asarray(erp), cam(20.0 + k), "bilinear"))  # one computation at full size
+        assert np.abs(out - full).max() <= 1e-4
+        del out  # dropped: its memory may serve a later call
+    assert held.__array_interface__["data"][0] not in pointers, "a held result's memory was lent again"
+    assert len(set(pointers)) < len(pointers), "no dropped result's memory served a later call"
+    np.testing.assert_array_equal(held, expected)
+    held[:] = 0  # the caller's own memory: writing it changes no later result
+    np.testing.assert_array_equal(pg.gaze(e_j, cam(10.0)), expected)
