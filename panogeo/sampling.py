@@ -37,6 +37,7 @@ from ._donated import DonatingKernel
 from ._math import small_int
 from .conventions import lat_to_v, lon_to_u
 from .spherical import wrap_lon
+from .tiles import CHUNK, plan_chunks, run_chunks
 
 
 def compute_dtype(dtype) -> jnp.dtype:
@@ -292,8 +293,8 @@ def _gather_in_bounds(flat: Array, index: Array) -> Array:
     return flat.at[index].get(mode="promise_in_bounds")
 
 
-sample_padded_jit = jax.jit(sample_padded, static_argnames=("mode", "channels"))
-"""The jitted :func:`sample_padded`: the sampling kernel of :func:`remap`."""
+sample_padded_jit = DonatingKernel(sample_padded, static_argnames=("mode", "channels"))
+"""The jitted :func:`sample_padded`: the sampling kernel of :func:`remap` (it writes into a dead output when one fits)."""
 
 
 def pack_uv(u: Array, v: Array) -> Array:
@@ -453,7 +454,7 @@ sample_erp_uv_jit = jax.jit(sample_erp_uv, static_argnames=("mode",))
 """The jitted :func:`sample_erp_uv` (``mode`` static): :func:`remap` of traced input."""
 
 
-def remap(erp, u, v, *, mode: str = "bilinear") -> Array:
+def remap(erp, u, v, *, mode: str = "bilinear") -> np.ndarray | Array:
     """Sample an ERP image with a precomputed map, e.g. from :func:`panogeo.gaze_coordinates`.
 
     ``remap(erp, *gaze_coordinates(camera, erp.shape[:2]))`` equals
@@ -467,17 +468,47 @@ def remap(erp, u, v, *, mode: str = "bilinear") -> Array:
       mode: ``"bilinear"`` or ``"nearest"``.
 
     Returns:
-      ``(*S)`` or ``(*S, C)`` array of ``erp.dtype``.
+      ``(*S)`` or ``(*S, C)`` array of ``erp.dtype``: numpy when the panorama and the map are
+      concrete and on the CPU (the map is read in fixed runs of :data:`panogeo.tiles.CHUNK`
+      pixels, so the kernel compiles a bounded number of times whatever ``S``), jax otherwise
+      (traceable and differentiable).
     """
     V.check_erp_image("erp", erp)
     V.check_mode(mode)
     V.check_dtype_for_mode("erp", erp.dtype, mode)
-    u, v = jnp.asarray(u), jnp.asarray(v)
-    if u.shape != v.shape:
-        raise ValueError(f"u and v must have the same shape, got {u.shape} and {v.shape}")
+    if np.shape(u) != np.shape(v):
+        raise ValueError(f"u and v must have the same shape, got {np.shape(u)} and {np.shape(v)}")
     if V.is_concrete(erp) and V.is_concrete(u) and V.is_concrete(v):
-        return sample_padded_jit(padded_erp(erp), u, v, mode=mode, channels=image_channels(erp))
-    return sample_erp_uv_jit(jnp.asarray(erp), u, v, mode=mode)
+        padded = padded_erp(erp)
+        if np.size(u) and _on_cpu(padded) and all(isinstance(a, np.ndarray) or (isinstance(a, jax.Array) and _on_cpu(a)) for a in (u, v)):
+            return _remap_chunks(padded, u, v, mode, image_channels(erp))
+        return sample_padded_jit(padded, jnp.asarray(u), jnp.asarray(v), mode=mode, channels=image_channels(erp))
+    return sample_erp_uv_jit(jnp.asarray(erp), jnp.asarray(u), jnp.asarray(v), mode=mode)
+
+
+def _remap_chunks(padded: Array, u, v, mode: str, channels: int | None) -> np.ndarray:
+    """:func:`remap` of a CPU panorama (given padded) at a host map: the sampling kernel over runs of :data:`~panogeo.tiles.CHUNK` map pixels.
+
+    The map is read in place (numpy views of it, shared with XLA when aligned); the calls' outputs
+    are assembled as :func:`~panogeo.tiles.run_chunks` assembles views, so a call writes into a dead
+    output of an earlier one and the pixels are those of one call at the map's full size.
+    """
+    shape = np.shape(u)
+    flat_u, flat_v = (np.asarray(a).reshape(-1) for a in (u, v))
+    plan = plan_chunks(1, (1, flat_u.size))  # the map as one row of pixels
+
+    def run(start: int, size: int, a: np.ndarray) -> np.ndarray:
+        part = a[start : start + size]
+        if len(part) < size:  # the last call: any coordinate fills the rest, which is dropped
+            part = np.concatenate([part, np.zeros(size - len(part), a.dtype)])
+        return part.reshape(-1, CHUNK)
+
+    def kernel(origins: np.ndarray):
+        start, size = int(origins[0, 1]), len(origins) * CHUNK  # a call's chunks are consecutive from its first
+        return sample_padded_jit(padded, run(start, size, flat_u), run(start, size, flat_v), mode=mode, channels=channels)
+
+    (out,) = run_chunks(kernel, plan, plan.origin)
+    return out.reshape(shape + out.shape[3:])
 
 
 def sample_planar(img: Array, x: Array, y: Array, mode: str = "bilinear") -> Array:

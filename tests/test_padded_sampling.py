@@ -54,6 +54,24 @@ def test_sample_padded_reads_exactly_the_pixels_of_the_unpadded_sampler(dtype, c
     np.testing.assert_array_equal(np.asarray(pg.remap(erp, u, v, mode=mode)), want)  # the public entry point
 
 
+@pytest.mark.parametrize("dtype,mode", [(np.float32, "bilinear"), (np.uint8, "bilinear"), (np.int32, "nearest")])
+def test_remap_of_a_map_over_several_calls_reads_the_pixels_of_one_computation(dtype, mode):
+    """A concrete map of 20.5 chunks runs in three calls (the last padded) and gives the full-size sampler's pixels."""
+    erp = (RNG.random((H, W, 3) if dtype != np.int32 else (H, W)) * 200).astype(dtype)
+    n = int(20.5 * tiles.CHUNK)
+    u, v = (c.reshape(4, -1) for c in _coords(n))  # jax maps on the CPU; 4 rows of 83968 pixels
+    want = np.asarray(sampling.sample_erp_uv_jit(jnp.asarray(erp), u, v, mode=mode))
+    calls = []
+    kernel = sampling.sample_padded_jit
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(sampling, "sample_padded_jit", lambda *a, **k: calls.append(a[1].shape) or kernel(*a, **k))
+        for map_u, map_v in ((u, v), (np.asarray(u), np.asarray(v)), (np.asarray(u, np.float64), np.asarray(v, np.float64))):
+            got = pg.remap(erp, map_u, map_v, mode=mode)
+            assert isinstance(got, np.ndarray) and got.shape == want.shape and got.flags.writeable
+            np.testing.assert_array_equal(got, want)
+    assert calls[:3] == [(8, tiles.CHUNK)] * 3, "the map was not read in calls of fixed size"
+
+
 @pytest.mark.parametrize("hw", [(H, W), (1, 2), (3, 6)])
 def test_kept_uint8_colour_is_padded_to_words_of_four_bytes(hw):
     """A kept (jax) RGB panorama is one uint32 word per pixel, a zero fourth byte; host and jitted pads agree; RGBA keeps its alpha."""
