@@ -14,31 +14,19 @@ changes what a caller holds.
 
 from __future__ import annotations
 
-import collections
 import functools
 import itertools
-import weakref
 from collections.abc import Callable
 
 import jax
 import numpy as np
 
 from ._kept import KeptLRU
+from ._recycled import Returns
 
 
 def _devices(a) -> frozenset:
     return frozenset(a.devices())
-
-
-class _Loan:
-    """A CPU jax array's memory as a writable numpy array (numpy's array interface); alive while any view is.
-
-    The pointer comes from ``unsafe_buffer_pointer``, not from a numpy view made by jax: jax counts
-    those as outside references and would then copy instead of donating the buffer later.
-    """
-
-    def __init__(self, a: jax.Array):
-        self.__array_interface__ = {"data": (a.unsafe_buffer_pointer(), False), "shape": a.shape, "typestr": a.dtype.str, "version": 3}
 
 
 class DeadBuffers:
@@ -47,7 +35,7 @@ class DeadBuffers:
     def __init__(self, budget: int):
         self._idle = KeptLRU(budget)  # arrays under (shape, dtype, devices, serial)
         self._serial = itertools.count()
-        self._returned: collections.deque = collections.deque()  # lent arrays whose last view is gone (finalizers append: no lock)
+        self._returned = Returns()  # lent arrays come back here once their last view is gone
 
     def lend(self, a: jax.Array) -> np.ndarray:
         """``a`` as a writable numpy array in its own memory (on CPU; elsewhere a host copy), ``a`` given back once every view of it is gone.
@@ -62,17 +50,12 @@ class DeadBuffers:
             out = np.asarray(a)
             self.give(a)  # the host copy is the caller's; the device buffer is dead
             return out
-        loan = _Loan(a.block_until_ready())  # the pointer does not wait for the kernel: numpy must not read before it is done
-        weakref.finalize(loan, self._returned.append, a)
-        return np.asarray(loan)
+        # The pointer does not wait for the kernel (numpy must not read before it is done), and it is not
+        # a numpy view made by jax: jax counts those as outside references and would copy, not donate, later.
+        return self._returned.lend(a.block_until_ready().unsafe_buffer_pointer(), a.shape, a.dtype, a)
 
     def _collect(self) -> None:
-        while True:
-            try:
-                a = self._returned.popleft()
-            except IndexError:  # empty (another thread may have taken the last one)
-                return
-            self.give(a)
+        self._returned.drain(self.give)
 
     def set_budget(self, budget: int) -> None:
         """Change the budget of idle bytes (0 keeps none: every call gets new memory from XLA)."""

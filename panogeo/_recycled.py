@@ -27,11 +27,32 @@ MIN_BYTES = 32 << 20
 
 
 class _Lease:
-    """Exposes ``raw``'s bytes as an array of ``shape`` and ``dtype`` (numpy's array interface); alive while any view is."""
+    """Memory at ``pointer`` as an array of ``shape`` and ``dtype`` (numpy's array interface); every view of the array keeps it alive."""
 
-    def __init__(self, raw: np.ndarray, shape: tuple[int, ...], dtype: np.dtype):
-        self.raw = raw
-        self.__array_interface__ = {"data": (raw.ctypes.data, False), "shape": shape, "typestr": dtype.str, "version": 3}
+    def __init__(self, pointer: int, shape: tuple[int, ...], dtype: np.dtype):
+        self.__array_interface__ = {"data": (pointer, False), "shape": shape, "typestr": dtype.str, "version": 3}
+
+
+class Returns:
+    """Lends memory as numpy arrays and gets back an object for each once every view of its array is gone."""
+
+    def __init__(self):
+        self._queue: collections.deque = collections.deque()  # filled by finalizers: an atomic append, no lock (they run inside any allocation)
+
+    def lend(self, pointer: int, shape: tuple[int, ...], dtype, owner) -> np.ndarray:
+        """A writable numpy array over ``owner``'s memory at ``pointer``; ``owner`` is kept alive until every view is gone, then returned."""
+        lease = _Lease(pointer, tuple(shape), np.dtype(dtype))
+        weakref.finalize(lease, self._queue.append, owner)
+        return np.asarray(lease)
+
+    def drain(self, put) -> None:
+        """Call ``put`` on each returned owner (no view of its memory is left)."""
+        while True:
+            try:
+                owner = self._queue.popleft()
+            except IndexError:  # empty (another thread may have taken the last one)
+                return
+            put(owner)
 
 
 class RecycledResults:
@@ -39,7 +60,7 @@ class RecycledResults:
 
     def __init__(self, budget: int):
         self._idle = KeptLRU(budget)  # raw uint8 buffers under (nbytes, serial), oldest dropped first
-        self._returned: collections.deque = collections.deque()  # filled by finalizers: an atomic append, no lock (they run inside any allocation)
+        self._returned = Returns()
         self._serial = itertools.count()
 
     def empty(self, shape: tuple[int, ...], dtype) -> np.ndarray:
@@ -53,18 +74,11 @@ class RecycledResults:
         raw = self._idle.take(lambda key: key[0] == nbytes)
         if raw is None:
             raw = np.empty(nbytes, np.uint8)
-        lease = _Lease(raw, shape, dtype)
-        weakref.finalize(lease, self._returned.append, raw)
-        return np.asarray(lease)
+        return self._returned.lend(raw.ctypes.data, shape, dtype, raw)
 
     def _collect(self) -> None:
         """Move the returned buffers into the idle store (which drops the oldest beyond the budget)."""
-        while True:
-            try:
-                raw = self._returned.popleft()
-            except IndexError:  # empty (another thread may have taken the last one)
-                return
-            self._idle.put((raw.nbytes, next(self._serial)), raw, raw.nbytes)
+        self._returned.drain(lambda raw: self._idle.put((raw.nbytes, next(self._serial)), raw, raw.nbytes))
 
     def idle_bytes(self) -> int:
         """Bytes of dropped results kept for reuse."""
