@@ -108,10 +108,11 @@ class DonatingKernel:
     """A jitted one-output function that writes its output into a dead buffer from :data:`DEAD` when one fits.
 
     ``kernel(*arrays, **static)`` returns exactly what ``jax.jit(fn, static_argnames=...)`` returns
-    (array arguments by position, static ones by name): with a kept buffer of the output's shape,
-    dtype and devices it runs a second compiled version that takes the buffer as a donated, unused
-    argument (XLA aliases it to the output); without one, the plain version (XLA allocates). The
-    output's shape comes from ``jax.eval_shape``, once per argument shapes and static arguments.
+    (array arguments by position, static ones by name). Each argument signature has two compiled
+    versions, made together on its first call: the plain one (XLA allocates the output) and one
+    that takes a buffer of the output's shape, dtype and devices as a donated, unused argument
+    (XLA aliases it to the output). A call runs the second when :data:`DEAD` has such a buffer, so
+    which version runs never makes a later call compile.
     """
 
     def __init__(self, fn: Callable, static_argnames: tuple[str, ...]):
@@ -122,29 +123,33 @@ class DonatingKernel:
             del donated  # only its memory is used, as the output's
             return fn(*arrays, **static)
 
-        self.into = jax.jit(into, static_argnames=static_argnames, donate_argnums=0, keep_unused=True)
-        self._out: dict = {}  # (static arguments, argument structure, shapes and dtypes) -> the output's (shape, dtype)
+        self._into = jax.jit(into, static_argnames=static_argnames, donate_argnums=0, keep_unused=True)
+        self._out: dict = {}  # (static arguments, argument structure, shapes and dtypes, devices) -> (output shape, dtype, donating executable)
         functools.update_wrapper(self, fn)
 
     def __call__(self, *arrays, **static):
         if static.keys() - self._static:
             raise TypeError(f"{self.__name__}: {sorted(static.keys() - self._static)} are not static arguments; pass arrays by position")
         leaves, tree = jax.tree.flatten(arrays)
-        key = (tuple(static.items()), tree, *((a.shape, a.dtype) if hasattr(a, "dtype") else (np.shape(a), type(a)) for a in leaves))
-        out = self._out.get(key)
-        if out is None:
-            s = jax.eval_shape(functools.partial(self.plain, **static), *arrays)
-            out = self._out[key] = (tuple(s.shape), np.dtype(s.dtype))
         on = next((a for a in leaves if isinstance(a, jax.Array)), None)
-        buf = DEAD.take(*out, _devices(on) if on is not None else _default_devices())
+        devices = _devices(on) if on is not None else _default_devices()
+        key = (tuple(static.items()), tree, devices, *((a.shape, a.dtype) if hasattr(a, "dtype") else (np.shape(a), type(a)) for a in leaves))
+        known = self._out.get(key)
+        if known is None:
+            out = self.plain(*arrays, **static)  # compiles the plain version
+            buffer = jax.ShapeDtypeStruct(out.shape, out.dtype, sharding=out.sharding)
+            self._out[key] = (tuple(out.shape), np.dtype(out.dtype), self._into.lower(buffer, *arrays, **static).compile())
+            return out
+        shape, dtype, into = known
+        buf = DEAD.take(shape, dtype, devices)
         if buf is None:
             return self.plain(*arrays, **static)
-        return self.into(buf, *arrays, **static)
+        return into(buf, *arrays)
 
     def lower(self, *arrays, **static):
         """``jax.jit(fn).lower``: the plain version's lowering (the donating one compiles the same computation)."""
         return self.plain.lower(*arrays, **static)
 
     def _cache_size(self) -> int:
-        """Compiled versions held by both jits (what ``jax.jit``'s ``_cache_size`` counts)."""
-        return self.plain._cache_size() + self.into._cache_size()
+        """Compiled versions held: the plain jit's cache and the donating executables."""
+        return self.plain._cache_size() + len(self._out)

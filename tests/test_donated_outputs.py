@@ -36,10 +36,10 @@ def test_a_dead_buffer_is_written_once_another_of_its_shape_is_dead_too(pool):
     second = kernel(x, scale=3.0)  # the only dead buffer is the newest: left alone, XLA allocates
     assert not first.is_deleted() and second.unsafe_buffer_pointer() != ptr
     pool.give(second)
-    third = kernel(x, scale=2.0, shift=0.5)
+    third = kernel(x + 1, scale=3.0)
     assert first.is_deleted(), "the oldest dead buffer was not donated"
     assert third.unsafe_buffer_pointer() == ptr, "XLA did not write into the donated buffer"
-    np.testing.assert_array_equal(np.asarray(third), np.arange(4096.0).reshape(64, 64) * 2 + 0.5)
+    np.testing.assert_array_equal(np.asarray(third), (np.arange(4096.0).reshape(64, 64) + 1) * 3 + 1)
     assert not second.is_deleted() and pool.idle_bytes == second.nbytes
 
 
@@ -75,7 +75,7 @@ def test_a_donation_waits_for_the_calls_that_read_the_buffer():
         buf = kernel(jnp.full((512, 4096), float(k)), scale=1.0)
         expected = read(jnp.full((512, 4096), float(k) + 1))
         pending = read(buf)  # dispatched, maybe not run yet
-        written = kernel.into(buf, jnp.zeros((512, 4096)), scale=1.0, shift=-3.0)  # overwrite buf's memory
+        written = kernel._into(buf, jnp.zeros((512, 4096)), scale=1.0, shift=-3.0)  # overwrite buf's memory
         np.testing.assert_allclose(np.asarray(pending), np.asarray(expected), rtol=1e-6)
         np.testing.assert_array_equal(np.asarray(written), -3.0)
 
