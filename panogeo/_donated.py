@@ -133,7 +133,10 @@ class DonatingKernel:
         leaves, tree = jax.tree.flatten(arrays)
         on = next((a for a in leaves if isinstance(a, jax.Array)), None)
         devices = _devices(on) if on is not None else _default_devices()
-        key = (tuple(static.items()), tree, devices, *((a.shape, a.dtype) if hasattr(a, "dtype") else (np.shape(a), type(a)) for a in leaves))
+        # Host arrays by their canonical dtype: float64 runs as float32 unless x64 is on (the executables differ).
+        key = (tuple(static.items()), tree, devices,
+               *((a.shape, a.dtype if isinstance(a, jax.Array) else jax.dtypes.canonicalize_dtype(a.dtype)) if hasattr(a, "dtype") else (np.shape(a), type(a))
+                 for a in leaves))
         known = self._out.get(key)
         if known is None:
             out = self.plain(*arrays, **static)  # compiles the plain version

@@ -132,3 +132,16 @@ def test_a_one_call_result_is_lent_and_its_memory_reused_only_once_dropped(pool)
     np.testing.assert_array_equal(held, expected)
     held[:] = 0  # the caller's own memory: writing it changes no later result
     np.testing.assert_array_equal(pg.gaze(e_j, cam(10.0)), expected)
+
+
+def test_x64_mode_gets_its_own_executables(pool):
+    """Host float64 arguments run as float32 unless x64 is on: the donating executable of one mode never serves the other."""
+    kernel = _donated.DonatingKernel(_affine, static_argnames=("scale", "shift"))
+    x = np.linspace(0, 1, 64 * 64).reshape(64, 64)  # float64 on the host
+    for x64 in (False, True, False, True):
+        with jax.enable_x64(x64):
+            outs = [kernel(x, scale=3.0) for _ in range(3)]
+            pool.give(*outs[:2])
+            out = kernel(x, scale=3.0)  # donated into an output of this mode
+            assert out.dtype == (jnp.float64 if x64 else jnp.float32)
+            np.testing.assert_allclose(np.asarray(out), x * 3 + 1, rtol=1e-6)
