@@ -6,7 +6,7 @@ allocator, which often maps buffers of that size anew, and the kernel then fault
 page: 5k-27k page faults per 16-view float32 job in a script of repeated jobs, up to a quarter of
 its time (issue 19). Once a call's output is dead (copied into the job's result, or read by the next kernel),
 :meth:`DeadBuffers.give` keeps it, and a :class:`DonatingKernel` call whose output has its shape,
-dtype and devices donates it to XLA (``donate_argnames``), which writes the output there: the
+dtype and devices donates it to XLA (``donate_argnums``), which writes the output there: the
 memory is already mapped and warm. Only buffers nothing else refers to are given: jax copies into
 new memory instead when a numpy view of a donated buffer is still alive, so a donation never
 changes what a caller holds.
@@ -29,6 +29,11 @@ def _devices(a) -> frozenset:
     return frozenset(a.devices())
 
 
+def on_cpu(a: jax.Array) -> bool:
+    """Whether every device holding ``a`` is a CPU (numpy can then view its memory in place)."""
+    return all(d.platform == "cpu" for d in a.devices())
+
+
 class DeadBuffers:
     """Dead jax arrays kept under a budget of bytes (the oldest dropped first), taken back by shape, dtype and devices."""
 
@@ -46,7 +51,7 @@ class DeadBuffers:
         (``base``), and its finalizer returns ``a``; it joins the store at the next :meth:`take`, when
         no view of it can be left.
         """
-        if not all(d.platform == "cpu" for d in a.devices()) or a.dtype.hasobject:
+        if not on_cpu(a) or a.dtype.hasobject:
             out = np.asarray(a)
             self.give(a)  # the host copy is the caller's; the device buffer is dead
             return out
@@ -83,10 +88,6 @@ class DeadBuffers:
         """Bytes of dead buffers kept now (lent arrays count once their last view is gone)."""
         self._collect()
         return self._idle.used
-
-    def clear(self) -> None:
-        """Drop every kept buffer."""
-        self._idle.clear()
 
 
 DEAD = DeadBuffers(64 << 20)

@@ -34,6 +34,7 @@ from jax import Array, lax
 
 from . import _validation as V
 from ._donated import DonatingKernel
+from ._donated import on_cpu as _on_cpu
 from ._math import small_int
 from .conventions import lat_to_v, lon_to_u
 from .spherical import wrap_lon
@@ -337,10 +338,6 @@ _pad_words_jit = jax.jit(pad_words)
 _PADDED_KEPT = 2
 _padded: dict[int, tuple[weakref.ref, Array]] = {}
 _padded_lock = threading.Lock()  # callers may gaze from several threads (pap eval --workers)
-
-
-def _on_cpu(a: Array) -> bool:
-    return all(d.platform == "cpu" for d in a.devices())
 
 
 def padded_erp(erp) -> Array:

@@ -51,10 +51,9 @@ KEPT_DEAD_OUTPUT_BYTES = 64 << 20
 
 Each call of a multi-call job gets a new output buffer from XLA, which on CPU the C allocator often
 maps anew and the kernel faults in (5k-27k page faults per 16-view float32 job in a script of repeated
-jobs). Once a call's
-outputs are copied into the job's result, they are given to :data:`panogeo._donated.DEAD`; the
-views' kernels donate them to their next calls of the same shape (a 16-view float32 job keeps about
-34 MB)."""
+jobs). Once a call's outputs are copied into the job's result, they are given to
+:data:`panogeo._donated.DEAD`; the views' kernels donate them to their next calls of the same shape (a
+16-view float32 job keeps about 34 MB)."""
 
 CHUNK = TILE * TILE
 """Pixels per chunk of a view: the views' kernel computes runs of pixels in row-major order (see :class:`ChunkPlan`)."""

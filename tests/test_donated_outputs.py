@@ -45,6 +45,7 @@ def test_a_dead_buffer_is_written_once_another_of_its_shape_is_dead_too(pool):
 
 def test_other_shapes_dtypes_and_an_empty_budget_take_nothing(pool):
     kernel = _donated.DonatingKernel(_affine, static_argnames=("scale", "shift"))
+    kernel(jnp.zeros((64, 64)), scale=2.0)  # the signature's first call compiles both versions and donates nothing
     pool.give(jnp.zeros((64, 64), jnp.float16), jnp.zeros((64, 64), jnp.float16), jnp.zeros((32, 64)), jnp.zeros((32, 64)))
     out = kernel(jnp.ones((64, 64)), scale=2.0)
     assert out.dtype == jnp.float32 and float(out[0, 0]) == 3.0 and pool.idle_bytes == 2 * 64 * 64 * 2 + 2 * 32 * 64 * 4
@@ -60,9 +61,10 @@ def test_a_numpy_view_of_a_given_buffer_keeps_its_pixels(pool):
     held = kernel(x, scale=5.0)
     seen = np.asarray(held)  # a zero-copy view on CPU
     pool.give(held, kernel(x, scale=5.0))
-    later = kernel(x, scale=7.0)
+    later = kernel(x + 1, scale=5.0)  # the signature is known: held, the oldest, is taken and donated
+    assert pool.idle_bytes == held.nbytes, "the kernel did not take a dead buffer"
     np.testing.assert_array_equal(seen, 6.0)
-    np.testing.assert_array_equal(np.asarray(later), 8.0)
+    np.testing.assert_array_equal(np.asarray(later), 11.0)
     with pytest.raises(TypeError, match="not static"):
         kernel(x, scale=1.0, y=x)
 
