@@ -38,8 +38,9 @@ class DeadBuffers:
     """Dead jax arrays kept under a budget of bytes (the oldest dropped first), taken back by shape, dtype and devices."""
 
     def __init__(self, budget: int):
-        self._idle = KeptLRU(budget)  # arrays under (shape, dtype, devices, serial)
+        self._idle = KeptLRU(budget)  # arrays under (shape, dtype, devices, serial, job)
         self._serial = itertools.count()
+        self._job = 0
         self._returned = Returns()  # lent arrays come back here once their last view is gone
 
     def lend(self, a: jax.Array) -> np.ndarray:
@@ -60,28 +61,39 @@ class DeadBuffers:
         return self._returned.lend(a.block_until_ready().unsafe_buffer_pointer(), a.shape, a.dtype, a)
 
     def _collect(self) -> None:
-        self._returned.drain(self.give)
+        self._returned.drain(lambda a: self._put(a, job=-1))  # no view left and done before it was lent: idle
 
     def set_budget(self, budget: int) -> None:
         """Change the budget of idle bytes (0 keeps none: every call gets new memory from XLA)."""
         self._idle.set_budget(budget)
 
+    def new_job(self) -> None:
+        """Mark the start of a job: buffers given before it are idle (every job waits for its calls before it returns)."""
+        self._job += 1
+
     def give(self, *arrays) -> None:
         """Keep ``arrays`` (jax arrays the caller will not use again; anything else is ignored) for later calls."""
         for a in arrays:
-            if isinstance(a, jax.Array) and not a.is_deleted() and a.is_fully_addressable:
-                self._idle.put((a.shape, a.dtype, _devices(a), next(self._serial)), a, a.nbytes)
+            self._put(a, self._job)
+
+    def _put(self, a, job: int) -> None:
+        if isinstance(a, jax.Array) and not a.is_deleted() and a.is_fully_addressable:
+            self._idle.put((a.shape, a.dtype, _devices(a), next(self._serial), job), a, a.nbytes)
 
     def take(self, shape: tuple[int, ...], dtype, devices: frozenset) -> jax.Array | None:
         """The oldest kept array of ``shape``, ``dtype`` on ``devices``, removed from the store, or ``None``.
 
-        The newest such array is never taken: it may be an input of the computation dispatched last
-        (a map given as soon as its sampling is dispatched), and a call writing into it would wait
-        for that computation instead of running beside it. So two buffers of a shape take turns.
+        The newest such array is not taken when it was given during the current job (:meth:`new_job`):
+        it may be an input of the computation dispatched last (a map given as soon as its sampling is
+        dispatched), and a call writing into it would wait for that computation instead of running
+        beside it. So within a job two buffers of a shape take turns; a one-call job reuses the one
+        buffer of each shape that the job before it left.
         """
         dtype = np.dtype(dtype)
         self._collect()
-        return self._idle.take(lambda key: key[0] == shape and key[1] == dtype and key[2] == devices, spare=1)
+        job = self._job
+        return self._idle.take(lambda key: key[0] == shape and key[1] == dtype and key[2] == devices,
+                               spare_newest=lambda key: key[4] == job)
 
     @property
     def idle_bytes(self) -> int:

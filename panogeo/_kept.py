@@ -52,14 +52,17 @@ class KeptLRU:
             self._items[key] = (size, value)
             self._used += size
 
-    def take(self, match: Callable[[Hashable], bool], spare: int = 0) -> Any | None:
+    def take(self, match: Callable[[Hashable], bool], spare_newest: Callable[[Hashable], bool] | None = None) -> Any | None:
         """Remove and return the least recently used value whose key satisfies ``match``, or ``None``.
 
-        ``spare``: leave the ``spare`` most recently used matches (``None`` when there are no more).
+        ``spare_newest``: when it holds for the most recently used match, that match is left (and
+        ``None`` returned if it is the only one).
         """
         with self._lock:
             keys = [key for key in self._items if match(key)]
-            if len(keys) <= spare:
+            if keys and spare_newest is not None and spare_newest(keys[-1]):
+                keys.pop()
+            if not keys:
                 return None
             size, value = self._items.pop(keys[0])
             self._used -= size

@@ -173,6 +173,16 @@ def image_channels(erp) -> int | None:
     return erp.shape[2] if len(erp.shape) == 3 else None
 
 
+def reads_words(padded, channels: int | None) -> bool:
+    """Whether the samplers read ``padded`` (from :func:`padded_erp`, ``channels`` from :func:`image_channels`) as :func:`pad_words`' words.
+
+    Their kernels then keep the gathered words in XLA temporaries (16 bytes per bilinear sample),
+    which other images' kernels do not: such kernels are not run as one large call
+    (:data:`panogeo.tiles.ONE_CALL_CHUNKS`).
+    """
+    return len(padded.shape) == 2 and channels is not None
+
+
 def takes_words(erp) -> bool:
     """Whether :func:`padded_erp` keeps ``erp`` as :func:`pad_words` (a jax uint8 image of 3 or 4 channels, a little-endian host)."""
     return np.dtype(erp.dtype) == np.uint8 and len(erp.shape) == 3 and erp.shape[2] in (3, 4) and sys.byteorder == "little"
@@ -187,13 +197,18 @@ def _aligned_empty(shape: tuple[int, ...], dtype, align: int = 64) -> np.ndarray
     return buf[start : start + n].view(dtype).reshape(shape)
 
 
+def aligned_copy(a) -> np.ndarray:
+    """A contiguous numpy copy of ``a`` in :func:`_aligned_empty` memory: a jax call reads it in place instead of copying it first (on CPU)."""
+    out = _aligned_empty(np.shape(a), a.dtype)
+    np.copyto(out, a)
+    return out
+
+
 def to_device(a: np.ndarray) -> Array:
     """A numpy array on the default device: on CPU copied once into an aligned buffer that XLA shares (``jnp.asarray`` and an unaligned ``jax.device_put`` copy slower)."""
     if jax.default_backend() != "cpu":
         return jax.device_put(a)
-    out = _aligned_empty(a.shape, a.dtype)
-    np.copyto(out, a)
-    return jax.device_put(out)
+    return jax.device_put(aligned_copy(a))
 
 
 def padded_taps(u: Array, v: Array, erp_hw: tuple[int, int], mode: str = "bilinear", dtype=jnp.float32) -> tuple[Array, tuple[Array, ...]]:
@@ -241,7 +256,7 @@ def blend_padded(padded: Array, index: Array, weights: tuple[Array, ...], channe
     Returns ``(*S)`` or ``(*S, C)`` of ``padded.dtype`` (uint8 for words) for taps of shape ``S``.
     """
     hp, wp = padded.shape[:2]
-    if padded.ndim == 2 and channels is not None:
+    if reads_words(padded, channels):
         return _blend_words(padded, index, weights, channels)
     flat = padded.reshape((hp * wp,) + padded.shape[2:])
     if not weights:
@@ -492,7 +507,7 @@ def _remap_chunks(padded: Array, u, v, mode: str, channels: int | None) -> np.nd
     """
     shape = np.shape(u)
     flat_u, flat_v = (np.asarray(a).reshape(-1) for a in (u, v))
-    plan = plan_chunks(1, (1, flat_u.size))  # the map as one row of pixels
+    plan = plan_chunks(1, (1, flat_u.size), one_call=not reads_words(padded, channels))  # the map as one row of pixels
 
     def run(start: int, size: int, a: np.ndarray) -> np.ndarray:
         part = a[start : start + size]

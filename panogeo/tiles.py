@@ -46,14 +46,25 @@ are plain ``np.empty`` (the C allocator reuses those itself)."""
 
 _results = RecycledResults(KEPT_RESULT_BYTES)
 
-KEPT_DEAD_OUTPUT_BYTES = 64 << 20
+ONE_CALL_CHUNKS = 1024
+"""Chunks of the one kernel call that covers a whole job of more than 3/4 of it (:func:`split_calls`), for kernels that take it.
+
+A job of 769 to 1024 chunks (12 to 16 views of 1024x1024) then returns its kernel output itself, with
+nothing copied into a result: 16 float32 views in 0.69x the time of 16 calls of 64 chunks and their
+copy into the result (issue 19). It pads the job by less than a third. Only kernels without large
+XLA temporaries take it (:func:`plan_chunks`): a sampling kernel that keeps gathered pixels in
+temporaries (uint8 colour, 16 bytes per pixel) would need 268 MB of them per call."""
+
+KEPT_DEAD_OUTPUT_BYTES = 384 << 20
 """Bytes of dead kernel outputs kept for the next kernel calls of the same shape to write into (0 keeps none).
 
 Each call of a multi-call job gets a new output buffer from XLA, which on CPU the C allocator often
 maps anew and the kernel faults in (5k-27k page faults per 16-view float32 job in a script of repeated
 jobs). Once a call's outputs are copied into the job's result, they are given to
 :data:`panogeo._donated.DEAD`; the views' kernels donate them to their next calls of the same shape (a
-16-view float32 job keeps about 34 MB)."""
+16-view uint8 job keeps about 34 MB). A one-call job's output comes back once the caller drops the
+result (:meth:`~panogeo._donated.DeadBuffers.lend`): a 16-view float32 job in one call
+(:data:`ONE_CALL_CHUNKS`) keeps its 128 MB map and its 201 MB result for the next such job."""
 
 CHUNK = TILE * TILE
 """Pixels per chunk of a view: the views' kernel computes runs of pixels in row-major order (see :class:`ChunkPlan`)."""
@@ -102,6 +113,8 @@ class ChunkPlan:
       origin: ``(n, 2)`` int32, (row, column) of the chunk's first pixel in its image.
       shape: the images' ``(height, width)``.
       per_item: chunks per image.
+      chunk: pixels per chunk.
+      one_call: the size of a call covering a whole job that fills more than 3/4 of it (0: none).
     """
 
     item: np.ndarray
@@ -115,13 +128,19 @@ class ChunkPlan:
         """Number of chunks."""
         return len(self.item)
 
+    one_call: int = 0
+
     def calls(self) -> list[tuple[np.ndarray, int]]:
         """``(chunk indices, real count)`` of each kernel call; see :func:`split_calls`."""
-        return split_calls(self.size)
+        return split_calls(self.size, self.one_call)
 
 
-def plan_chunks(items: int, shape: tuple[int, int], chunk: int = CHUNK) -> ChunkPlan:
-    """Cover ``items`` images of ``(height, width)`` pixels with runs of ``chunk`` pixels."""
+def plan_chunks(items: int, shape: tuple[int, int], chunk: int = CHUNK, one_call: bool = False) -> ChunkPlan:
+    """Cover ``items`` images of ``(height, width)`` pixels with runs of ``chunk`` pixels.
+
+    ``one_call``: a job of more than 3/4 of :data:`ONE_CALL_CHUNKS` chunks, and at most that, is one
+    call of that many (for kernels without large XLA temporaries); otherwise calls of :data:`TILES_PER_CALL`.
+    """
     h, w = (int(a) for a in shape)
     per_item = math.ceil(h * w / chunk)
     start = np.arange(per_item, dtype=np.int64) * chunk
@@ -131,6 +150,7 @@ def plan_chunks(items: int, shape: tuple[int, int], chunk: int = CHUNK) -> Chunk
         shape=(h, w),
         per_item=per_item,
         chunk=chunk,
+        one_call=ONE_CALL_CHUNKS if one_call else 0,
     )
 
 
@@ -171,6 +191,7 @@ def run_chunks(kernel, plan: ChunkPlan, *per_chunk: np.ndarray) -> list[np.ndarr
     calls = plan.calls()
     _results.set_budget(KEPT_RESULT_BYTES)
     DEAD.set_budget(KEPT_DEAD_OUTPUT_BYTES)
+    DEAD.new_job()
     n_items, (h, w) = plan.size // plan.per_item, plan.shape
     if len(calls) == 1:
         (res, _, _), = _one_call_ahead(kernel, calls, per_chunk)
@@ -223,12 +244,15 @@ def plan_tiles(shapes, tile: int = TILE) -> TilePlan:
     )
 
 
-def split_calls(n: int) -> list[tuple[np.ndarray, int]]:
-    """Indices ``0..n-1`` split into calls of the sizes in :data:`TILES_PER_CALL`.
+def split_calls(n: int, one_call: int = 0) -> list[tuple[np.ndarray, int]]:
+    """Indices ``0..n-1`` split into calls of the sizes in :data:`TILES_PER_CALL`, or one call of ``one_call`` for ``3/4 one_call < n <= one_call``.
 
     Returns ``(indices, count)`` per call: ``indices`` has one of those sizes,
     its first ``count`` entries are real and the rest repeat the first one.
     """
+    if one_call and 3 * one_call < 4 * n <= 4 * one_call:
+        idx = np.arange(one_call)
+        return [(np.where(idx < n, idx, 0).astype(np.int32), n)]
     out, start = [], 0
     sizes = sorted(TILES_PER_CALL, reverse=True)
     for i, k in enumerate(sizes):

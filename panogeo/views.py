@@ -35,7 +35,7 @@ from .camera import Camera, is_concrete, tile_params
 from .conventions import axis_center, focal_from_fov, lat_to_v, lon_to_u, pixel_ray_coefficients, rotation_from_ypr, xyz_to_lonlat
 from ._donated import DEAD, DonatingKernel
 from ._kept import KeptLRU
-from .sampling import blend_padded_jit, compute_dtype, image_channels, pack_uv, packed_taps_jit, padded_erp, sample_erp_uv, sample_packed_jit, unpack_uv
+from .sampling import aligned_copy, blend_padded_jit, compute_dtype, image_channels, pack_uv, packed_taps_jit, padded_erp, reads_words, sample_erp_uv, sample_packed_jit, unpack_uv
 from .tiles import CHUNK, chunk_rows_cols, plan_chunks, run_chunks
 
 KEPT_VIEW_PIXELS = 1 << 22
@@ -143,13 +143,14 @@ def _gaze_chunks(padded, params, origins, chunk, mode, convention, channels):
     return out
 
 
-def _chunked(camera: Camera, kernel, params=None):
+def _chunked(camera: Camera, kernel, params=None, one_call: bool = False):
     """Run a per-chunk view kernel over every view of a concrete camera; ``(*B, h, w, ...)`` numpy per kernel output.
 
-    ``params``: the camera's ``tile_params`` when the caller has them already.
+    ``params``: the camera's ``tile_params`` when the caller has them already; ``one_call``: the
+    kernel may cover a large job in one call (:func:`~panogeo.tiles.plan_chunks`).
     """
     params = tile_params(camera) if params is None else params
-    plan = plan_chunks(len(params), (camera.height, camera.width))
+    plan = plan_chunks(len(params), (camera.height, camera.width), one_call=one_call)
     outs = [o.reshape(camera.batch_shape + o.shape[1:]) for o in run_chunks(kernel, plan, params[plan.item], plan.origin)]
     return outs[0] if len(outs) == 1 else tuple(outs)
 
@@ -168,8 +169,9 @@ def _gaze_concrete(padded: Array, camera: Camera, mode: str, channels: int | Non
     n_pixels = camera.height * camera.width * max(1, int(np.prod(camera.batch_shape)))
     _kept_taps.set_budget(KEPT_VIEW_PIXELS)
     fresh = partial(_gaze_chunks, padded, chunk=CHUNK, mode=mode, convention=camera.convention, channels=channels)
+    one_call = not reads_words(padded, channels)
     if n_pixels > KEPT_VIEW_PIXELS:
-        return _chunked(camera, fresh)
+        return _chunked(camera, fresh, one_call=one_call)
     dtype = compute_dtype(padded.dtype)
     params = tile_params(camera)
     key = (params.tobytes(), camera.batch_shape, camera.height, camera.width, camera.convention, hw, mode, dtype.name)
@@ -179,7 +181,7 @@ def _gaze_concrete(padded: Array, camera: Camera, mode: str, channels: int | Non
         return _chunked(camera, lambda p, o: blend_padded_jit(padded, *next(taps), channels=channels), params)
     if _seen_once.get(key) is None:
         _seen_once.put(key, True, 1)
-        return _chunked(camera, fresh, params)
+        return _chunked(camera, fresh, params, one_call=one_call)
     computed = []
 
     def kernel(p, o):
@@ -210,8 +212,8 @@ def gaze_coordinates(camera: Camera, erp_hw: tuple[int, int]) -> tuple[Array, Ar
     V.check_instance("camera", camera, Camera, "panogeo.Camera")
     hw = V.check_erp_hw("erp_hw", erp_hw)
     if is_concrete(camera):
-        uv = _chunked(camera, partial(_uv_chunks, erp_hw=hw, chunk=CHUNK, convention=camera.convention))
-        return tuple(np.ascontiguousarray(a) for a in unpack_uv(uv))
+        uv = _chunked(camera, partial(_uv_chunks, erp_hw=hw, chunk=CHUNK, convention=camera.convention), one_call=True)
+        return tuple(aligned_copy(a) for a in unpack_uv(uv))  # read in place by remap (a zero-copy jax view)
     return _gaze_uv(camera, hw)
 
 

@@ -43,6 +43,21 @@ def test_a_dead_buffer_is_written_once_another_of_its_shape_is_dead_too(pool):
     assert not second.is_deleted() and pool.idle_bytes == second.nbytes
 
 
+def test_the_newest_buffer_of_an_earlier_job_is_taken(pool):
+    """Every job waits for its calls before it returns, so what it left is idle: the next job's first call writes there."""
+    kernel = _donated.DonatingKernel(_affine, static_argnames=("scale", "shift"))
+    x = jnp.ones((64, 64))
+    kernel(x, scale=2.0)  # compiles both versions
+    only = kernel(x, scale=2.0)
+    ptr = only.unsafe_buffer_pointer()
+    pool.give(only)
+    assert kernel(x, scale=2.0).unsafe_buffer_pointer() != ptr and not only.is_deleted(), "the newest of this job was taken"
+    pool.new_job()
+    out = kernel(x + 1, scale=2.0)
+    assert only.is_deleted() and out.unsafe_buffer_pointer() == ptr, "the buffer the earlier job left was not reused"
+    np.testing.assert_array_equal(np.asarray(out), 5.0)
+
+
 def test_other_shapes_dtypes_and_an_empty_budget_take_nothing(pool):
     kernel = _donated.DonatingKernel(_affine, static_argnames=("scale", "shift"))
     kernel(jnp.zeros((64, 64)), scale=2.0)  # the signature's first call compiles both versions and donates nothing
@@ -147,3 +162,55 @@ def test_x64_mode_gets_its_own_executables(pool):
             out = kernel(x, scale=3.0)  # donated into an output of this mode
             assert out.dtype == (jnp.float64 if x64 else jnp.float32)
             np.testing.assert_allclose(np.asarray(out), x * 3 + 1, rtol=1e-6)
+
+
+@pytest.mark.parametrize("image", ["float32", "uint8"])
+def test_a_large_job_is_one_call_whose_memory_serves_the_next_job(pool, image, monkeypatch):
+    """A job of more than 3/4 of ``ONE_CALL_CHUNKS`` is one kernel call (not for the uint8 colour kernel, whose
+    temporaries grow with the call); its result is the kernel output, and the next job writes into it once dropped."""
+    monkeypatch.setattr(tiles, "ONE_CALL_CHUNKS", 16)  # 4 views of 256x256: 16 chunks
+    monkeypatch.setattr(views, "KEPT_VIEW_PIXELS", 0)
+    erp = ERP if image == "uint8" else ERP.astype(np.float32) / 255
+    e_j = jax.device_put(erp)
+
+    def cams(yaw):
+        return pg.Camera.from_degrees(np.array([0.0, 90.0, 180.0, 270.0]) + yaw, 10.0, 0.0, 90.0, width=256, height=256)
+
+    calls = []
+    uv_chunks = views._uv_chunks
+    monkeypatch.setattr(views, "_uv_chunks", lambda p, o, **k: calls.append(len(p)) or uv_chunks(p, o, **k))
+    monkeypatch.setattr(tiles, "ONE_CALL_CHUNKS", 0)
+    several = [pg.gaze(e_j, cams(yaw)) for yaw in (5.0, 35.0)]
+    assert calls == [8, 8, 8, 8]
+    monkeypatch.setattr(tiles, "ONE_CALL_CHUNKS", 16)
+    calls.clear()
+    first = pg.gaze(e_j, cams(5.0))
+    np.testing.assert_array_equal(first, several[0])
+    ptr = first.__array_interface__["data"][0]
+    if image == "uint8":
+        assert calls == [8, 8]
+        return
+    assert calls == [16]
+    assert first.base is not None and first.flags.writeable, "not the kernel output itself"
+    full = np.asarray(views._gaze(jnp.asarray(erp), cams(5.0), "bilinear"))  # one computation at full size
+    assert np.abs(first - full).max() <= 1e-4
+    del first
+    second = pg.gaze(e_j, cams(35.0))
+    np.testing.assert_array_equal(second, several[1])
+    assert second.__array_interface__["data"][0] == ptr, "the dropped result's memory did not serve the next job"
+    held = second
+    third = pg.gaze(e_j, cams(5.0))
+    assert third.__array_interface__["data"][0] != ptr, "a held result's memory was written"
+    np.testing.assert_array_equal(held, several[1])
+    np.testing.assert_array_equal(third, several[0])
+
+
+def test_a_kept_map_is_read_in_place():
+    """``gaze_coordinates`` returns memory jax shares instead of copying, so ``remap`` of it reads the map where it is."""
+    cams = pg.Camera.from_degrees(np.array([0.0, 180.0]), 10.0, 0.0, 90.0, width=400, height=200)  # maps of 320 KB: malloc would give 16-byte alignment
+    u, v = pg.gaze_coordinates(cams, (128, 256))
+    for a in (u, v):
+        assert a.flags.c_contiguous and a.dtype == np.float32
+        assert jax.device_put(a).unsafe_buffer_pointer() == a.ctypes.data
+    erp = ERP.astype(np.float32) / 255
+    np.testing.assert_array_equal(pg.remap(erp, u, v), pg.gaze(erp, cams))

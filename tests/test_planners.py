@@ -99,6 +99,19 @@ def test_split_calls_use_the_fixed_sizes_and_cover_each_tile_once():
         np.testing.assert_array_equal(real, np.arange(n))
 
 
+def test_a_job_filling_most_of_the_one_call_size_is_one_call():
+    """More than 3/4 of ``one_call`` (and at most it): one padded call; else the fixed sizes."""
+    for n in (769, 800, 1024):
+        (idx, count), = tiles.split_calls(n, 1024)
+        assert len(idx) == 1024 and count == n
+        np.testing.assert_array_equal(idx[:n], np.arange(n))
+        assert (idx[n:] == 0).all()
+    for n in (768, 1025, 2048, 100):
+        assert all(len(idx) in tiles.TILES_PER_CALL for idx, _ in tiles.split_calls(n, 1024))
+    assert tiles.plan_chunks(16, (1024, 1024), one_call=True).calls()[0][0].size == tiles.ONE_CALL_CHUNKS
+    assert len(tiles.plan_chunks(16, (1024, 1024)).calls()) == 16
+
+
 def test_tile_plan_assembles_rectangles():
     plan = tiles.plan_tiles([(5, 9), (300, 130)], tile=128)
     assert plan.grid == ((1, 1), (3, 2)) and plan.size == 7
