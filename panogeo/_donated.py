@@ -102,7 +102,7 @@ class DeadBuffers:
         return self._idle.used
 
 
-DEAD = DeadBuffers(64 << 20)
+DEAD = DeadBuffers(384 << 20)
 """The process's dead kernel outputs: ``panogeo.tiles.run_chunks`` gives each call's outputs once copied and sets the
 budget (``panogeo.tiles.KEPT_DEAD_OUTPUT_BYTES``)."""
 

@@ -43,6 +43,7 @@ from .conventions import (
     unproject,
     world_to_camera,
 )
+from ._donated import DEAD, DonatingKernel
 from .sampling import blend_padded_jit, blend_taps, image_channels, padded_erp, padded_taps_jit, to_device
 from .spherical import erp_grid_lonlat
 from .views import gaze, gaze_coordinates
@@ -139,7 +140,7 @@ def e2c(erp, face_w: int = 256, *, mode: str = "bilinear", cube_format: str = "d
     hw = tuple(erp.shape[:2])
     layout = "horizon" if cube_format == "horizon" else "faces"
     taps = _sampler(_cached_e2c_taps, _cached_e2c_taps.__wrapped__, 6 * face_w * face_w, face_w, hw, mode, convention, layout)
-    out = np.asarray(blend_padded_jit(padded_erp(erp), *taps, channels=image_channels(erp)))
+    out = DEAD.lend(blend_padded_jit(padded_erp(erp), *taps, channels=image_channels(erp)))  # its memory serves the next call once dropped
     return out if layout == "horizon" else faces_to_format(out, cube_format=cube_format)
 
 
@@ -196,10 +197,13 @@ def _c2e(faces: Array, erp_hw, mode: str, convention: str) -> Array:
 _c2e_map = jax.jit(_c2e_taps, static_argnums=(0, 1, 2, 3))
 
 
-@partial(jax.jit, static_argnames=("lead",))
-def _blend_layout(src: Array, indices, weights, lead: int) -> Array:
+def _blend_layout_of(src: Array, indices, weights, lead: int) -> Array:
     """:func:`~panogeo.sampling.blend_taps` of a cubemap in its layout; the ``lead`` pixel axes are flattened inside the kernel (free there, a copy outside)."""
     return blend_taps(src.reshape((-1,) + src.shape[lead:]), indices, weights)
+
+
+_blend_layout = DonatingKernel(_blend_layout_of, static_argnames=("lead",))
+"""The jitted c2e kernel :func:`_blend_layout_of`; it writes into a dropped result of an earlier call when one fits (:mod:`panogeo._donated`)."""
 
 CACHED_MAP_PIXELS = 1 << 22
 """Largest output (pixels) whose sampling map :func:`e2c` / :func:`c2e` keep between calls (about 100 MB for bilinear)."""
@@ -252,7 +256,8 @@ def c2e(cubemap, erp_hw: tuple[int, int], *, mode: str = "bilinear", cube_format
             return _c2e(src, hw, mode, convention)
         fw, layout = src.shape[1], "faces"
     taps = _sampler(_cached_c2e_map, _layout_c2e_map, hw[0] * hw[1], fw, hw, mode, convention, layout)
-    return np.asarray(_blend_layout(src, *taps, lead=3 if layout == "faces" else 2))
+    # Lent: once the caller drops the panorama, the next call writes there instead of into memory XLA maps anew.
+    return DEAD.lend(_blend_layout(src, *taps, lead=3 if layout == "faces" else 2))
 
 
 def _layout_face_w(cubemap, cube_format: str) -> int:

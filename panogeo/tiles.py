@@ -9,8 +9,9 @@ the host assembles the tiles and crops the padding (:func:`run_tiles`). Tiles ar
 calls of :data:`TILES_PER_CALL` tiles (the last call of a job is padded with
 repeats of its first tile), so a kernel compiles at most
 ``len(TILES_PER_CALL)`` times per image size, dtype and mode, whatever the
-view and window sizes (the views' kernels twice that: each also has a version
-writing into a dead buffer of an earlier call, :mod:`panogeo._donated`). Every pixel is computed exactly as at full size: the
+view and window sizes; the views' chunked kernels once more for a large job in
+one call (:data:`ONE_CALL_CHUNKS`), and twice each: each also has a version
+writing into a dead buffer of an earlier call, :mod:`panogeo._donated`. Every pixel is computed exactly as at full size: the
 output after cropping is identical.
 """
 

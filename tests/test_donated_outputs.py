@@ -214,3 +214,33 @@ def test_a_kept_map_is_read_in_place():
         assert jax.device_put(a).unsafe_buffer_pointer() == a.ctypes.data
     erp = ERP.astype(np.float32) / 255
     np.testing.assert_array_equal(pg.remap(erp, u, v), pg.gaze(erp, cams))
+
+
+@pytest.mark.parametrize("image", ["uint8", "float32"])
+def test_e2c_and_c2e_results_are_lent_and_their_memory_serves_the_next_call(pool, image, monkeypatch):
+    """``e2c`` / ``c2e`` return their kernel output itself; once dropped it waits in the pool and the next call writes into it."""
+    from panogeo import cubemap
+
+    monkeypatch.setattr(cubemap, "DEAD", pool)
+    erp = ERP if image == "uint8" else ERP.astype(np.float32) / 255
+    cube = pg.e2c(erp, face_w=48, cube_format="horizon")
+    held = pg.c2e(cube, (128, 256), cube_format="horizon")
+    expected_cube, expected_erp = cube.copy(), held.copy()
+    for _ in range(3):
+        c = pg.e2c(erp, face_w=48, cube_format="horizon")
+        e = pg.c2e(c, (128, 256), cube_format="horizon")
+        np.testing.assert_array_equal(c, expected_cube)
+        np.testing.assert_array_equal(e, expected_erp)
+        ptrs = (c.__array_interface__["data"][0], e.__array_interface__["data"][0])
+        idle = pool.idle_bytes
+        del c, e
+        assert pool.idle_bytes == idle + expected_cube.nbytes + expected_erp.nbytes, "a dropped result did not come back to the pool"
+        c = pg.e2c(erp, face_w=48, cube_format="horizon")
+        e = pg.c2e(c, (128, 256), cube_format="horizon")
+        assert (c.__array_interface__["data"][0], e.__array_interface__["data"][0]) == ptrs, "the next call did not write into it"
+        np.testing.assert_array_equal(c, expected_cube)
+        np.testing.assert_array_equal(e, expected_erp)
+        del c, e
+    assert held.__array_interface__["data"][0] not in ptrs and cube.__array_interface__["data"][0] not in ptrs
+    np.testing.assert_array_equal(cube, expected_cube)
+    np.testing.assert_array_equal(held, expected_erp)
