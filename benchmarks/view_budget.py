@@ -4,16 +4,18 @@ One view at 90 degrees from a 2000x1000 panorama already on the device (as in `r
 float32. Rows: py360convert with its kept sampler; `cv2.remap` with the sampling map computed
 beforehand (the floor); panogeo's map kernel alone (`views._uv_chunks`, ERP coordinates of every
 pixel); its sampling kernel from that map (`sampling.sample_packed_jit`), and the blend from kept
-taps (`sampling.blend_padded_jit`); the two kernels dispatched back to back; and `gaze` itself,
+taps (`sampling.blend_padded_jit`); the two kernels dispatched back to back (each kernel's outputs
+given back to the pool once done, as the library does); and `gaze` itself,
 with a kept camera and with a new camera every call. Every case runs once untimed before each timed
 call, in a new order every round; medians over the rounds. The sum of the map and the sampling is
 what a new camera costs at the least, so it says how close a fresh view can come to a target.
 
-`--views 16` times a job of 16 views (16.7M pixels, one kernel call per view) against 16 `cv2.remap`
-calls, with the page faults of each call: `gaze`, with its results' memory recycled
+`--views 16` times a job of 16 views (16.7M pixels: one kernel call for float32, one per view for uint8) against
+16 `cv2.remap` calls, with the page faults of each call: `gaze`, with its results' memory recycled
 (`tiles.KEPT_RESULT_BYTES`) and without, with its calls writing into dead outputs of earlier calls
 (`tiles.KEPT_DEAD_OUTPUT_BYTES`) and without; its
-kernels alone, each call's output dropped (the least the job computes); and the kernels writing in
+kernels alone, one call per view, outputs given back to the pool and nothing copied; the kernels as one call
+of the whole job (what float32 `gaze` runs; uint8 does not, for its temporaries); and the kernels writing in
 place into one donated job buffer, reused once the result is dropped (no copy into the result: an
 experiment kept here, not a library path).
 
@@ -38,6 +40,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import panogeo as pg  # noqa: E402
 from panogeo import sampling, tiles, views  # noqa: E402
+from panogeo._donated import DEAD  # noqa: E402
 from panogeo.camera import tile_params  # noqa: E402
 
 from _floor import FLOOR, remap_floor  # noqa: E402
@@ -49,6 +52,25 @@ IN_PLACE = "panogeo kernels in place into one reused job buffer (experiment)"
 NOT_RECYCLED = "panogeo gaze, new cameras each call, results not recycled (`KEPT_RESULT_BYTES = 0`)"
 NOT_DONATED = "panogeo gaze, new cameras each call, no dead outputs donated (`KEPT_DEAD_OUTPUT_BYTES = 0`)"
 FRESH_16 = "panogeo gaze, new cameras each call"
+PER_VIEW = "panogeo kernels alone, one call per view, nothing copied"
+ONE_CALL = "panogeo kernels alone, one call of the whole job (`tiles.ONE_CALL_CHUNKS`)"
+
+
+def as_library(fn):
+    """``fn`` run as the library runs its kernels: a new job, and each output given back to the pool once done.
+
+    The next call of an output's shape then writes into it (`panogeo._donated`), as in `gaze`; an output
+    dropped instead is freed, and XLA's next one of that size is sometimes mapped anew and faulted in
+    (12.6 MB, 3,073 page faults per call in some runs of this script and none in others).
+    """
+    def run():
+        DEAD.new_job()
+        outs = fn()
+        outs = outs if isinstance(outs, tuple) else (outs,)
+        DEAD.give(*(o.block_until_ready() for o in outs))
+        return outs[-1]
+
+    return run
 
 
 def cases(erp: np.ndarray) -> dict:
@@ -73,10 +95,10 @@ def cases(erp: np.ndarray) -> dict:
     return {
         PEER: lambda: py360convert.e2p(erp, 90, 7.0, 10, (1024, 1024)),
         FLOOR: remap_floor(erp, mu[None], mv[None]),
-        "panogeo map kernel alone": map_kernel,
-        "panogeo sampling kernel, from the map": lambda: sampling.sample_packed_jit(padded, uv, mode="bilinear", channels=channels),
-        "panogeo blend, from kept taps": lambda: sampling.blend_padded_jit(padded, *taps, channels=channels),
-        "panogeo map + sampling kernels, back to back": lambda: sampling.sample_packed_jit(padded, map_kernel(), mode="bilinear", channels=channels),
+        "panogeo map kernel alone": as_library(map_kernel),
+        "panogeo sampling kernel, from the map": as_library(lambda: sampling.sample_packed_jit(padded, uv, mode="bilinear", channels=channels)),
+        "panogeo blend, from kept taps": as_library(lambda: sampling.blend_padded_jit(padded, *taps, channels=channels)),
+        "panogeo map + sampling kernels, back to back": as_library(lambda: (m := map_kernel(), sampling.sample_packed_jit(padded, m, mode="bilinear", channels=channels))),
         "panogeo gaze, kept camera": lambda: pg.gaze(e_j, cam),
         "panogeo gaze, a new camera each call": lambda: pg.gaze(e_j, next(fresh)),
     }
@@ -103,13 +125,19 @@ def cases_16(erp: np.ndarray) -> dict:
     def call(idx):
         return sampling.sample_packed_jit(padded, uv(idx), mode="bilinear", channels=channels)
 
+    (whole, _), = tiles.plan_chunks(16, (1024, 1024), one_call=True).calls()
+
     def kernels_only():
+        DEAD.new_job()  # as run_chunks: maps given once their sampling is dispatched, outputs once done
         last = None
         for idx, _ in calls:
-            out = call(idx)
+            m = uv(idx)
+            out = sampling.sample_packed_jit(padded, m, mode="bilinear", channels=channels)
+            DEAD.give(m)
             if last is not None:
-                last.block_until_ready()
+                DEAD.give(last.block_until_ready())
             last = out
+        DEAD.give(last.block_until_ready())
         return last
 
     @jax.jit
@@ -143,7 +171,8 @@ def cases_16(erp: np.ndarray) -> dict:
 
     return {
         FLOOR: remap_floor(erp, mu, mv),
-        "panogeo kernels alone, each call's output dropped": kernels_only,
+        PER_VIEW: kernels_only,
+        ONE_CALL: as_library(lambda: (m := uv(whole), sampling.sample_packed_jit(padded, m, mode="bilinear", channels=channels))),
         IN_PLACE: in_place,
         "panogeo gaze, kept cameras (above the kept budget: computed)": lambda: pg.gaze(e_j, cams),
         FRESH_16: lambda: pg.gaze(e_j, next(fresh)),
@@ -217,7 +246,8 @@ def main_16(erp8: np.ndarray, repeat: int) -> None:
         "<!-- budget-16 -->",
         "## A 16-view job's budget (`benchmarks/view_budget.py --views 16`)",
         "",
-        "16 views of 1024x1024 (one kernel call each) from 2000x1000, every row interleaved in one process (a settling call",
+        "16 views of 1024x1024 from 2000x1000 (float32 `gaze`: one kernel call of the job, `tiles.ONE_CALL_CHUNKS`; uint8: one",
+        "call per view), every row interleaved in one process (a settling call",
         f"before each timed call, a new order each of {repeat} rounds), ms and ratio to 16 `cv2.remap` calls with precomputed maps",
         "(`benchmarks/_floor.py`).",
         "",
@@ -233,17 +263,20 @@ def main_16(erp8: np.ndarray, repeat: int) -> None:
     def ratios(a: str, b: str) -> str:
         return " and ".join(f"{rows[d][a] / rows[d][b]:.2f}x ({d})" for d in rows)
 
-    slower = all(ms[IN_PLACE] > ms[FRESH_16] for ms in rows.values())
     lines += [
         "",
-        "The floor writes into outputs allocated once, so it pays no page faults; the kernels alone write each call's output",
-        "into the same few buffers, which stay in the 16 MB L3 cache, so it is the least the job computes. A job that returns",
-        "16 views writes 50-201 MB of new results. Recycling the dropped results' memory (`tiles.KEPT_RESULT_BYTES`) runs at",
+        "The floor writes into outputs allocated once, so it pays no page faults; the kernels alone write into dead buffers of",
+        "earlier calls, as the library does, and copy nothing (one call per view: the same few buffers, which stay in the L3",
+        "cache). A job that returns 16 views writes 50-201 MB of new results. The kernels as one call of the whole job run at",
+        f"{ratios(ONE_CALL, PER_VIEW)} the time of the calls per view:",
+        "float32 `gaze` runs that call and returns its output, nothing copied; the uint8 kernel keeps its gathered words in XLA",
+        "temporaries (16 bytes a pixel, 268 MB for the whole job), faulted in anew every call (the fault column), so uint8",
+        "jobs run a call per view and copy. Recycling the dropped results' memory (`tiles.KEPT_RESULT_BYTES`) runs at",
         f"{ratios(FRESH_16, NOT_RECYCLED)} the time of fresh memory in this table, and writing each call into a dead",
         f"output of an earlier call (`tiles.KEPT_DEAD_OUTPUT_BYTES`) at {ratios(FRESH_16, NOT_DONATED)} the time of XLA's",
         "own new buffers (a row without it empties the pool, so the next call of the other rows refills it: their settling",
         f"call). Writing the kernels' outputs in place into one donated job buffer runs at {ratios(IN_PLACE, FRESH_16)}",
-        "`gaze`'s time" + (", so the library copies into recycled memory instead." if slower else "."),
+        "`gaze`'s time (XLA runs an in-place update on one thread).",
     ]
     replace_section(Path(__file__).with_name("RESULTS.md"), "<!-- budget-16 -->", "\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -44,7 +44,7 @@ from .conventions import (
     world_to_camera,
 )
 from ._donated import DEAD, DonatingKernel
-from .sampling import blend_padded_jit, blend_taps, image_channels, padded_erp, padded_taps_jit, to_device
+from .sampling import blend_padded, blend_padded_jit, blend_taps, image_channels, padded_erp, padded_taps_jit, to_device
 from .spherical import erp_grid_lonlat
 from .views import gaze, gaze_coordinates
 
@@ -197,9 +197,24 @@ def _c2e(faces: Array, erp_hw, mode: str, convention: str) -> Array:
 _c2e_map = jax.jit(_c2e_taps, static_argnums=(0, 1, 2, 3))
 
 
-def _blend_layout_of(src: Array, indices, weights, lead: int) -> Array:
-    """:func:`~panogeo.sampling.blend_taps` of a cubemap in its layout; the ``lead`` pixel axes are flattened inside the kernel (free there, a copy outside)."""
-    return blend_taps(src.reshape((-1,) + src.shape[lead:]), indices, weights)
+def _blend_layout_of(src: Array, index: Array, weights, odd, lead: int) -> Array:
+    """The c2e kernel: the ERP pixels of a cubemap in its layout, from a sampler of :func:`_layout_c2e_map`.
+
+    The cubemap is read as rows of its layout, ``(rows, row length[, C])`` (the ``lead`` pixel axes
+    flattened inside the kernel: free there, a copy outside), by
+    :func:`~panogeo.sampling.blend_padded` at each pixel's top-left tap ``index``; then the ``odd``
+    pixels, whose taps are not a 2x2 block of the layout (a face's edge), are blended from their own
+    four taps and written over. The same arithmetic as :func:`~panogeo.sampling.blend_taps` of the
+    four taps everywhere, reading one index per pixel instead of four.
+    """
+    rows = src.reshape((-1, src.shape[lead - 1]) + src.shape[lead:])
+    out = blend_padded(rows, index, weights)
+    if not weights:
+        return out
+    pixels, taps, odd_weights = odd
+    flat = out.reshape((-1,) + out.shape[2:])
+    fixed = blend_taps(rows.reshape((-1,) + rows.shape[2:]), taps, odd_weights)
+    return flat.at[pixels].set(fixed, mode="promise_in_bounds", unique_indices=True).reshape(out.shape)
 
 
 _blend_layout = DonatingKernel(_blend_layout_of, static_argnames=("lead",))
@@ -286,10 +301,24 @@ def _layout_index(texel: np.ndarray, face_w: int, layout: str) -> np.ndarray:
 
 
 def _layout_c2e_map(face_w: int, erp_hw, mode: str, convention: str, layout: str):
-    """:func:`_c2e_taps` with the indices into the cubemap as laid out (``"dice"``, ``"horizon"`` or stacked ``"faces"``), uint32 on the device."""
+    """:func:`_c2e_taps` with the indices into the cubemap as laid out (``"dice"``, ``"horizon"`` or stacked ``"faces"``): the sampler of :func:`_blend_layout_of`.
+
+    Returns ``(index, weights, odd)`` on the device: ``index`` ``(H, W)`` uint32, each pixel's
+    top-left tap (bilinear: its taps are ``index``, ``+ 1``, ``+ L`` and ``+ L + 1`` for the
+    layout's row length ``L``, except at the ``odd`` pixels); ``weights`` ``(fu, fv)`` (none for
+    nearest); ``odd`` ``(pixels, taps, weights)``: the flat ERP indices of the pixels whose taps
+    are not such a block, their four taps and their weights (their ``index`` is 0, any pixel).
+    """
     indices, weights = _c2e_map(face_w, erp_hw, mode, convention)
-    indices = tuple(jax.device_put(_layout_index(np.asarray(i).astype(np.int64), face_w, layout).astype(np.uint32)) for i in indices)
-    return indices, weights
+    taps = [_layout_index(np.asarray(i).astype(np.int64), face_w, layout) for i in indices]
+    if mode == "nearest":
+        return jax.device_put(taps[0].astype(np.uint32)), (), ()
+    row = {"dice": 4, "horizon": 6, "faces": 1}[layout] * face_w
+    block = (taps[1] == taps[0] + 1) & (taps[2] == taps[0] + row) & (taps[3] == taps[0] + row + 1)
+    pixels = np.flatnonzero(~block)
+    odd = (pixels.astype(np.int32), tuple(t.ravel()[pixels].astype(np.uint32) for t in taps), tuple(np.asarray(w).ravel()[pixels] for w in weights))
+    index = np.where(block, taps[0], 0).astype(np.uint32)
+    return jax.device_put(index), weights, jax.device_put(odd)
 
 
 _cached_c2e_map = functools.lru_cache(maxsize=4)(_layout_c2e_map)

@@ -123,13 +123,12 @@ class ChunkPlan:
     shape: tuple[int, int]
     per_item: int
     chunk: int = CHUNK
+    one_call: int = 0
 
     @property
     def size(self) -> int:
         """Number of chunks."""
         return len(self.item)
-
-    one_call: int = 0
 
     def calls(self) -> list[tuple[np.ndarray, int]]:
         """``(chunk indices, real count)`` of each kernel call; see :func:`split_calls`."""

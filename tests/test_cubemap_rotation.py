@@ -1,5 +1,6 @@
 import math
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -77,3 +78,31 @@ def test_rotate_erp_round_trip_and_yaw_is_a_roll():
     assert np.abs(np.asarray(back) - smooth).max() < 0.03
     with pytest.raises(ValueError, match="rotation"):
         pg.rotate_erp(smooth, rotation=np.eye(2))
+
+
+@pytest.mark.parametrize("convention", ["centers", "edges"])
+@pytest.mark.parametrize("cube_format", ["dice", "horizon", "list"])
+def test_c2e_one_index_sampler_equals_the_four_tap_blend(cube_format, convention):
+    """The concrete c2e reads one tap index per pixel and re-blends the face-edge pixels from their own four taps: the
+    pixels of a blend of the four taps everywhere (``blend_taps``, the kernel it replaced), to the last bit."""
+    import jax
+
+    from panogeo import cubemap, sampling
+
+    rng = np.random.default_rng(3)
+    fw, hw = 48, (128, 256)
+    layout = "faces" if cube_format == "list" else cube_format
+    _, _, odd = cubemap._layout_c2e_map(fw, hw, "bilinear", convention, layout)
+    assert (odd[0].shape[0] > 0) == (convention == "edges")  # "edges" faces have taps off their edge: odd pixels to re-blend
+    four = jax.jit(lambda flat, taps, weights: sampling.blend_taps(flat, taps, weights))
+    for faces in (rng.random((6, fw, fw, 3)).astype(np.float32), rng.integers(0, 256, (6, fw, fw, 3)).astype(np.uint8),
+                  rng.random((6, fw, fw)).astype(np.float32)):
+        cube = pg.faces_to_format(faces, cube_format=cube_format)
+        src = faces if layout == "faces" else cube
+        for mode in ("bilinear", "nearest"):
+            indices, weights = cubemap._c2e_map(fw, hw, mode, convention)
+            taps = tuple(jnp.asarray(cubemap._layout_index(np.asarray(i).astype(np.int64), fw, layout).astype(np.uint32)) for i in indices)
+            want = np.asarray(four(jnp.asarray(src).reshape((-1,) + faces.shape[3:]), taps, weights))
+            np.testing.assert_array_equal(pg.c2e(cube, hw, mode=mode, cube_format=cube_format, convention=convention), want)
+            traced = np.asarray(cubemap._c2e(jnp.asarray(faces), hw, mode, convention))
+            assert np.abs(want.astype(np.float64) - traced).max() <= 1e-6  # vectorised and scalar code may round apart
