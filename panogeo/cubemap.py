@@ -31,6 +31,7 @@ import numpy as np
 from jax import Array
 
 from . import _validation as V
+from ._donated import DEAD, DonatingKernel
 from .camera import Camera
 from .conventions import (
     FovConvention,
@@ -43,7 +44,6 @@ from .conventions import (
     unproject,
     world_to_camera,
 )
-from ._donated import DEAD, DonatingKernel
 from .sampling import blend_padded, blend_padded_jit, blend_taps, image_channels, padded_erp, padded_taps_jit, to_device
 from .spherical import erp_grid_lonlat
 from .views import gaze, gaze_coordinates
