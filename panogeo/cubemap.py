@@ -126,7 +126,8 @@ def e2c(erp, face_w: int = 256, *, mode: str = "bilinear", cube_format: str = "d
 
     Returns:
       The cubemap in ``cube_format`` (arrays, or a list / dict of faces) of ``erp.dtype``: numpy
-      for a concrete panorama, jax under jit/vmap/grad.
+      for a concrete panorama (writable; except for ``"dice"``, views of the kernel's output, whose
+      memory a later call reuses once every view of it is dropped), jax under jit/vmap/grad.
     """
     V.check_positive_int("face_w", face_w)
     V.check_erp_image("erp", erp)
@@ -252,7 +253,8 @@ def c2e(cubemap, erp_hw: tuple[int, int], *, mode: str = "bilinear", cube_format
       convention: FoV convention of the 90-degree faces.
 
     Returns:
-      ``(H, W[, C])`` array of the cubemap's dtype: numpy for a concrete cubemap, jax under
+      ``(H, W[, C])`` array of the cubemap's dtype: numpy for a concrete cubemap (writable; the
+      kernel's output memory, which a later call reuses once every view of it is dropped), jax under
       jit/vmap/grad.
     """
     hw = V.check_erp_hw("erp_hw", erp_hw)
