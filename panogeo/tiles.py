@@ -51,8 +51,8 @@ ONE_CALL_CHUNKS = 1024
 """Chunks of the one kernel call that covers a whole job of more than 3/4 of it (:func:`split_calls`), for kernels that take it.
 
 A job of 769 to 1024 chunks (12 to 16 views of 1024x1024) then returns its kernel output itself, with
-nothing copied into a result: 16 float32 views in 0.69x the time of 16 calls of 64 chunks and their
-copy into the result (issue 19). It pads the job by less than a third. Only kernels without large
+nothing copied into a result: 16 float32 views in 0.69-0.74x the time of 16 calls of 64 chunks and their
+copy into the result (`benchmarks/run.py`, issue 19). It pads the job by less than a third. Only kernels without large
 XLA temporaries take it (:func:`plan_chunks`): a sampling kernel that keeps gathered pixels in
 temporaries (uint8 colour, 16 bytes per pixel) would need 268 MB of them per call."""
 
