@@ -43,6 +43,7 @@ from .conventions import (
 from .cubemap import c2e, e2c, face_cameras, faces_from_format, faces_to_format
 from .erp_rotation import rotate_erp
 from .framing import region_cameras, view_shape
+from .kept_memory import kept_bytes, release_kept_memory
 from .masks import (
     HardCriteria,
     binarize,
@@ -80,9 +81,9 @@ __all__ = [
     "SphericalRegion", "WindowedValues", "angular_distance", "backproject", "backproject_window", "binarize", "c2e",
     "crop_region", "disable_compilation_cache", "e2c", "enable_compilation_cache", "erp_grid_lonlat", "erp_pixels_per_radian", "erp_row_solid_angles", "face_cameras",
     "faces_from_format", "faces_to_format", "focal_from_fov", "footprint_window", "fov_from_focal", "gaze",
-    "gaze_coordinates", "hard_criteria", "image_center", "lonlat_to_pixel", "lonlat_to_vec", "mask_region",
+    "gaze_coordinates", "hard_criteria", "image_center", "kept_bytes", "lonlat_to_pixel", "lonlat_to_vec", "mask_region",
     "matching_fov", "pixel_fraction", "pixel_to_lonlat", "pixel_to_vec", "region_cameras", "region_erp_width",
-    "region_window", "remap", "rotate_erp", "rotation_from_ypr", "rotation_look_at", "sample_erp",
+    "region_window", "release_kept_memory", "remap", "rotate_erp", "rotation_from_ypr", "rotation_look_at", "sample_erp",
     "solid_angle_fraction", "touches_both_borders", "union_regions", "vec_to_lonlat", "vec_to_pixel", "view_border_contact", "view_erp_width", "view_mask_region",
     "view_shape", "wrap_lon", "ypr_from_direction", "ypr_from_rotation",
 ]

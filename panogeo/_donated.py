@@ -95,6 +95,11 @@ class DeadBuffers:
         return self._idle.take(lambda key: key[0] == shape and key[1] == dtype and key[2] == devices,
                                spare_newest=lambda key: key[4] == job)
 
+    def clear(self) -> None:
+        """Drop every kept buffer (lent arrays still in use are not touched; they are dropped when they come back)."""
+        self._collect()
+        self._idle.clear()
+
     @property
     def idle_bytes(self) -> int:
         """Bytes of dead buffers kept now (lent arrays count once their last view is gone)."""

@@ -74,6 +74,11 @@ class KeptLRU:
         with self._lock:
             return self._used
 
+    def values(self) -> list[Any]:
+        """The values kept now, least recently used first."""
+        with self._lock:
+            return [value for _, value in self._items.values()]
+
     def clear(self) -> None:
         """Drop every kept value."""
         with self._lock:

@@ -85,6 +85,11 @@ class RecycledResults:
         self._collect()
         return self._idle.used
 
+    def clear(self) -> None:
+        """Drop every idle buffer (results still in use are not touched)."""
+        self._collect()
+        self._idle.clear()
+
     def set_budget(self, budget: int) -> None:
         """Change the budget of idle bytes, dropping the oldest beyond it (0 keeps none and reuses nothing)."""
         self._idle.set_budget(budget)
