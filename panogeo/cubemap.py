@@ -31,7 +31,7 @@ import numpy as np
 from jax import Array
 
 from . import _validation as V
-from ._donated import DEAD, DonatingKernel
+from ._donated import DonatingKernel
 from .camera import Camera
 from .conventions import (
     FovConvention,
@@ -46,6 +46,7 @@ from .conventions import (
 )
 from .sampling import blend_padded, blend_padded_jit, blend_taps, image_channels, padded_erp, padded_taps_jit, to_device
 from .spherical import erp_grid_lonlat
+from .tiles import dead_buffers
 from .views import gaze, gaze_coordinates
 
 FACE_KEYS = "FRBLUD"
@@ -141,7 +142,7 @@ def e2c(erp, face_w: int = 256, *, mode: str = "bilinear", cube_format: str = "d
     hw = tuple(erp.shape[:2])
     layout = "horizon" if cube_format == "horizon" else "faces"
     taps = _sampler(_cached_e2c_taps, _cached_e2c_taps.__wrapped__, 6 * face_w * face_w, face_w, hw, mode, convention, layout)
-    out = DEAD.lend(blend_padded_jit(padded_erp(erp), *taps, channels=image_channels(erp)))  # its memory serves the next call once dropped
+    out = dead_buffers().lend(blend_padded_jit(padded_erp(erp), *taps, channels=image_channels(erp)))  # its memory serves the next call once dropped
     return out if layout == "horizon" else faces_to_format(out, cube_format=cube_format)
 
 
@@ -274,7 +275,7 @@ def c2e(cubemap, erp_hw: tuple[int, int], *, mode: str = "bilinear", cube_format
         fw, layout = src.shape[1], "faces"
     taps = _sampler(_cached_c2e_map, _layout_c2e_map, hw[0] * hw[1], fw, hw, mode, convention, layout)
     # Lent: once the caller drops the panorama, the next call writes there instead of into memory XLA maps anew.
-    return DEAD.lend(_blend_layout(src, *taps, lead=3 if layout == "faces" else 2))
+    return dead_buffers().lend(_blend_layout(src, *taps, lead=3 if layout == "faces" else 2))
 
 
 def _layout_face_w(cubemap, cube_format: str) -> int:

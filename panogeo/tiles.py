@@ -67,6 +67,18 @@ jobs). Once a call's outputs are copied into the job's result, they are given to
 result (:meth:`~panogeo._donated.DeadBuffers.lend`): a 16-view float32 job in one call
 (:data:`ONE_CALL_CHUNKS`) keeps its 128 MB map and its 201 MB result for the next such job."""
 
+
+
+def dead_buffers():
+    """The process's pool of dead kernel outputs (:data:`panogeo._donated.DEAD`) under the current :data:`KEPT_DEAD_OUTPUT_BYTES`.
+
+    Every path that lends a kernel output to a caller or gives one back takes the pool from here, so
+    a budget set by the user holds for all of them.
+    """
+    DEAD.set_budget(KEPT_DEAD_OUTPUT_BYTES)
+    return DEAD
+
+
 CHUNK = TILE * TILE
 """Pixels per chunk of a view: the views' kernel computes runs of pixels in row-major order (see :class:`ChunkPlan`)."""
 
@@ -190,12 +202,12 @@ def run_chunks(kernel, plan: ChunkPlan, *per_chunk: np.ndarray) -> list[np.ndarr
     """
     calls = plan.calls()
     _results.set_budget(KEPT_RESULT_BYTES)
-    DEAD.set_budget(KEPT_DEAD_OUTPUT_BYTES)
-    DEAD.new_job()
+    dead = dead_buffers()
+    dead.new_job()
     n_items, (h, w) = plan.size // plan.per_item, plan.shape
     if len(calls) == 1:
         (res, _, _), = _one_call_ahead(kernel, calls, per_chunk)
-        flats = [DEAD.lend(r).reshape((-1,) + r.shape[2:])[: plan.size * plan.chunk] for r in res]  # a later call's buffer once dropped
+        flats = [dead.lend(r).reshape((-1,) + r.shape[2:])[: plan.size * plan.chunk] for r in res]  # a later call's buffer once dropped
     else:
         flats = None
         for res, idx, count in _one_call_ahead(kernel, calls, per_chunk):
@@ -204,7 +216,7 @@ def run_chunks(kernel, plan: ChunkPlan, *per_chunk: np.ndarray) -> list[np.ndarr
             first = int(idx[0]) * plan.chunk
             for r, flat in zip(res, flats, strict=True):
                 flat[first : first + count * plan.chunk] = np.asarray(r)[:count].reshape((-1,) + flat.shape[1:])
-            DEAD.give(*res)  # copied: a later call writes into them
+            dead.give(*res)  # copied: a later call writes into them
     return [flat.reshape((n_items, plan.per_item * plan.chunk) + flat.shape[1:])[:, : h * w].reshape((n_items, h, w) + flat.shape[1:]) for flat in flats]
 
 

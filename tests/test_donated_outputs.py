@@ -219,9 +219,6 @@ def test_a_kept_map_is_read_in_place():
 @pytest.mark.parametrize("image", ["uint8", "float32"])
 def test_e2c_and_c2e_results_are_lent_and_their_memory_serves_the_next_call(pool, image, monkeypatch):
     """``e2c`` / ``c2e`` return their kernel output itself; once dropped it waits in the pool and the next call writes into it."""
-    from panogeo import cubemap
-
-    monkeypatch.setattr(cubemap, "DEAD", pool)
     erp = ERP if image == "uint8" else ERP.astype(np.float32) / 255
     cube = pg.e2c(erp, face_w=48, cube_format="horizon")
     held = pg.c2e(cube, (128, 256), cube_format="horizon")
@@ -244,3 +241,9 @@ def test_e2c_and_c2e_results_are_lent_and_their_memory_serves_the_next_call(pool
     assert held.__array_interface__["data"][0] not in ptrs and cube.__array_interface__["data"][0] not in ptrs
     np.testing.assert_array_equal(cube, expected_cube)
     np.testing.assert_array_equal(held, expected_erp)
+    monkeypatch.setattr(tiles, "KEPT_DEAD_OUTPUT_BYTES", 0)  # the user's budget holds for e2c and c2e too
+    for name, call in (("e2c", lambda: pg.e2c(erp, face_w=48, cube_format="horizon")), ("c2e", lambda: pg.c2e(cube, (128, 256), cube_format="horizon"))):
+        pool.set_budget(1 << 30)
+        out = call()
+        del out
+        assert pool.idle_bytes == 0, f"{name} kept a dropped result under a budget of 0"
