@@ -30,13 +30,11 @@ def _nbytes(tree) -> int:
 
 def kept_bytes() -> dict[str, int]:
     """Bytes each store holds now: ``{"view_samplers", "dead_buffers", "recycled_results", "padded_panoramas"}`` (see the module docstring)."""
-    with sampling._padded_lock:
-        padded = [kept[1] for kept in sampling._padded.values()]
     return {
         "view_samplers": _nbytes(views._kept_taps.values()),
         "dead_buffers": DEAD.idle_bytes,
         "recycled_results": tiles._results.idle_bytes(),
-        "padded_panoramas": _nbytes(padded),
+        "padded_panoramas": _nbytes(sampling._kept_padded()),
     }
 
 
@@ -52,8 +50,7 @@ def release_kept_memory() -> int:
     views._seen_once.clear()
     DEAD.clear()
     tiles._results.clear()
-    with sampling._padded_lock:
-        sampling._padded.clear()
+    sampling._release_padded()
     cubemap._cached_e2c_taps.cache_clear()
     cubemap._cached_c2e_map.cache_clear()
     return released

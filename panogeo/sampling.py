@@ -355,6 +355,18 @@ _padded: dict[int, tuple[weakref.ref, Array]] = {}
 _padded_lock = threading.Lock()  # callers may gaze from several threads (pap eval --workers)
 
 
+def _kept_padded() -> list[Array]:
+    """The padded panoramas :func:`padded_erp` keeps now (:func:`panogeo.kept_bytes`)."""
+    with _padded_lock:
+        return [kept[1] for kept in _padded.values()]
+
+
+def _release_padded() -> None:
+    """Drop the padded panoramas :func:`padded_erp` keeps (:func:`panogeo.release_kept_memory`)."""
+    with _padded_lock:
+        _padded.clear()
+
+
 def padded_erp(erp) -> Array:
     """:func:`pad_erp` of a concrete panorama as a jax array, kept for the next calls with the same jax array.
 
