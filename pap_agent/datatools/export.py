@@ -10,7 +10,13 @@ exact bytes of its ``mask.png``. Columns:
   ``status`` (the annotation store's: annotated, approved, flagged...);
 - the pseudo-label's quality signals (:mod:`.quality`; null for a label made
   by people): ``detector_score``, ``segmenter_score``, ``view_agreement``, ``border_free``,
-  ``border_touching_views``, ``views``, ``mask_fraction``, ``sphere_fraction``.
+  ``border_touching_views``, ``views``, ``mask_fraction``, ``sphere_fraction``;
+- the mask's spherical box, to train a 360 detector on the labels
+  (``panogeo.bfov_from_mask``, degrees; null for an empty mask): ``bfov``
+  ``[lon, lat, fov_x, fov_y]`` (a BFoV, as 360-Indoor labels objects) and
+  ``rbfov`` ``[lon, lat, fov_x, fov_y, roll]`` (the rotated BFoV of least
+  solid angle, as PANDORA labels them); ``panogeo.to_sph2pob`` converts both
+  to sph2pob's convention.
 
 ``datasets.load_dataset("parquet", data_files="OUT/*.parquet")`` reads them.
 """
@@ -33,7 +39,21 @@ def _schema():
     fields = [(name, pa.string()) for name in ("sample_id", "scene_type", "scene_id", "object_dir", "object", "question", "image")]
     fields += [("mask", pa.binary()), ("pseudo", pa.bool_()), ("status", pa.string())]
     fields += [(name, getattr(pa, kind)()) for name, kind in QUALITY_COLUMNS.items()]
+    fields += [("bfov", pa.list_(pa.float64())), ("rbfov", pa.list_(pa.float64()))]
     return pa.schema(fields)
+
+
+def mask_boxes(mask_path) -> dict:
+    """``bfov`` (4 floats) and ``rbfov`` (5 floats) in degrees of an ERP mask file, both None when the mask is empty."""
+    import panogeo as pg
+    from panogeo.io import read_image
+
+    mask = pg.binarize(read_image(mask_path, "L"))
+    box = pg.bfov_from_mask(mask)
+    if box is None:
+        return dict(bfov=None, rbfov=None)
+    rolled = pg.bfov_from_mask(mask, roll=True)
+    return dict(bfov=[float(v) for v in box[:4]], rbfov=[float(v) for v in rolled])
 
 
 def export_rows(dataset_dir):
@@ -53,6 +73,7 @@ def export_rows(dataset_dir):
             pseudo=pseudo, status=Store.status(state) if state else "annotated",
         )
         row.update({k: (quality.get(k) if label else None) for k in QUALITY_COLUMNS})
+        row.update(mask_boxes(s.mask))
         yield row
 
 
