@@ -12,7 +12,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q $(TORCH)
-	$(PY) -m pip install -q -e ".[agent,test,datatools,browser-test,docs,ray]"
+	$(PY) -m pip install -q -e ".[agent,test,datatools,browser-test,docs,ray,fit]"
 	touch $(STAMP)
 
 install: $(STAMP)
