@@ -72,14 +72,14 @@ def main() -> None:
         name = next(r["object"] for r in scene if r["object"].replace("_", " ") == done.object)
         other = read_image(synth / seam["scene_type"] / seam["scene_id"] / name / "mask.png", "L") > 127
         oy, ox = (int(np.median(a)) for a in np.nonzero(other))
-        hdr = {"X-Client": "script", "X-Annotator": "annotator 2"}
+        hdr = {"X-Client": "script", "X-Annotator": "annotator 2", "X-Token": app.state.token}
         httpx.post(f"{url}/api/items/{done.id}/draft", json={}, headers=hdr)
         httpx.post(f"{url}/api/items/{done.id}/draft/prompt", json={"point": [ox + 0.5, oy + 0.5], "label": 1}, headers=hdr, timeout=60)
-        qs = [dict(q, decision="accepted") for q in httpx.get(f"{url}/api/items/{done.id}").json()["state"]["questions"]]
+        qs = [dict(q, decision="accepted") for q in httpx.get(f"{url}/api/items/{done.id}", headers=hdr).json()["state"]["questions"]]
         httpx.post(f"{url}/api/items/{done.id}/save", json={"questions": qs}, headers=dict(hdr, **{"If-Match": '"v0"'})).raise_for_status()
         browser = p.chromium.launch(executable_path=shutil.which("chromium"), args=["--no-sandbox"])
         page = browser.new_page(viewport={"width": 1440, "height": 820})
-        page.goto(url + "/")
+        page.goto(f"{url}/?token={app.state.token}")
         page.fill("#annotator", "annotator 1")
         page.click(f"#items li[data-id='{item.id}']")
         page.wait_for_function("window.app && window.app.ready()", timeout=60000)

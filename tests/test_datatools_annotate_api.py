@@ -45,10 +45,18 @@ def world(tmp_path_factory):
     return base, read_queue(base / "qa"), gt, info
 
 
+LOCAL = "http://127.0.0.1:8765"  # the Host allow-list answers loopback names only (TestClient's default is "testserver")
+
+
+def _authed(app) -> TestClient:
+    """A client of ``app`` on a loopback Host that sends the app's token."""
+    return TestClient(app, base_url=LOCAL, headers={"X-Token": app.state.token})
+
+
 def _client(tmp_path, world, **kw):
     _, queue, _, _ = world
     app = create_app(tmp_path / "dataset", segmenter=kw.pop("segmenter", FillSegmenter()), candidates=queue, user="tester", view_size=256, **kw)
-    return TestClient(app), app
+    return _authed(app), app
 
 
 def _interior(mask):
@@ -237,7 +245,7 @@ def test_review_mode_approve_and_flag_and_progress(tmp_path, world):
     st = c.get(f"/api/items/{ids[1]}").json()["state"]
     assert c.post(f"/api/items/{ids[1]}/save", json={"questions": st["questions"]}, headers=dict(H, **{"If-Match": '"v2"'})).status_code == 200
     assert {r["id"]: r for r in c.get("/api/items").json()["items"]}[ids[1]]["needs_review"]
-    c2 = TestClient(create_app(app.state.store.root, segmenter=FillSegmenter(), candidates=world[1], review_round=2))
+    c2 = _authed(create_app(app.state.store.root, segmenter=FillSegmenter(), candidates=world[1], review_round=2))
     assert {r["id"]: r for r in c2.get("/api/items").json()["items"]}[ids[0]]["needs_review"]
 
 
@@ -264,14 +272,55 @@ def test_ids_and_names_never_leave_the_dataset_folder(tmp_path, world):
     assert Store(tmp_path / "d2", [bad]).items == {}
 
 
-def test_token_when_bound_elsewhere(tmp_path, world):
-    c, _ = _client(tmp_path, world, token="s3cret")
+def test_token_on_loopback_too(tmp_path, world):
+    _, app = _client(tmp_path, world, token="s3cret")
+    c = TestClient(app, base_url=LOCAL)
     assert c.get("/api/items").status_code == 401 and c.get("/").status_code == 401
-    assert c.get("/?token=s3cret").status_code == 200
+    first = c.get("/?token=s3cret")
+    assert first.status_code == 200 and "pap_annotate_8765" in first.headers["set-cookie"] and "s3cret" not in first.headers["set-cookie"]
     assert c.get("/api/items").status_code == 200  # the cookie set by the first visit
-    fresh = TestClient(c.app)
+    other_port = TestClient(app, base_url="http://127.0.0.1:8766")
+    other_port.cookies.set("pap_annotate_8765", c.cookies["pap_annotate_8765"])
+    assert other_port.get("/api/items").status_code == 401  # the cookie is this port's server's only
+    fresh = TestClient(app, base_url=LOCAL)
     assert fresh.get("/api/items", headers={"X-Token": "s3cret"}).status_code == 200
     assert fresh.get("/api/items", headers={"X-Token": "wrong"}).status_code == 401
+    assert fresh.get("/api/items", cookies={"pap_annotate_8765": "forged"}).status_code == 401
+    # Non-ASCII guesses (query, header, cookie) are a plain 401, not a 500 from compare_digest.
+    assert fresh.get("/api/items?token=%C3%A9t%C3%A9").status_code == 401
+    assert fresh.get("/api/items", headers={"X-Token": "été".encode()}).status_code == 401
+    assert fresh.get("/api/items", headers={"Cookie": "pap_annotate_8765=\u00e9t\u00e9".encode()}).status_code == 401
+    # A non-ASCII token works from the URL (UTF-8, percent-encoded), and wrong ones still get 401.
+    accented = TestClient(create_app(tmp_path / "d2", segmenter=FillSegmenter(), token="clé-été"), base_url=LOCAL)
+    assert accented.get("/api/info?token=cl%C3%A9-%C3%A9t%C3%A9").status_code == 200
+    assert TestClient(accented.app, base_url=LOCAL).get("/api/info?token=cle-ete").status_code == 401
+
+
+def test_a_foreign_host_gets_403(tmp_path, world):
+    """DNS rebinding: a page whose name resolves to 127.0.0.1 sends its own name as Host; it gets nothing, token or not."""
+    c, app = _client(tmp_path, world)
+    row = c.get("/api/items").json()["items"][0]
+    for host in ("evil.example:8765", "evil.example", "127.0.0.1.evil.example", "localhost.evil", "[::2]:8765"):
+        for method, path in (("GET", "/api/info"), ("GET", f"/api/items/{row['id']}/tiles/0/0_0.jpg"), ("POST", f"/api/items/{row['id']}/draft"), ("GET", "/")):
+            r = c.request(method, path, headers={"Host": host}, json={} if method == "POST" else None)
+            assert r.status_code == 403, (host, path, r.status_code)
+            assert "not one this server answers" in r.json()["detail"]
+    for host in ("127.0.0.1:8765", "localhost:8765", "[::1]:8765", "LOCALHOST"):
+        assert c.get("/api/info", headers={"Host": host}).status_code == 200, host
+    extra = TestClient(create_app(tmp_path / "d3", segmenter=FillSegmenter(), hosts=["annot.lab.internal"], token="t"), headers={"X-Token": "t"})
+    assert extra.get("/api/info", headers={"Host": "annot.lab.internal:8765"}).status_code == 200
+    assert extra.get("/api/info", headers={"Host": "other.lab.internal:8765"}).status_code == 403
+
+
+def test_every_page_has_the_content_security_policy(tmp_path, world):
+    c, _ = _client(tmp_path, world)
+    for path in ("/", "/static/app.js", "/api/info", "/api/items/nope"):
+        r = c.get(path)
+        csp = r.headers.get("content-security-policy", "")
+        assert "script-src 'self'" in csp and "unsafe-inline" not in csp and "frame-ancestors 'none'" in csp, (path, csp)
+        assert r.headers["x-content-type-options"] == "nosniff" and r.headers["referrer-policy"] == "no-referrer"
+    refused = TestClient(c.app, base_url=LOCAL).get("/api/info")
+    assert refused.status_code == 401 and "script-src 'self'" in refused.headers["content-security-policy"]
 
 
 def test_tiles_are_the_panorama_at_every_level(tmp_path, world):
@@ -318,3 +367,33 @@ def test_two_objects_with_the_same_name_get_two_folders(tmp_path, world):
     dirs = [store.save(i, version=0, mask=mask, questions=[dict(q, decision="accepted") for q in store.state(i)["questions"]], who="t")["object_dir"] for i in ids]
     assert len(store.items) == 2 and dirs[0] != dirs[1] and dirs[1] == dirs[0] + "_2"
     assert len(load_dataset(tmp_path / "d")) == 2
+
+
+def test_mask_outline_is_the_whole_masks_cut_into_tiles():
+    """Tiles outline the whole mask (neighbours' pixels, wrapping at the seam), not each its own piece of it."""
+    from pap_agent.datatools.annotate.tiles import MaskPyramid
+
+    def rgba(pyr, tx, ty):
+        return cv2.imdecode(np.frombuffer(pyr.tile_png(0, tx, ty), np.uint8), cv2.IMREAD_UNCHANGED)
+
+    m = np.zeros((256, 512), bool)
+    m[40:200, 100:300] = True  # crosses the tile edges at x 128, 256 and y 128 (tiles of 128)
+    m[:, 0:10] = True  # touches the seam: its outline continues on the panorama's last column
+    pyr = MaskPyramid(m, tile=128)
+    whole = np.concatenate([np.concatenate([rgba(pyr, tx, ty) for tx in range(4)], 1) for ty in range(2)], 0)
+    inside = m.astype(np.uint8)
+    k = np.ones((3, 3), np.uint8)
+    # The expected outline, computed on the whole mask at once (columns wrapped, rows repeated).
+    padded = np.pad(inside, ((1, 1), (0, 0)), mode="edge")
+    padded = np.concatenate([padded[:, -1:], padded, padded[:, :1]], 1)
+    eroded, dilated = cv2.erode(padded, k)[1:-1, 1:-1], cv2.dilate(padded, k)[1:-1, 1:-1]
+    white = (inside > 0) & (eroded == 0)
+    black = (inside == 0) & (dilated > 0)
+    assert np.array_equal((whole == [255, 255, 255, 255]).all(-1), white)
+    assert np.array_equal((whole == [0, 0, 0, 200]).all(-1), black)
+    assert black[:, 511].all() and not white[100, 120:140].any()  # the seam's outline; none along the tile edge at x 128
+    # A tile with no mask pixel of its own draws the outline of its neighbour's mask that ends on their edge.
+    edge = np.zeros((256, 512), bool)
+    edge[:, :128] = True
+    e = rgba(MaskPyramid(edge, tile=128), 1, 0)
+    assert (e[:, 0] == [0, 0, 0, 200]).all() and (e[:, 1:, 3] == 0).all()

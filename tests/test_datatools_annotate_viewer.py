@@ -59,14 +59,14 @@ def scene(tmp_path_factory):
     (folder / "pattern" / "affordance_question.txt").write_text("Where is the pattern?\n")
     app = create_app(root, segmenter=FillSegmenter(), user="viewer-test")
     with BackgroundServer(app) as url:
-        yield url, block_ids, palette, mask
+        yield f"{url}/?token={app.state.token}", block_ids, palette, mask
 
 
 def _settle(page) -> np.ndarray:
     """The page's screenshot (h, w, 3) RGB once the view is at rest and every tile has blended in."""
-    page.wait_for_function("window.app.ready()", timeout=60000)
+    page.wait_for_function("() => window.app.ready()", timeout=60000)
     time.sleep(0.4)  # blendTime 0.1 s, and a frame or two
-    page.wait_for_function("window.app.ready()", timeout=60000)
+    page.wait_for_function("() => window.app.ready()", timeout=60000)
     png = page.screenshot()
     return cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)[..., ::-1].astype(int)
 
@@ -158,9 +158,9 @@ def test_viewer_draws_the_whole_panorama_and_its_mask(scene, window, tmp_path):
         page = browser.new_page(viewport={"width": window[0], "height": window[1]})
         errors = []
         page.on("pageerror", lambda e: errors.append(str(e)))
-        page.goto(url + "/")
+        page.goto(url)
         page.click("#items li")
-        page.wait_for_function("window.app && window.app.ready() && window.app.S.mask", timeout=60000)
+        page.wait_for_function("() => window.app && window.app.ready() && window.app.S.mask", timeout=60000)
         x0, x1 = _view_x_range(page)
         assert abs(x0) < 1 and abs(x1 - W) < 1, (x0, x1)  # opened at Fit: the whole panorama, nothing else
         counts.append(check_view(page, scene, "opened", shots))
@@ -194,3 +194,53 @@ def test_viewer_draws_the_whole_panorama_and_its_mask(scene, window, tmp_path):
     print(f"\n{window[0]}x{window[1]}\n{table}")
     wrong = [c for c in counts if c["wrong_image"] or c["wrong_mask"]]
     assert not wrong, table + "\n" + "\n".join(f"{c['view']}: image {c['first_wrong_image']} mask {c['first_wrong_mask']}" for c in wrong)
+
+
+def test_no_line_along_mask_tile_edges(tmp_path):
+    """Inside a mask that spans several tiles, the overlay is one colour at Fit and zoomed in: no line where tiles meet.
+
+    The canvas drawer draws each tile a pixel larger than it is; for the semi-transparent mask that pixel was
+    blended twice (a bright line along every tile edge), and each tile outlined its own piece of the mask.
+    """
+    root = tmp_path / "dataset"
+    folder = root / "bedroom" / "plain"
+    (folder / "big").mkdir(parents=True)
+    cv2.imwrite(str(folder / "plain.png"), np.full((H, W, 3), 90, np.uint8))  # one grey: any change on screen is the overlay's
+    mask = np.zeros((H, W), np.uint8)
+    mask[160:900, 300:1800] = 255  # crosses tile edges at every level (tiles of 512 px at each level's scale)
+    cv2.imwrite(str(folder / "big" / "mask.png"), mask)
+    (folder / "big" / "affordance_question.txt").write_text("Where is it?\n")
+    app = create_app(root, segmenter=FillSegmenter(), user="viewer-test")
+    vp = "window.app.S.viewer.viewport"
+    views = {
+        "Fit": None,
+        "3x on a tile corner": f"{vp}.zoomTo(3 * {vp}.getHomeZoom(), null, true); {vp}.panTo(new OpenSeadragon.Point(0.5, 0.25), true)",
+        "deepest zoom on a tile corner": f"{vp}.zoomTo({vp}.getMaxZoom(), null, true); {vp}.panTo(new OpenSeadragon.Point(0.5, 0.25), true)",
+        "1.3x, off the grid": f"{vp}.zoomTo(1.3 * {vp}.getHomeZoom(), null, true); {vp}.panTo(new OpenSeadragon.Point(0.4637, 0.2411), true)",
+    }
+    found = {}
+    with BackgroundServer(app) as url, playwright.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        page = browser.new_page(viewport={"width": 1400, "height": 820})
+        page.goto(f"{url}/?token={app.state.token}")
+        page.click("#items li")
+        page.wait_for_function("() => window.app && window.app.ready() && window.app.S.mask", timeout=60000)
+        for label, js in views.items():
+            if js:
+                page.evaluate(f"() => {{ {js}; }}")
+            shot = _settle(page)
+            cv2.imwrite(str(tmp_path / (label.replace(" ", "_") + ".png")), shot[..., ::-1].astype(np.uint8))
+            # The part of the screen inside the mask, 6 image px and 4 screen px in from its edge (the outline).
+            box = page.locator("#viewer").bounding_box()
+            a = page.evaluate("() => window.app.imageToPage(306, 166)")
+            b = page.evaluate("() => window.app.imageToPage(1794, 894)")
+            x0, y0 = int(max(a["x"], box["x"]) + 4), int(max(a["y"], box["y"]) + 4)
+            x1, y1 = int(min(b["x"], box["x"] + box["width"]) - 4), int(min(b["y"], box["y"] + box["height"]) - 4)
+            assert x1 - x0 > 100 and y1 - y0 > 100, (label, x0, y0, x1, y1)
+            inner = shot[y0:y1, x0:x1]
+            ref = np.median(inner.reshape(-1, 3), 0)
+            assert np.abs(ref - 90).max() > 30, (label, ref)  # the overlay is there
+            off = np.abs(inner - ref).max(-1)
+            found[label] = (int(off.max()), int((off > 6).sum()))
+        browser.close()
+    assert all(worst <= 6 for worst, _ in found.values()), found

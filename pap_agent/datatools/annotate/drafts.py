@@ -22,6 +22,10 @@ import numpy as np
 from .tiles import MaskPyramid
 
 MAX_UNDO = 50
+MAX_STROKE_POINTS = 4096  # points in one brush stroke
+MAX_RADIUS = 1024.0  # brush radius, ERP pixels
+MAX_OPS = 256  # prompts and strokes in one working mask (all are replayed on each new prompt)
+MAX_DRAFT_POINTS = 16384  # stroke points summed over a working mask (they are logged with each save)
 _REVISIONS = itertools.count(int(time.time() * 1000))  # never repeats, even across restarts: mask tile URLs stay cacheable
 
 
@@ -40,24 +44,34 @@ def apply_stroke(mask: np.ndarray, stroke: dict) -> np.ndarray:
     """``mask`` with one brush stroke painted (``erase``: cleared); the stroke wraps at the seam.
 
     A stroke is ``{"points": [[x, y], ...], "radius": r, "erase": bool}`` in ERP image coordinates.
+    The stroke's centre line is drawn one pixel wide and widened by a distance
+    transform over its bounding box only, so the cost grows with the area the
+    stroke covers, not with its points times its radius (a circle per point
+    of a 2000 px brush was seconds per stroke, replayed on every prompt).
     """
     h, w = mask.shape
     pts = np.asarray(stroke["points"], np.float64).reshape(-1, 2) - 0.5  # image coordinates -> pixel centres
     r = max(0.5, float(stroke.get("radius", 8)))
-    canvas = np.zeros((h, w), np.uint8)
-    for shift in (-w, 0, w):
-        q = np.round(pts + [shift, 0]).astype(np.int32)
-        if q[:, 0].max() < -r or q[:, 0].min() > w + r:
-            continue
-        if len(q) > 1:
-            cv2.polylines(canvas, [q.reshape(-1, 1, 2)], False, 1, thickness=max(1, int(round(2 * r))))
-        for x, y in q:
-            cv2.circle(canvas, (int(x), int(y)), int(round(r)), 1, -1)
     out = mask.copy()
-    if stroke.get("erase"):
-        out[canvas > 0] = False
-    else:
-        out[canvas > 0] = True
+    value = not stroke.get("erase")
+    pad = int(np.ceil(r)) + 1
+    for shift in (-w, 0, w):
+        q = np.round(pts + [shift, 0]).astype(np.int64)
+        x0, y0 = max(0, int(q[:, 0].min()) - pad), max(0, int(q[:, 1].min()) - pad)
+        x1, y1 = min(w, int(q[:, 0].max()) + pad + 1), min(h, int(q[:, 1].max()) + pad + 1)
+        if x0 >= x1 or y0 >= y1:
+            continue
+        # The centre line is drawn on the box widened by the radius (a line beyond it cannot reach the box;
+        # OpenCV clips what lies outside the canvas).
+        bx0, by0 = x0 - pad, y0 - pad
+        line = np.full((y1 - y0 + 2 * pad, x1 - x0 + 2 * pad), 255, np.uint8)
+        local = (q - [bx0, by0]).astype(np.int32)
+        if len(local) > 1:
+            cv2.polylines(line, [local.reshape(-1, 1, 2)], False, 0, thickness=1)
+        else:
+            line[local[0, 1], local[0, 0]] = 0
+        near = cv2.distanceTransform(line, cv2.DIST_L2, 5) <= r
+        out[y0:y1, x0:x1][near[y0 - by0 : y1 - by0, x0 - bx0 : x1 - bx0]] = value
     return out
 
 
@@ -87,6 +101,14 @@ class Draft:
         self.lock = threading.Lock()
         self._cache: tuple[int, np.ndarray, MaskPyramid] | None = None
 
+    def stroke_points(self) -> int:
+        """Stroke points in the current state's operations."""
+        return sum(len(o["points"]) for o in self.current.ops if o["type"] == "brush")
+
+    def release(self) -> None:
+        """Drop the decoded mask and its tiles (made again on the next use): an idle draft keeps only packed bits."""
+        self._cache = None
+
     @property
     def current(self) -> DraftState:
         return self.states[-1]
@@ -100,11 +122,11 @@ class Draft:
         return self._cached()[2]
 
     def _cached(self):
-        rev = self.rev
-        if self._cache is None or self._cache[0] != rev:
+        rev, cache = self.rev, self._cache
+        if cache is None or cache[0] != rev:
             m = unpack(self.current.mask, self.shape)
-            self._cache = (rev, m, MaskPyramid(m))
-        return self._cache
+            cache = self._cache = (rev, m, MaskPyramid(m))
+        return cache
 
     def prompts(self, ops=None) -> tuple[list[list[float]], list[int], list[float] | None]:
         """``(points, labels, box)`` of the prompt operations (the last box wins)."""

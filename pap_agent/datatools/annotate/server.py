@@ -15,63 +15,85 @@ HTTP API (JSON unless noted; ``{id}`` is an item id from ``/api/items``):
   ``.../review`` ``{"verdict": "approve" | "flag", "note"}``: each needs ``If-Match: "v<version>"``
   (428 without, 409 when the item changed since).
 
-Bound to 127.0.0.1 no token is needed; on any other address every request needs
-the token (``?token=`` once, then a cookie; or the ``X-Token`` header).
+Every request needs the token, on 127.0.0.1 too (``?token=`` once, then a cookie
+named after the port; or the ``X-Token`` header), and a ``Host`` header naming a
+loopback address or the ``--host`` given (:mod:`.guard`). Bodies are capped
+(:data:`MAX_BODY_BYTES`, 413), strokes and drafts are bounded (:mod:`.drafts`,
+422), each browser tab has its own budget of working masks, and every answer is
+JSON with a reason, never a bare 500.
 """
 
 from __future__ import annotations
 
 import getpass
-import ipaddress
+import logging
 import math
+import os
 import re
 import secrets
 import threading
-from collections import OrderedDict
+from collections import Counter, OrderedDict
 from pathlib import Path
 from typing import Sequence
+from urllib.parse import quote
 
+import cv2
 import numpy as np
 
 from ...backends.base import Prompt
 from ...imaging import PanoramaSource
 from ..qa import Candidate
+from . import drafts as _drafts
 from .drafts import Draft
+from .guard import BodyLimit, HostAllowList, SecurityHeaders, TokenGate, allowed_hosts
 from .sphere import segment_on_sphere
-from .store import Conflict, NotFound, Store, read_shape
-from .tiles import TILE, ImagePyramid
+from .store import Conflict, Malformed, NotFound, Store, TooLarge, read_shape
+from .tiles import TILE, ByteCache, ImagePyramid, memory_budget
 
 STATIC = Path(__file__).with_name("static")
 _CLIENT = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 _ETAG = re.compile(r'^\s*(?:W/)?"?v(\d+)"?\s*$')
-
-
-def is_loopback(host: str) -> bool:
-    """True for 127.0.0.0/8, ::1 and ``localhost``."""
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
+MAX_BODY_BYTES = 1 << 20  # a request body (a stroke of 4096 points is about 80 KB)
+TOKEN_ENV = "PAP_ANNOTATE_TOKEN"
+DECODED_DRAFTS = 8  # working masks kept decoded (with their tiles); the others keep their packed bits only
+_log = logging.getLogger("pap_agent.annotate")
 
 
 class _Pyramids:
-    """The last few panoramas' tile pyramids (decoding a 12K JPEG is the slow part)."""
+    """Every panorama's tile pyramid, over one cache of decoded levels and one of JPEG tiles, sized in bytes.
 
-    def __init__(self, size: int = 2):
-        self.size, self.items, self.lock = size, OrderedDict(), threading.Lock()
+    A pyramid itself holds no pixels (the caches do), so one is kept per panorama;
+    the segmenter's readers (which keep their own decodes) are the last ``sources`` panoramas'.
+    """
+
+    def __init__(self, level_bytes: int, tile_bytes: int, sources: int = 2):
+        self.levels, self.tiles = ByteCache(level_bytes), ByteCache(tile_bytes)
+        self.items: dict[str, ImagePyramid] = {}
+        self.sources: OrderedDict[str, PanoramaSource] = OrderedDict()
+        self.n_sources, self.lock = sources, threading.Lock()
 
     def get(self, path: Path) -> ImagePyramid:
         key = str(path)
         with self.lock:
             if key in self.items:
-                self.items.move_to_end(key)
                 return self.items[key]
-            pyr = self.items[key] = ImagePyramid(PanoramaSource(path))
-            while len(self.items) > self.size:
-                self.items.popitem(last=False)
-            return pyr
+        pyr = ImagePyramid(PanoramaSource(path), levels=self.levels, tiles=self.tiles)  # reads the header only
+        with self.lock:
+            return self.items.setdefault(key, pyr)
+
+    def source(self, path: Path) -> PanoramaSource:
+        """A reader for the segmenter (its decodes kept for the next prompt on this panorama)."""
+        key = str(path)
+        with self.lock:
+            if key in self.sources:
+                self.sources.move_to_end(key)
+                return self.sources[key]
+        src = PanoramaSource(path)
+        with self.lock:
+            src = self.sources.setdefault(key, src)
+            while len(self.sources) > self.n_sources:
+                self.sources.popitem(last=False)
+            return src
 
 
 def create_app(
@@ -80,10 +102,14 @@ def create_app(
     segmenter,
     candidates: Sequence[Candidate] = (),
     token: str | None = None,
+    hosts: Sequence[str] = (),
     user: str | None = None,
     review_round: int = 1,
     view_size: int = 1024,
-    max_drafts: int = 8,
+    drafts_per_client: int = 4,
+    max_drafts: int = 64,
+    max_body_bytes: int = MAX_BODY_BYTES,
+    cache_bytes: int | None = None,
 ):
     """The FastAPI application for one dataset folder.
 
@@ -92,35 +118,60 @@ def create_app(
         resolved folder on hover).
       segmenter: a SAM-like segmenter (``segment(image, prompts, *, multimask)``).
       candidates: the review queue (:func:`~pap_agent.datatools.qa.read_queue`).
-      token: when set, every request must carry it.
+      token: every request must carry it; None: a random one (``app.state.token``).
+      hosts: ``Host`` names answered besides 127.0.0.1, localhost and [::1] (anything else: 403).
       user: annotator recorded when the browser sends no ``X-Annotator`` header.
       review_round: the round review mode records.
       view_size: side of the gaze views the segmenter sees.
-      max_drafts: working masks kept in memory (the least recently used is dropped).
+      drafts_per_client: working masks one browser tab keeps (its least recently used is dropped).
+      max_drafts: working masks in all; past it a new one is refused (503) unless a tab holding
+        several gives up its oldest: no tab loses its only working mask to another.
+      max_body_bytes: the request body cap (413 over it).
+      cache_bytes: decoded panorama levels kept for the tiles (default: an eighth of the memory,
+        256 MiB to 4 GiB).
     """
     from fastapi import Body, FastAPI, Header, HTTPException, Request, Response
     from fastapi.responses import FileResponse, JSONResponse
     from fastapi.staticfiles import StaticFiles
 
+    if drafts_per_client < 1 or max_drafts < 1:
+        raise ValueError(f"drafts_per_client and max_drafts must be >= 1, got {drafts_per_client}, {max_drafts}")
+    token = token if token is not None else secrets.token_urlsafe(24)
     store = Store(dataset, candidates, review_round=review_round)
-    pyramids = _Pyramids()
+    level_bytes = memory_budget() if cache_bytes is None else int(cache_bytes)
+    pyramids = _Pyramids(level_bytes, max(16 << 20, level_bytes // 8))
     drafts: OrderedDict[tuple[str, str], Draft] = OrderedDict()
     drafts_lock = threading.Lock()
     seg_lock = threading.Lock()  # one model call at a time
     default_user = user or getpass.getuser()
     app = FastAPI(title="pap annotate", docs_url=None, redoc_url=None, openapi_url=None)
-    app.state.store = store
+    app.state.store, app.state.token, app.state.pyramids = store, token, pyramids
+    # add_middleware wraps: the last added runs first. Order of a request: headers, Host, token, body cap.
+    app.add_middleware(BodyLimit, max_bytes=max_body_bytes)
+    app.add_middleware(TokenGate, token=token)
+    app.add_middleware(HostAllowList, hosts=allowed_hosts("127.0.0.1", hosts))
+    app.add_middleware(SecurityHeaders)
 
-    @app.middleware("http")
-    async def require_token(request: Request, call_next):
-        if token is not None:
-            given = request.query_params.get("token") or request.cookies.get("pap_token") or request.headers.get("x-token")
-            if not (given and secrets.compare_digest(given, token)):
-                return JSONResponse({"detail": "a token is required: open the URL printed by 'pap annotate'"}, status_code=401)
-        response = await call_next(request)
-        if token is not None and request.query_params.get("token"):
-            response.set_cookie("pap_token", token, httponly=True, samesite="strict")
-        return response
+    @app.exception_handler(Malformed)
+    async def malformed(request: Request, e: Malformed):
+        item_id = request.path_params.get("item_id")
+        if item_id:
+            store.skip(item_id, str(e))
+        return JSONResponse({"detail": f"this sample cannot be opened: {e} (it is now listed as skipped)"}, status_code=422)
+
+    @app.exception_handler(TooLarge)
+    async def too_large(request: Request, e: TooLarge):
+        return JSONResponse({"detail": str(e)}, status_code=413)
+
+    @app.exception_handler(Exception)
+    async def internal(request: Request, e: Exception):
+        _log.exception("pap annotate: %s %s failed", request.method, request.url.path)
+        return JSONResponse({"detail": f"internal error ({type(e).__name__}: {str(e)[:200]}); the server's console has the traceback"}, status_code=500)
+
+    def unreadable(item_id: str, e: Exception):
+        why = f"unreadable panorama ({type(e).__name__}: {str(e)[:160]})"
+        store.skip(item_id, why)
+        return HTTPException(422, f"this sample cannot be opened: {why} (it is now listed as skipped)")
 
     def item_or_404(item_id: str):
         try:
@@ -157,7 +208,32 @@ def create_app(
             if d is None:
                 raise HTTPException(404, "no working mask for this sample in this tab: POST .../draft first")
             drafts.move_to_end((item_id, client))
+            for old in list(drafts.values())[:-DECODED_DRAFTS]:
+                old.release()
             return d
+
+    def keep_draft(key: tuple[str, str], d: Draft) -> None:
+        """Hold ``d`` within the budgets: the tab's own oldest goes first; another tab's only working mask never does."""
+        client = key[1]
+        with drafts_lock:
+            drafts.pop(key, None)
+            mine = [k for k in drafts if k[1] == client]
+            while len(mine) >= drafts_per_client:
+                del drafts[mine.pop(0)]
+            if len(drafts) >= max_drafts:
+                counts = Counter(k[1] for k in drafts)
+                victim = next((k for k in drafts if counts[k[1]] > 1), None)  # oldest first
+                if victim is None:
+                    raise HTTPException(503, f"{len(drafts)} browser tabs hold a working mask, the server's limit (max drafts {max_drafts}): save and close a tab, then retry")
+                del drafts[victim]
+            drafts[key] = d
+
+    def too_many(d: Draft, new_points: int = 0) -> None:
+        if len(d.current.ops) >= _drafts.MAX_OPS:
+            raise HTTPException(422, f"this working mask has {len(d.current.ops)} prompts and strokes, the limit (operations per mask {_drafts.MAX_OPS}): save, or undo some")
+        total = d.stroke_points() + new_points
+        if total > _drafts.MAX_DRAFT_POINTS:
+            raise HTTPException(422, f"this working mask would hold {total} stroke points, over the limit of {_drafts.MAX_DRAFT_POINTS} (stroke points per mask): save, or undo some")
 
     def draft_reply(d: Draft) -> dict:
         pts, labels, box = d.prompts()
@@ -186,8 +262,11 @@ def create_app(
         path = store.image_path(it)
         if not path.is_file():
             raise HTTPException(404, f"panorama not found: {path}")
-        h, w = read_shape(path)
-        pyr = pyramids.get(path)
+        try:
+            h, w = read_shape(path)
+            pyr = pyramids.get(path)
+        except (OSError, ValueError) as e:
+            raise unreadable(item_id, e) from None
         body = dict(state=st, status=store.status(st), needs_review=store.needs_review(st), width=w, height=h, tile=TILE, levels=len(pyr.sizes), has_mask=store.object_path(it) is not None)
         return JSONResponse(body, headers=etag(st))
 
@@ -195,9 +274,18 @@ def create_app(
     def tile(item_id: str, level: int, tx: int, ty: int):
         it = item_or_404(item_id)
         try:
-            data = pyramids.get(store.image_path(it)).tile_jpeg(level, tx, ty)
-        except ValueError as e:
-            raise HTTPException(404, str(e)) from None
+            pyr = pyramids.get(store.image_path(it))
+        except (OSError, ValueError) as e:
+            raise unreadable(item_id, e) from None
+        if not 0 <= level < len(pyr.sizes):
+            raise HTTPException(404, f"level must be in 0..{len(pyr.sizes) - 1}, got {level}")
+        w, h = pyr.sizes[level]
+        if not (0 <= tx < math.ceil(w / pyr.tile) and 0 <= ty < math.ceil(h / pyr.tile)):
+            raise HTTPException(404, f"no tile {tx},{ty} at level {level}")
+        try:
+            data = pyr.tile_jpeg(level, tx, ty)
+        except (OSError, ValueError, cv2.error) as e:
+            raise unreadable(item_id, e) from None
         return Response(data, media_type="image/jpeg", headers={"Cache-Control": "private, max-age=3600"})
 
     # ---------------------------------------------------------------- drafts
@@ -205,15 +293,15 @@ def create_app(
     def new_draft(item_id: str, body: dict = Body(default={}), x_client: str | None = Header(None)):
         it = item_or_404(item_id)
         client = client_of(x_client)
-        h, w = read_shape(store.image_path(it))
+        try:
+            h, w = read_shape(store.image_path(it))
+        except (OSError, ValueError) as e:
+            raise unreadable(item_id, e) from None
         start = store.saved_mask(item_id) if body.get("start", "saved") == "saved" else None
         if start is not None and start.shape != (h, w):
             start = None  # a mask of another size cannot be edited on this panorama
         d = Draft((h, w), start)
-        with drafts_lock:
-            drafts[(item_id, client)] = d
-            while len(drafts) > max_drafts:
-                drafts.popitem(last=False)
+        keep_draft((item_id, client), d)
         return draft_reply(d)
 
     @app.post("/api/items/{item_id}/draft/prompt")
@@ -235,13 +323,14 @@ def create_app(
         h, w = d.shape
         op = _clamp(op, w, h)
         with d.lock:
+            too_many(d)
             pts, labels, box = d.prompts(d.current.ops + (op,))
             if not any(labels) and box is None:
                 d.push_segmentation(op, np.zeros(d.shape, bool))
                 return draft_reply(d)
             prompt = Prompt(box=box, points=np.asarray(pts, np.float32).reshape(-1, 2), labels=labels)
             with seg_lock:
-                res = segment_on_sphere(pyramids.get(store.image_path(it)).source, prompt, segmenter, view_size=view_size, context_deg=min(max(context, 5.0), 120.0))
+                res = segment_on_sphere(pyramids.source(store.image_path(it)), prompt, segmenter, view_size=view_size, context_deg=min(max(context, 5.0), 120.0))
             d.push_segmentation(op, res.mask, [v["camera"] for v in res.to_dict()["views"]])
             return draft_reply(d)
 
@@ -249,14 +338,20 @@ def create_app(
     def brush(item_id: str, body: dict = Body(...), x_client: str | None = Header(None)):
         item_or_404(item_id)
         d = draft_of(item_id, client_of(x_client))
+        n = len(body["points"]) if isinstance(body.get("points"), list) else 0
+        if n > _drafts.MAX_STROKE_POINTS:
+            raise HTTPException(422, f"a stroke of {n} points, over the limit of {_drafts.MAX_STROKE_POINTS} (points per stroke)")
         try:
             pts = np.asarray(body["points"], np.float64).reshape(-1, 2)
             radius = float(body.get("radius", 8.0))
         except (KeyError, TypeError, ValueError):
             raise HTTPException(422, 'send {"points": [[x, y], ...], "radius": r, "erase": false}') from None
-        if not len(pts) or not np.isfinite(pts).all() or not 0 < radius <= 2000:
-            raise HTTPException(422, "a stroke needs finite points and 0 < radius <= 2000")
+        if not len(pts) or not np.isfinite(pts).all():
+            raise HTTPException(422, "a stroke needs finite points")
+        if not 0 < radius <= _drafts.MAX_RADIUS:
+            raise HTTPException(422, f"radius {radius:g} is outside 0 < radius <= {_drafts.MAX_RADIUS:g} (brush radius limit)")
         with d.lock:
+            too_many(d, len(pts))
             d.push_stroke(dict(points=pts.round(2).tolist(), radius=radius, erase=bool(body.get("erase", False))))
             return draft_reply(d)
 
@@ -294,6 +389,8 @@ def create_app(
                 st = store.save(item_id, version=version, mask=d.mask(), questions=body.get("questions", []), object=body.get("object"), who=who(x_annotator), prompts=prompts, views=list(d.current.views), note=str(body.get("note", "")))
         except Conflict as e:
             return conflict(e)
+        except (TooLarge, Malformed):
+            raise
         except ValueError as e:
             raise HTTPException(422, str(e)) from None
         return JSONResponse(dict(state=st, status=store.status(st)), headers=etag(st))
@@ -305,6 +402,8 @@ def create_app(
             st = store.reject(item_id, version=version_of(if_match), who=who(x_annotator), reason=str(body.get("reason", "")))
         except Conflict as e:
             return conflict(e)
+        except ValueError as e:
+            raise HTTPException(422, str(e)) from None
         return JSONResponse(dict(state=st, status=store.status(st)), headers=etag(st))
 
     @app.post("/api/items/{item_id}/review")
@@ -365,33 +464,46 @@ def serve(args) -> int:
 
     from ..qa import read_queue
 
+    from .lock import DatasetBusy, DatasetLock
+    from .store import state_dir_of
+
     candidates = read_queue(args.queue) if args.queue else []
     if not candidates and not Path(args.dataset).is_dir():
         raise ValueError(f"{args.dataset} does not exist and no --queue was given: nothing to annotate")
-    token = args.token
-    if token is None and not is_loopback(args.host):
-        token = secrets.token_urlsafe(18)
+    # The environment, not the command line: every local user can read a command line (ps, /proc).
+    token = getattr(args, "token", None) or os.environ.get(TOKEN_ENV) or secrets.token_urlsafe(24)
     sock = listen(args.host, args.port)
+    host = f"[{args.host}]" if ":" in args.host else args.host
+    base = f"http://{host}:{args.port}/"
+    lock = None
     try:
+        Path(args.dataset).mkdir(parents=True, exist_ok=True)
+        lock = DatasetLock(state_dir_of(args.dataset), url=base)
+        try:
+            lock.acquire()
+        except DatasetBusy as e:
+            raise ValueError(str(e)) from None
         segmenter = make_annotation_segmenter(args.segmenter, args.device, args.dtype)
-        app = create_app(args.dataset, segmenter=segmenter, candidates=candidates, token=token, user=args.user, review_round=args.review_round, view_size=args.view_size)
+        extra = list(getattr(args, "allow_host", None) or [])
+        app = create_app(args.dataset, segmenter=segmenter, candidates=candidates, token=token, hosts=[args.host, *extra], user=args.user, review_round=args.review_round, view_size=args.view_size)
         store: Store = app.state.store
         rows = store.summaries()
-        host = f"[{args.host}]" if ":" in args.host else args.host
-        url = f"http://{host}:{args.port}/" + (f"?token={token}" if token else "")
-        print(f"pap annotate: {len(rows)} sample(s) in {store.root} ({sum(r['status'] == 'todo' for r in rows)} to do); open {url}", flush=True)
+        print(f"pap annotate: {len(rows)} sample(s) in {store.root} ({sum(r['status'] == 'todo' for r in rows)} to do); open {base}?token={quote(token, safe='')}", flush=True)
         for s in store.skipped:
             print(f"pap annotate: skipped {s}", flush=True)
         uvicorn.Server(uvicorn.Config(app, host=args.host, port=args.port, log_level="warning")).run(sockets=[sock])
     finally:
         sock.close()
+        if lock is not None:
+            lock.release()
     return 0
 
 
 class BackgroundServer:
     """Serve an app on 127.0.0.1 in a background thread (for tests, scripts and notebooks).
 
-    ``with BackgroundServer(app) as url: ...``; the port is chosen free unless given.
+    ``with BackgroundServer(app) as url: ...``; the port is chosen free unless given. Requests need
+    the app's token (``app.state.token``): open ``f"{url}/?token={app.state.token}"`` or send ``X-Token``.
     """
 
     def __init__(self, app, port: int = 0):

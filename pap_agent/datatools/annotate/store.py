@@ -17,13 +17,22 @@ Rejected items that were never saved keep their state in
 moves its folder to ``.pap_annotate/trash/``.
 
 Every write states the version it was based on: a stale one raises
-:class:`Conflict` (two browsers never silently overwrite each other). Item ids
-are looked up, never turned into paths; folder names are checked safe and
-every path is checked to lie inside the dataset folder.
+:class:`Conflict` (two browsers never silently overwrite each other). The
+version is read from disk under a per-item file lock in
+``.pap_annotate/locks/``, held until the item's files are written, so two
+processes writing one dataset also get one write and one conflict, never a
+mix of both. Item ids are looked up, never turned into paths; folder names are
+checked safe and every path, ``.pap_annotate`` included, is checked to lie
+inside the dataset folder.
+
+An item whose files are malformed (``annotation.json`` unreadable or of the
+wrong shape, a mask or panorama that is not a readable image, a panorama
+that is not 2:1) is skipped, with the reason in :attr:`Store.skipped`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import dataclasses
 import datetime
@@ -45,6 +54,11 @@ from ...eval.dataset import IMAGE_SUFFIXES, slug
 from ...files import atomic_write, write_json
 from ..qa import Candidate, is_safe_name
 
+try:  # POSIX: cross-process item locks; elsewhere a thread lock only
+    import fcntl
+except ImportError:  # pragma: no cover
+    fcntl = None
+
 STATE_DIR = ".pap_annotate"
 QUESTION_DECISIONS = ("pending", "accepted", "edited", "rejected")
 STATUSES = ("todo", "annotated", "approved", "flagged", "rejected")
@@ -52,6 +66,66 @@ STATUSES = ("todo", "annotated", "approved", "flagged", "rejected")
 
 class NotFound(KeyError):
     """No item with that id."""
+
+
+class Malformed(ValueError):
+    """An item's files cannot be read as a sample (the reason is the message)."""
+
+
+class TooLarge(ValueError):
+    """A write over one of the store's size limits (the message names it)."""
+
+
+MAX_HISTORY_ENTRY_BYTES = 512 * 1024  # one save's log entry (its prompts, strokes and note), as JSON
+MAX_QUESTIONS = 64  # questions per sample
+MAX_TEXT_CHARS = 2000  # a question, the object description, a note or a reason
+
+
+def state_problem(state) -> str | None:
+    """Why ``state`` (a parsed ``annotation.json``) cannot be used, or None when its shape is right.
+
+    Checked: an object with an integer ``version`` >= 0; ``history`` and ``reviews``
+    lists of objects; ``questions`` a list of objects with a string ``text``;
+    ``object`` a string. Values are not judged: they are shown as text.
+    """
+    if not isinstance(state, dict):
+        return "not a JSON object"
+    v = state.get("version")
+    if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+        return f"'version' must be an integer >= 0, got {v!r}"[:120]
+    for key in ("history", "reviews", "questions"):
+        if key in state and not (isinstance(state[key], list) and all(isinstance(x, dict) for x in state[key])):
+            return f"'{key}' must be a list of objects, got {type(state[key]).__name__}"
+    if not all(isinstance(q.get("text"), str) for q in state.get("questions", [])):
+        return "every question needs a string 'text'"
+    if "object" in state and not isinstance(state["object"], str):
+        return f"'object' must be a string, got {type(state['object']).__name__}"
+    return None
+
+
+def image_problem(path: Path, *, panorama: bool) -> str | None:
+    """Why the image file cannot be shown (unreadable, truncated, not 2:1 when ``panorama``), or None.
+
+    Reads the header and the file's last bytes only (a 12K panorama is not decoded here).
+    """
+    from PIL import Image
+
+    Image.MAX_IMAGE_PIXELS = None
+    try:
+        with Image.open(path) as im:
+            fmt, (w, h) = im.format, im.size
+            if fmt == "PNG" and not panorama:
+                im.verify()  # chunk CRCs: a masked garbled in the middle shows here
+    except Exception as e:  # PIL raises many types for a bad file
+        return f"unreadable image {path.name} ({type(e).__name__}: {e})"[:200]
+    with open(path, "rb") as f:
+        f.seek(max(0, path.stat().st_size - 4096))
+        tail = f.read()
+    if (fmt == "JPEG" and b"\xff\xd9" not in tail) or (fmt == "PNG" and b"IEND" not in tail):
+        return f"truncated image {path.name} (no end marker)"
+    if panorama and w != 2 * h:
+        return f"panorama {path.name} is {w}x{h}, not 2:1"
+    return None
 
 
 class Conflict(RuntimeError):
@@ -103,9 +177,11 @@ class Store:
             raise ValueError(f"review_round must be >= 1, got {review_round}")
         self.root = Path(root).resolve()
         self.root.mkdir(parents=True, exist_ok=True)
+        self.state_dir  # refuses a .pap_annotate that leads out of the dataset before anything is written
         self.review_round = review_round
         self._locks: dict[str, threading.Lock] = defaultdict(threading.Lock)
         self._names = threading.Lock()  # object folder names are claimed one at a time across items
+        self._skip_lock = threading.Lock()
         self.items: dict[str, Item] = {}
         self.skipped: list[str] = []
         for c in candidates:
@@ -115,6 +191,36 @@ class Store:
             qs = [dict(text=q["text"], original=q["text"], decision="pending", models=list(q.get("models", []))) for q in c.questions]
             self.items.setdefault(c.id, Item(c.id, c.scene_type, c.scene_id, Path(c.panorama), c.object, qs, list(c.models)))
         self._scan_disk()
+        images: dict[Path, str | None] = {}
+        for item in list(self.items.values()):
+            why = self._problem(item, images)
+            if why:
+                del self.items[item.id]
+                self.skipped.append(f"{item.scene}/{item.object_dir or item.object}: {why}")
+
+    def _problem(self, item: Item, images: dict) -> str | None:
+        """Why the item cannot be opened (its panorama, state file or mask), or None."""
+        pano = self.image_path(item)
+        if pano not in images:
+            images[pano] = f"panorama not found: {pano.name}" if not pano.is_file() else image_problem(pano, panorama=True)
+        if images[pano]:
+            return images[pano]
+        try:
+            self.state(item.id)
+        except Malformed as e:
+            return str(e)
+        obj = self.object_path(item)
+        for name in ("mask_refined.png", "mask.png"):
+            if obj is not None and (obj / name).is_file():
+                return image_problem(obj / name, panorama=False)
+        return None
+
+    def skip(self, item_id: str, why: str) -> None:
+        """Drop an item found malformed while serving (listed in :attr:`skipped`)."""
+        with self._skip_lock:
+            item = self.items.pop(item_id, None)
+            if item is not None:
+                self.skipped.append(f"{item.scene}/{item.object_dir or item.object}: {why}")
 
     # ------------------------------------------------------------------ paths
     def _inside(self, *parts: str) -> Path:
@@ -133,9 +239,46 @@ class Store:
         """The item's object folder once saved."""
         return None if item.object_dir is None else self._inside(item.scene_type, item.scene_id, item.object_dir)
 
+    @property
+    def state_dir(self) -> Path:
+        """``<dataset>/.pap_annotate`` (:func:`state_dir_of`)."""
+        return state_dir_of(self.root)
+
     def _state_path(self, *parts: str) -> Path:
         """A path under ``<dataset>/.pap_annotate`` (its folder name is the one name allowed to start with a dot)."""
-        return self.root / STATE_DIR / self._inside(*parts).relative_to(self.root)
+        path = (self.state_dir / self._inside(*parts).relative_to(self.root)).resolve()
+        if not path.is_relative_to(self.state_dir):
+            raise ValueError(f"{path} lies outside {self.state_dir}")
+        return path
+
+    @contextlib.contextmanager
+    def _item_lock(self, item_id: str):
+        """This item's writes one at a time: a thread lock, and a file lock that other processes respect."""
+        with self._locks[item_id]:
+            if fcntl is None:  # pragma: no cover
+                yield
+                return
+            path = self._state_path("locks", hashlib.sha1(item_id.encode()).hexdigest()[:20] + ".lock")
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with open(path, "a+b") as f:
+                fcntl.flock(f.fileno(), fcntl.LOCK_EX)
+                try:
+                    self._refresh_dir(self.get(item_id))
+                    yield
+                finally:
+                    fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+
+    def _refresh_dir(self, item: Item) -> None:
+        """The item's object folder as it is on disk now (another process may have saved or rejected it)."""
+        obj = self.object_path(item)
+        if obj is not None and (obj / "affordance_question.txt").is_file():
+            return
+        item.object_dir = None
+        scene = self.scene_dir(item)
+        for a in sorted(scene.glob("*/annotation.json")) if scene.is_dir() else ():
+            if is_safe_name(a.parent.name) and self._read_json(a).get("item_id") == item.id:
+                item.object_dir = a.parent.name
+                return
 
     def _rejected_path(self, item_id: str) -> Path:
         return self._state_path("rejected", f"{item_id}.json")
@@ -156,7 +299,11 @@ class Store:
             if st.startswith(".") or not all(is_safe_name(x) for x in (st, sid, name)):
                 self.skipped.append(f"{st}/{sid}/{name}: unsafe folder name")
                 continue
-            log = self._read_json(obj_dir / "annotation.json")
+            try:
+                log = self._read_state(obj_dir / "annotation.json") or {}
+            except Malformed as e:
+                self.skipped.append(f"{st}/{sid}/{name}: {e}")
+                continue
             item_id = log.get("item_id") if isinstance(log.get("item_id"), str) else None
             if item_id in self.items:
                 self.items[item_id].object_dir = name
@@ -164,6 +311,24 @@ class Store:
             item_id = item_id if item_id and re.fullmatch(r"[A-Za-z0-9_-]{1,120}", item_id) else f"disk-{slug(st, 24)}-{slug(sid, 24)}-{slug(name, 24)}-" + hashlib.sha1(f"{st}/{sid}/{name}".encode()).hexdigest()[:10]
             qs = [dict(text=q, original=q, decision="accepted", models=[]) for q in (_one_line(x) for x in qfile.read_text(encoding="utf-8", errors="replace").splitlines()) if q]
             self.items[item_id] = Item(item_id, st, sid, obj_dir.parent / f"{sid}.jpg", str(log.get("object") or name.replace("_", " ")), qs, [], name)
+
+    @staticmethod
+    def _read_state(path: Path) -> dict | None:
+        """A state file: None when absent, :class:`Malformed` when it is not a usable state."""
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            return None
+        except (OSError, UnicodeDecodeError) as e:
+            raise Malformed(f"{path.name}: unreadable ({e})") from None
+        try:
+            d = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise Malformed(f"{path.name}: not JSON ({e})") from None
+        why = state_problem(d)
+        if why:
+            raise Malformed(f"{path.name}: {why}")
+        return d
 
     @staticmethod
     def _read_json(path: Path) -> dict:
@@ -185,10 +350,10 @@ class Store:
         """The item's current state (a fresh one, version 0, when nothing was ever written)."""
         item = self.get(item_id)
         obj = self.object_path(item)
-        saved = self._read_json(obj / "annotation.json") if obj is not None else {}
+        saved = self._read_state(obj / "annotation.json") if obj is not None else None
         if saved:
             return saved
-        rejected = self._read_json(self._rejected_path(item_id))
+        rejected = self._read_state(self._rejected_path(item_id))
         if rejected:
             return rejected
         return dict(
@@ -205,17 +370,17 @@ class Store:
         saves = [h for h in state.get("history", []) if h.get("action") == "save"]
         if not saves:
             return "todo"
-        current = [r for r in state.get("reviews", []) if r.get("saved_version") == saves[-1]["version"]]
+        current = [r for r in state.get("reviews", []) if r.get("saved_version") == saves[-1].get("version")]
         if not current:
             return "annotated"
-        return "approved" if current[-1]["verdict"] == "approve" else "flagged"
+        return "approved" if current[-1].get("verdict") == "approve" else "flagged"
 
     def needs_review(self, state: dict) -> bool:
         """Saved, and not yet reviewed in this round since its last save."""
         saves = [h for h in state.get("history", []) if h.get("action") == "save"]
         if state.get("rejected") or not saves:
             return False
-        return not any(r.get("round") == self.review_round and r.get("saved_version") == saves[-1]["version"] for r in state.get("reviews", []))
+        return not any(r.get("round") == self.review_round and r.get("saved_version") == saves[-1].get("version") for r in state.get("reviews", []))
 
     def saved_mask(self, item_id: str) -> np.ndarray | None:
         """The saved mask ``(H, W)`` bool, or None."""
@@ -224,7 +389,10 @@ class Store:
             return None
         for name in ("mask_refined.png", "mask.png"):
             if (obj / name).is_file():
-                return read_image(obj / name, "L") > 127
+                try:
+                    return read_image(obj / name, "L") > 127
+                except Exception as e:  # a mask garbled after the start
+                    raise Malformed(f"unreadable mask {name} ({type(e).__name__}: {e})"[:200]) from None
         return None
 
     def _check_version(self, item_id: str, version: int | None) -> dict:
@@ -269,27 +437,43 @@ class Store:
           Conflict, ValueError (empty mask, no kept question, a pending question, wrong mask size).
         """
         item = self.get(item_id)
-        with self._locks[item_id]:
+        with self._item_lock(item_id):
             state = self._check_version(item_id, version)
             mask = np.asarray(mask, bool)
             qs = []
             originals = {q.get("original", q["text"]) for q in state["questions"]}
+            originals = {o for o in originals if isinstance(o, str)}
+            if not isinstance(questions, (list, tuple)) or not all(isinstance(q, dict) for q in questions):
+                raise ValueError("questions must be a list of {\"text\", \"decision\"} objects")
+            if len(questions) > MAX_QUESTIONS:
+                raise ValueError(f"{len(questions)} questions, over the limit of {MAX_QUESTIONS} (questions per sample)")
             for q in questions:
                 text, decision = _one_line(q.get("text", "")), q.get("decision", "pending")
-                if decision not in QUESTION_DECISIONS:
-                    raise ValueError(f"question decision must be one of {QUESTION_DECISIONS}, got {decision!r}")
-                original = q.get("original") if q.get("original") in originals else None
+                if len(text) > MAX_TEXT_CHARS:
+                    raise ValueError(f"a question of {len(text)} characters, over the limit of {MAX_TEXT_CHARS} (text length)")
+                if not isinstance(decision, str) or decision not in QUESTION_DECISIONS:
+                    raise ValueError(f"question decision must be one of {QUESTION_DECISIONS}, got {decision!r}"[:200])
+                original = q.get("original") if isinstance(q.get("original"), str) and q.get("original") in originals else None
                 if decision == "pending":
                     raise ValueError(f"decide every question before saving (pending: {text!r})")
                 if decision == "accepted" and original is not None and text != _one_line(original):
                     decision = "edited"
                 if text:
-                    qs.append(dict(text=text, original=original, decision=decision, models=list(q.get("models", []))))
+                    models = q.get("models", [])
+                    qs.append(dict(text=text, original=original, decision=decision, models=[str(m)[:200] for m in models] if isinstance(models, list) else []))
             kept = [q["text"] for q in qs if q["decision"] != "rejected"]
             if not kept:
                 raise ValueError("keep at least one question, or reject the object")
             if not mask.any():
                 raise ValueError("the mask is empty: segment the object before saving")
+            for name, text in (("object", object or ""), ("note", note)):
+                if len(str(text)) > MAX_TEXT_CHARS:
+                    raise ValueError(f"the {name} has {len(str(text))} characters, over the limit of {MAX_TEXT_CHARS} (text length)")
+            new_version = int(state["version"]) + 1
+            entry = dict(action="save", who=who, when=_now(), version=new_version, prompts=list(prompts), views=list(views), note=note)
+            size = len(json.dumps(entry))
+            if size > MAX_HISTORY_ENTRY_BYTES:
+                raise TooLarge(f"this save's history entry is {size} bytes, over the {MAX_HISTORY_ENTRY_BYTES} byte limit (history entry size): fewer strokes or a shorter note")
             self._ensure_panorama(item)
             h, w = read_shape(self.image_path(item))
             if mask.shape != (h, w):
@@ -300,9 +484,9 @@ class Store:
             _, png = cv2.imencode(".png", mask.view(np.uint8) * np.uint8(255), [cv2.IMWRITE_PNG_COMPRESSION, 3])
             atomic_write(obj / "mask.png", png.tobytes())
             atomic_write(obj / "affordance_question.txt", "".join(q + "\n" for q in kept))
-            new = dict(state, version=int(state["version"]) + 1, object=_one_line(object) if object and _one_line(object) else state["object"], object_dir=item.object_dir, questions=qs, rejected=False)
+            new = dict(state, version=new_version, object=_one_line(object) if object and _one_line(object) else state["object"], object_dir=item.object_dir, questions=qs, rejected=False)
             new["mask"] = dict(file="mask.png", pixels=int(mask.sum()), fraction=float(mask.mean()))
-            new["history"] = state.get("history", []) + [dict(action="save", who=who, when=_now(), version=new["version"], prompts=list(prompts), views=list(views), note=note)]
+            new["history"] = state.get("history", []) + [entry]
             write_json(obj / "annotation.json", new)
             self._rejected_path(item_id).unlink(missing_ok=True)
             return new
@@ -310,7 +494,9 @@ class Store:
     def reject(self, item_id: str, *, version: int | None, who: str, reason: str = "") -> dict:
         """Drop the object from the dataset (its folder goes to the trash when it was saved); returns the new state."""
         item = self.get(item_id)
-        with self._locks[item_id]:
+        if len(reason) > MAX_TEXT_CHARS:
+            raise ValueError(f"the reason has {len(reason)} characters, over the limit of {MAX_TEXT_CHARS} (text length)")
+        with self._item_lock(item_id):
             state = self._check_version(item_id, version)
             new = dict(state, version=int(state["version"]) + 1, rejected=True)
             new["history"] = state.get("history", []) + [dict(action="reject", who=who, when=_now(), version=new["version"], note=reason)]
@@ -328,7 +514,9 @@ class Store:
         if verdict not in ("approve", "flag"):
             raise ValueError(f"verdict must be 'approve' or 'flag', got {verdict!r}")
         item = self.get(item_id)
-        with self._locks[item_id]:
+        if len(note) > MAX_TEXT_CHARS:
+            raise ValueError(f"the note has {len(note)} characters, over the limit of {MAX_TEXT_CHARS} (text length)")
+        with self._item_lock(item_id):
             state = self._check_version(item_id, version)
             saves = [h for h in state.get("history", []) if h.get("action") == "save"]
             if state.get("rejected") or not saves or item.object_dir is None:
@@ -336,7 +524,7 @@ class Store:
             if verdict == "flag" and not note.strip():
                 raise ValueError("a flag needs a note saying what is wrong")
             new = dict(state, version=int(state["version"]) + 1)
-            new["reviews"] = state.get("reviews", []) + [dict(round=self.review_round, verdict=verdict, note=note.strip(), who=who, when=_now(), saved_version=saves[-1]["version"])]
+            new["reviews"] = state.get("reviews", []) + [dict(round=self.review_round, verdict=verdict, note=note.strip(), who=who, when=_now(), saved_version=saves[-1].get("version"))]
             new["history"] = state.get("history", []) + [dict(action=f"review:{verdict}", who=who, when=_now(), version=new["version"], note=note.strip())]
             write_json(self.object_path(item) / "annotation.json", new)
             return new
@@ -345,10 +533,14 @@ class Store:
     def summaries(self) -> list[dict]:
         """Every item with its status, sorted by scene then object."""
         out = []
-        for item in sorted(self.items.values(), key=lambda i: (i.scene_type, i.scene_id, i.object.lower(), i.id)):
-            st = self.state(item.id)
+        for item in sorted(list(self.items.values()), key=lambda i: (i.scene_type, i.scene_id, i.object.lower(), i.id)):
+            try:
+                st = self.state(item.id)
+            except Malformed as e:  # changed on disk since the start
+                self.skip(item.id, str(e))
+                continue
             flags = [r for r in st.get("reviews", []) if r.get("verdict") == "flag"]
-            out.append(dict(id=item.id, scene=item.scene, scene_type=item.scene_type, scene_id=item.scene_id, object=st.get("object", item.object), status=self.status(st), needs_review=self.needs_review(st), version=st["version"], questions=len(st.get("questions", [])), flag_note=flags[-1]["note"] if flags and self.status(st) == "flagged" else "", pseudo=bool(st.get("pseudo_label"))))
+            out.append(dict(id=item.id, scene=item.scene, scene_type=item.scene_type, scene_id=item.scene_id, object=st.get("object", item.object), status=self.status(st), needs_review=self.needs_review(st), version=st["version"], questions=len(st.get("questions", [])), flag_note=str(flags[-1].get("note", "")) if flags and self.status(st) == "flagged" else "", pseudo=bool(st.get("pseudo_label"))))
         return out
 
     @staticmethod
@@ -363,6 +555,15 @@ class Store:
             p["left"] = p["todo"] + p["flagged"]
             p["done"] = p["total"] - p["left"]
         return per
+
+
+def state_dir_of(root) -> Path:
+    """``<root>/.pap_annotate``, resolved; ValueError when it (a link, say) leads out of the dataset folder ``root``."""
+    root = Path(root).resolve()
+    path = (root / STATE_DIR).resolve()
+    if not path.is_relative_to(root) or path == root:
+        raise ValueError(f"{root / STATE_DIR} leads to {path}, outside the dataset folder: the app keeps its state and trash inside the dataset (remove the link)")
+    return path
 
 
 def place_panorama(image: Path, scene_dir: Path, scene_id: str) -> Path:

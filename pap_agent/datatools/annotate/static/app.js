@@ -1,9 +1,35 @@
 // pap annotate: the browser side. The server does the geometry and the segmentation;
 // this page shows the panorama (OpenSeadragon over the tile pyramid, wrapping at the seam),
 // sends prompts in ERP image coordinates (pixel corners at integers) and shows the mask tiles.
+// Every value from the server is put on the page as a text node (h() below), never as HTML: a dataset
+// file is not trusted, and the server's Content-Security-Policy (script-src 'self') backs this up.
 "use strict";
 
 const $ = (sel) => document.querySelector(sel);
+
+// The token came in the URL once and the server set its cookie: drop it from the address bar and the history.
+(() => {
+  const u = new URL(location.href);
+  if (u.searchParams.has("token")) { u.searchParams.delete("token"); history.replaceState(history.state, "", u.pathname + u.search + u.hash); }
+})();
+
+// An element with attributes and children; strings become text nodes.
+function h(tag, attrs, ...children) {
+  const el = document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs || {})) {
+    if (k === "class") el.className = v; else if (k === "style") Object.assign(el.style, v); else el.setAttribute(k, v);
+  }
+  for (const c of children.flat()) if (c !== null && c !== undefined && c !== false) el.append(c instanceof Node ? c : String(c));
+  return el;
+}
+const SVG = "http://www.w3.org/2000/svg";
+function svg(tag, attrs, text) {
+  const el = document.createElementNS(SVG, tag);
+  for (const [k, v] of Object.entries(attrs)) el.setAttribute(k, String(v));
+  if (text !== undefined) el.textContent = text;
+  return el;
+}
+const list = (v) => (Array.isArray(v) ? v : []);
 const S = {
   client: sessionStorage.getItem("pap-client") || Math.random().toString(36).slice(2, 12),
   mode: "annotate", rows: [], progress: {}, scene: null, reviewRound: 1,
@@ -46,34 +72,40 @@ function visibleRows() {
 }
 
 function renderLists() {
-  const scenes = $("#scenes"); scenes.innerHTML = "";
+  const scenes = $("#scenes"); scenes.replaceChildren();
   let done = 0, total = 0, review = 0;
   for (const [scene, p] of Object.entries(S.progress)) {
     done += p.done; total += p.total;
-    const li = document.createElement("li");
     const pending = S.rows.filter((r) => r.scene === scene && r.needs_review).length;
     review += pending;
-    li.innerHTML = `<span>${esc(scene)}<div class="bar"><i style="width:${(100 * p.done) / Math.max(1, p.total)}%"></i></div></span><span class="muted">${p.done}/${p.total}${S.mode === "review" ? ` · ${pending} to review` : ""}</span>`;
+    const li = h("li", {},
+      h("span", {}, scene, h("div", { class: "bar" }, h("i", { style: { width: `${(100 * p.done) / Math.max(1, p.total)}%` } }))),
+      h("span", { class: "muted" }, `${p.done}/${p.total}${S.mode === "review" ? ` · ${pending} to review` : ""}`));
     li.title = `to do ${p.todo}, annotated ${p.annotated}, approved ${p.approved}, flagged ${p.flagged}, rejected ${p.rejected}`;
     li.classList.toggle("on", scene === S.scene);
     li.onclick = () => { S.scene = scene === S.scene ? null : scene; renderLists(); };
     scenes.appendChild(li);
   }
   $("#overall").textContent = S.mode === "review" ? `${review} to review` : `${done} done / ${total - done} left`;
-  const items = $("#items"); items.innerHTML = "";
+  const items = $("#items"); items.replaceChildren();
   const rows = visibleRows().filter((r) => !S.scene || r.scene === S.scene);
   $("#items-title").textContent = `${S.mode === "review" ? "To review" : "Samples"} (${rows.length})`;
   for (const r of rows) {
-    const li = document.createElement("li");
+    const li = h("li", {},
+      h("span", {}, r.object, h("br"), h("span", { class: "muted small" }, `${r.scene_id} · ${r.questions} q${r.pseudo ? " · pseudo-label" : ""}`)),
+      h("span", { class: `badge ${r.status}` }, r.status));
     li.dataset.id = r.id;
-    li.innerHTML = `<span>${esc(r.object)}<br><span class="muted small">${esc(r.scene_id)} · ${r.questions} q${r.pseudo ? " · pseudo-label" : ""}</span></span><span class="badge ${r.status}">${r.status}</span>`;
     li.classList.toggle("on", r.id === S.id);
     li.onclick = () => openItem(r.id);
     items.appendChild(li);
   }
 }
 
-const esc = (s) => String(s).replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" })[c]);
+function renderSkipped(skipped) {
+  $("#skipped-box").hidden = !skipped.length;
+  $("#skipped-title").textContent = `Skipped (${skipped.length}): malformed files`;
+  $("#skipped").replaceChildren(...skipped.map((s) => h("li", {}, s)));
+}
 
 // ------------------------------------------------------------------ viewer
 function makeViewer() {
@@ -94,8 +126,21 @@ function makeViewer() {
   v.addHandler("canvas-release", onRelease);
   v.addHandler("update-viewport", drawMarks);
   v.addHandler("animation", drawMarks);
-  // The mask's opacity is applied tile by tile (see maskSource).
-  v.addHandler("tile-drawing", (e) => { if (e.tiledImage.source.isMask) e.context.globalAlpha *= S.maskOpacity; });
+  // The mask's opacity is applied tile by tile (see maskSource). The canvas drawer draws every tile one pixel
+  // larger than it is (so opaque tiles leave no gap); the semi-transparent mask would be blended twice in that
+  // pixel, a line along each tile edge. So each mask tile is clipped to its own bounds, on whole device pixels
+  // (neighbours share the edge: every pixel is drawn once). The drawer restores the context after the tile.
+  v.addHandler("tile-drawing", (e) => {
+    if (!e.tiledImage.source.isMask) return;
+    const ctx = e.context, b = e.tile.bounds, ib = e.tiledImage.getBounds(true), r = OpenSeadragon.pixelDensityRatio;
+    const px = (x, y) => S.viewer.viewport.pixelFromPointNoRotate(new OpenSeadragon.Point(ib.x + x * ib.width, ib.y + y * ib.width), true);
+    const a = px(b.x, b.y), c = px(b.x + b.width, b.y + b.height);
+    const x0 = Math.round(a.x * r), y0 = Math.round(a.y * r), x1 = Math.round(c.x * r), y1 = Math.round(c.y * r);
+    const src = e.rendered.canvas, sb = e.tile.sourceBounds;
+    ctx.globalAlpha *= S.maskOpacity;
+    ctx.drawImage(src, 0, 0, sb ? Math.min(sb.width, src.width) : src.width, sb ? Math.min(sb.height, src.height) : src.height, x0, y0, x1 - x0, y1 - y0);
+    ctx.globalAlpha = 0;  // the drawer's own drawImage that follows draws nothing
+  });
   $("#viewer").addEventListener("contextmenu", (e) => e.preventDefault());
 }
 
@@ -226,10 +271,10 @@ window.addEventListener("beforeunload", (e) => { if (S.dirty) e.preventDefault()
 
 // Points, the box and the stroke being drawn, in screen space over the viewer (repeated across the seam).
 function drawMarks() {
-  const svg = $("#marks"), v = $("#viewer");
-  svg.setAttribute("viewBox", `0 0 ${v.clientWidth} ${v.clientHeight}`);
-  svg.style.top = v.offsetTop + "px"; svg.style.height = v.clientHeight + "px";
-  if (!S.image || !S.item) { svg.innerHTML = ""; return; }
+  const marks = $("#marks"), v = $("#viewer");
+  marks.setAttribute("viewBox", `0 0 ${v.clientWidth} ${v.clientHeight}`);
+  marks.style.top = v.offsetTop + "px"; marks.style.height = v.clientHeight + "px";
+  if (!S.image || !S.item) { marks.replaceChildren(); return; }
   const W = S.item.width, out = [];
   const copies = (x, y, f) => { for (const k of [-1, 0, 1]) { const p = toElement(x + k * W, y); if (p.x > -50 && p.x < v.clientWidth + 50) f(p); } };
   const d = S.draft;
@@ -237,29 +282,36 @@ function drawMarks() {
     const [x0, y0, x1, y1] = d.box;
     for (const k of [-1, 0, 1]) {
       const a = toElement(x0 + k * W, y0), b = toElement(x1 + k * W, y1);
-      out.push(`<rect x="${a.x}" y="${a.y}" width="${b.x - a.x}" height="${b.y - a.y}" fill="none" stroke="#ffbe00" stroke-width="2" stroke-dasharray="6 4"/>`);
+      out.push(svg("rect", { x: a.x, y: a.y, width: b.x - a.x, height: b.y - a.y, fill: "none", stroke: "#ffbe00", "stroke-width": 2, "stroke-dasharray": "6 4" }));
     }
   }
   if (d) d.points.forEach(([x, y], i) => copies(x, y, (p) => {
     const c = d.labels[i] ? "#35d07f" : "#ff5a5f";
-    out.push(`<circle cx="${p.x}" cy="${p.y}" r="7" fill="${c}" stroke="#000" stroke-width="2"/><text x="${p.x}" y="${p.y + 4}" text-anchor="middle" font-size="11" font-weight="700" fill="#000">${d.labels[i] ? "+" : "−"}</text>`);
+    out.push(svg("circle", { cx: p.x, cy: p.y, r: 7, fill: c, stroke: "#000", "stroke-width": 2 }));
+    out.push(svg("text", { x: p.x, y: p.y + 4, "text-anchor": "middle", "font-size": 11, "font-weight": 700, fill: "#000" }, d.labels[i] ? "+" : "−"));
   }));
   const g = S.drag;
   if (g && g.kind === "box") {
     const a = toElement(Math.min(g.start.x, g.end.x), Math.min(g.start.y, g.end.y)), b = toElement(Math.max(g.start.x, g.end.x), Math.max(g.start.y, g.end.y));
-    out.push(`<rect x="${a.x}" y="${a.y}" width="${b.x - a.x}" height="${b.y - a.y}" fill="rgba(255,190,0,.12)" stroke="#ffbe00" stroke-width="2"/>`);
+    out.push(svg("rect", { x: a.x, y: a.y, width: b.x - a.x, height: b.y - a.y, fill: "rgba(255,190,0,.12)", stroke: "#ffbe00", "stroke-width": 2 }));
   }
   if (g && g.kind === "stroke") {
     const pts = g.points.map((p) => toElement(p.x, p.y)).map((p) => `${p.x},${p.y}`).join(" ");
-    out.push(`<polyline points="${pts}" fill="none" stroke="${S.tool === "erase" ? "#ff5a5f" : "#ffbe00"}" stroke-opacity=".6" stroke-width="${2 * $("#brush-size").value}" stroke-linecap="round" stroke-linejoin="round"/>`);
+    out.push(svg("polyline", { points: pts, fill: "none", stroke: S.tool === "erase" ? "#ff5a5f" : "#ffbe00", "stroke-opacity": 0.6, "stroke-width": 2 * $("#brush-size").value, "stroke-linecap": "round", "stroke-linejoin": "round" }));
   }
-  svg.innerHTML = out.join("");
+  marks.replaceChildren(...out);
 }
 
 // ------------------------------------------------------------------ the sample
 async function openItem(id) {
   if (S.dirty && id !== S.id && !confirm("Leave this sample without saving its mask?")) return;
-  const { data, etag } = await api("GET", `/api/items/${id}`);
+  let got;
+  try { got = await api("GET", `/api/items/${id}`); } catch (err) {
+    message(err.message, "err");
+    if (err.status === 422) { await refreshSkipped(); await loadList(); }
+    return;
+  }
+  const { data, etag } = got;
   S.id = id; S.item = data; S.version = versionOf(etag);
   setQuestions(data.state);
   renderSample();
@@ -270,32 +322,37 @@ async function openItem(id) {
 }
 
 function setQuestions(state) {
-  S.questions = state.questions.map((q) => ({ text: q.text, original: q.original, decision: q.decision, models: q.models || [] }));
+  S.questions = list(state.questions).map((q) => ({ text: String(q.text), original: typeof q.original === "string" ? q.original : null, decision: String(q.decision), models: list(q.models).map(String) }));
   $("#object").value = state.object;
 }
 
 function renderSample() {
   const it = S.item, st = it.state;
   $("#empty-note").hidden = true; $("#panel").hidden = false;
-  $("#sample-title").innerHTML = `<b>${esc(st.object)}</b> <span class="badge ${it.status}">${it.status}</span><span class="where">${esc(st.scene_type)} / ${esc(st.scene_id)} · ${it.width}×${it.height} · version ${S.version}${st.models && st.models.length ? " · proposed by " + esc(st.models.join(", ")) : ""}</span>`;
-  const flags = (st.reviews || []).filter((r) => r.verdict === "flag");
+  const models = list(st.models);
+  $("#sample-title").replaceChildren(h("b", {}, st.object), " ", h("span", { class: `badge ${it.status}` }, it.status),
+    h("span", { class: "where" }, `${st.scene_type} / ${st.scene_id} · ${it.width}×${it.height} · version ${S.version}${models.length ? " · proposed by " + models.join(", ") : ""}`));
+  const flags = list(st.reviews).filter((r) => r.verdict === "flag");
   $("#flagnote").hidden = it.status !== "flagged";
   if (it.status === "flagged" && flags.length) $("#flagnote").textContent = `Flagged by ${flags.at(-1).who}: ${flags.at(-1).note}`;
   $("#annotate-actions").hidden = S.mode === "review";
   $("#review-actions").hidden = S.mode !== "review";
   renderQuestions();
-  $("#history").innerHTML = (st.history || []).slice().reverse().map((h) => `<li>${esc(h.when)} · ${esc(h.who)} · ${esc(h.action)}${h.note ? " · " + esc(h.note) : ""}${h.prompts ? ` · ${h.prompts.length} prompt(s)` : ""}</li>`).join("") || "<li>nothing yet</li>";
+  const entries = list(st.history).slice().reverse().map((e) => h("li", {}, `${e.when} · ${e.who} · ${e.action}${e.note ? " · " + e.note : ""}${Array.isArray(e.prompts) ? ` · ${e.prompts.length} prompt(s)` : ""}`));
+  $("#history").replaceChildren(...(entries.length ? entries : [h("li", {}, "nothing yet")]));
 }
 
 function renderQuestions() {
-  const ol = $("#questions"); ol.innerHTML = "";
+  const ol = $("#questions"); ol.replaceChildren();
   S.questions.forEach((q, i) => {
-    const li = document.createElement("li");
     const edited = q.decision !== "rejected" && q.original && q.text.trim() !== q.original;
     const shown = edited ? "edited" : q.decision;
+    const ta = h("textarea", { rows: 2 });
+    const li = h("li", {}, ta, h("div", { class: "qrow" },
+      h("button", { "data-d": "accepted" }, "Accept"), h("button", { "data-d": "rejected" }, "Reject"),
+      h("span", { class: "muted" }, q.models.length ? q.models.join(", ") : q.original ? "" : "added"),
+      h("span", { class: "state" }, shown)));
     li.className = shown;
-    li.innerHTML = `<textarea rows="2"></textarea><div class="qrow"><button data-d="accepted">Accept</button><button data-d="rejected">Reject</button><span class="muted">${q.models.length ? esc(q.models.join(", ")) : q.original ? "" : "added"}</span><span class="state">${shown}</span></div>`;
-    const ta = li.querySelector("textarea");
     ta.value = q.text;
     ta.oninput = () => { q.text = ta.value; if (q.decision === "pending") q.decision = "accepted"; const e = q.original && q.text.trim() !== q.original; li.className = q.decision === "rejected" ? "rejected" : e ? "edited" : q.decision; li.querySelector(".state").textContent = li.className; };
     li.querySelectorAll("button").forEach((b) => (b.onclick = () => { q.decision = b.dataset.d; renderQuestions(); }));
@@ -373,11 +430,14 @@ window.app = {
   },
 };
 
+async function refreshSkipped() { const { data } = await api("GET", "/api/info"); renderSkipped(list(data.skipped)); }
+
 (async function main() {
   makeViewer();
   const { data } = await api("GET", "/api/info");
   $("#dataset").textContent = data.shown_as;
   $("#dataset").title = data.dataset;
+  renderSkipped(list(data.skipped));
   if (!$("#annotator").value) $("#annotator").placeholder = data.user;
   await loadList();
   const wanted = new URLSearchParams(location.search).get("item");
