@@ -637,3 +637,49 @@ def test_cli_with_tiny_detector_and_segmenter(tmp_path):
     assert rc in (0, 1) and (trace["failure"] is None or "empty_mask" in str(trace["failure"]))  # random weights may segment nothing
     grounding = trace["views"][0]["grounding"]
     assert grounding["queries"] == ["red box"] and len(grounding["kept"]["boxes"]) == 1  # max_boxes = 1
+
+
+@pytest.mark.parametrize("method, flag, expected", [
+    # VisionReasoner: SAM2ImagePredictor in float32, no autocast around generate_masks (vision_reasoner_model.py:72,176-221)
+    ("vision-reasoner", None, None),
+    # Affordance-R1: torch.autocast("cuda", dtype=torch.bfloat16) around the SAM-2 calls (evaluation_aff_r1.py:192)
+    ("affordance-r1", None, "bfloat16"),
+    # A4-Agent: torch.autocast(device.type, dtype=torch.bfloat16) (agent.py:85)
+    ("a4-agent", None, "bfloat16"),
+    ("a4-agent", "float32", None),
+    ("vision-reasoner", "float16", "float16"),
+    ("pap", None, None),  # "auto": bf16 autocast on CUDA only; this is a CPU
+])
+def test_sam2_call_runs_in_the_method_precision(tiny, method, flag, expected):
+    import torch
+
+    from pap_agent.backends.registry import make_segmenter
+    from pap_agent.cli import build_parser
+    from pap_agent.preflight import check_method_args, describe_backends
+
+    argv = ["eval", "data", "--out", "run", "--method", method, "--segmenter", f"sam2:{tiny('sam2')}"] + (["--segmenter-dtype", flag] if flag else [])
+    args = build_parser().parse_args(argv)
+    check_method_args(args)
+    assert describe_backends(args, need_vlm=False)["segmenter"]["precision"] == (flag or {"vision-reasoner": "float32", "pap": "auto"}.get(method, "bfloat16"))
+    seg = make_segmenter(args.segmenter, "cpu", args.dtype, args.segmenter_dtype)
+    seen = []
+
+    def hook(module, inputs, output):  # what a layer of each stage computes in
+        seen.append((type(module).__name__, torch.is_autocast_enabled("cpu"), torch.get_autocast_dtype("cpu"), output.dtype))
+
+    linears = [m for m in seg.model.vision_encoder.modules() if isinstance(m, torch.nn.Linear)][:1] + [m for m in seg.model.mask_decoder.modules() if isinstance(m, torch.nn.Linear)][:1]
+    handles = [m.register_forward_hook(hook) for m in linears]
+    try:
+        image = np.random.default_rng(0).integers(0, 256, (120, 160, 3), dtype=np.uint8)
+        masks = seg.segment(image, [Prompt([20, 20, 100, 90], [[60, 50]])], multimask="best")
+    finally:
+        for h in handles:
+            h.remove()
+    assert masks.shape == (1, 120, 160)
+    assert {s[0] for s in seen} == {"Linear"} and len(seen) >= 2
+    for _, enabled, dtype, out in seen:
+        assert enabled == (expected is not None)
+        if expected is not None:
+            assert dtype == getattr(torch, expected) and out == getattr(torch, expected)
+        else:
+            assert out == torch.float32

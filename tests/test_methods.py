@@ -208,17 +208,33 @@ def rex_server():
     s.close()
 
 
-def a4_backends(server, rex_server):
+def a4_backends(server, rex_server, model: str = "gpt-4o", generation_config: dict | None = None):
     from pap_agent.backends.openai_chat import RexOmniHTTPDetector
 
-    vlm = OpenAIVLM(OpenAIChatClient(server.url, "Qwen/Qwen2.5-VL-7B-Instruct", api_key_env=None, retries=0))
+    vlm = OpenAIVLM(OpenAIChatClient(server.url, model, api_key_env=None, retries=0), generation_config=generation_config)
     det = RexOmniHTTPDetector(OpenAIChatClient(rex_server.url, "IDEA-Research/Rex-Omni", api_key_env=None, retries=0))
     return dict(vlm=vlm, detector=det, segmenter=BoxSegmenter())
 
 
-def test_a4_agent_requests_and_mask_on_the_panorama(server, rex_server):
+# Qwen/Qwen2.5-VL-7B-Instruct's generation_config.json carries sampling values like these (do_sample with a
+# near-greedy temperature / top_p / top_k and a repetition penalty); here only their pass-through is tested.
+QWEN_LIKE_GENERATION_CONFIG = {"do_sample": True, "temperature": 0.1, "top_p": 0.001, "top_k": 1, "repetition_penalty": 1.05, "eos_token_id": [151645, 151643]}
+
+
+@pytest.mark.parametrize("model, generation_config, expected", [
+    # create_model (model_utils.py:242-255): "gpt" in the name -> OpenAIInterface: temperature 0.7, max_tokens 8192 (model_utils.py:61,165-170)
+    ("gpt-4o-2024-08-06", None, {"temperature": 0.7, "max_tokens": 8192}),
+    ("openai/o3-mini", QWEN_LIKE_GENERATION_CONFIG, {"temperature": 0.7, "max_tokens": 8192}),
+    # any other name -> LocalInterface to qwen_2_5vl_server.py: max_new_tokens=1280 and the checkpoint's defaults (:82); unknown: greedy
+    ("Qwen/Qwen2.5-VL-7B-Instruct", None, {"temperature": 0.0, "max_tokens": 1280}),
+    ("Qwen/Qwen2.5-VL-7B-Instruct", QWEN_LIKE_GENERATION_CONFIG, {"temperature": 0.1, "top_p": 0.001, "top_k": 1, "repetition_penalty": 1.05, "max_tokens": 1280}),
+    # do_sample false: generate decodes greedily (its repetition penalty still applies)
+    ("qwen3-vl", {"do_sample": False, "repetition_penalty": 1.05, "temperature": 0.7}, {"temperature": 0.0, "repetition_penalty": 1.05, "max_tokens": 1280}),
+])
+def test_a4_agent_requests_and_mask_on_the_panorama(server, rex_server, model, generation_config, expected):
     import hashlib
 
+    from pap_agent.backends.encoding import roundtrip
     from pap_agent.methods.a4_agent import thinker_template
 
     assert hashlib.sha256(thinker_template().encode("utf-8")).hexdigest() == A4_PROMPT_SHA256
@@ -226,20 +242,30 @@ def test_a4_agent_requests_and_mask_on_the_panorama(server, rex_server):
     box = (250, 500, 500, 750)  # Rex-Omni bins 0..999 of the 2000x1000 image
     rex_server.script = [("ok", rex("n", ("the seat of the chair", [box]), ("chair", [(0, 0, 999, 999)]))), ("ok", rex("n", ("the seat of the chair", [(375, 625)])))]
     erp = panorama(h=600)
-    pred = get_method("a4-agent").predict(erp, "I want to sit down.", **a4_backends(server, rex_server))
+    pred = get_method("a4-agent").predict(erp, "I want to sit down.", **a4_backends(server, rex_server, model, generation_config))
     (req,) = server.requests
     body = req["body"]
-    # OpenAIInterface: temperature 0.7, max_tokens 8192 (model_utils.py:61,165-170); text, then a PNG image (:150-163)
-    assert {k: v for k, v in body.items() if k not in ("model", "messages")} == {"temperature": 0.7, "max_tokens": 8192}
+    assert {k: v for k, v in body.items() if k not in ("model", "messages")} == expected
     (turn,) = body["messages"]
-    assert [p["type"] for p in turn["content"]] == ["text", "image_url"]
-    text = turn["content"][0]["text"]
+    openai = model.startswith(("gpt", "openai"))
+    # OpenAIInterface: text, then a PNG image (model_utils.py:150-163); LocalInterface: a JPEG (:205), image first (qwen_2_5vl_server.py:55-58)
+    assert [p["type"] for p in turn["content"]] == (["text", "image_url"] if openai else ["image_url", "text"])
+    text = turn["content"][0 if openai else 1]["text"]
     # thinker_prompt = thinker_system_prompt.replace("TASK", question) (agent.py:254)
     assert text == thinker_template().replace("TASK", "I want to sit down.")
     assert text.startswith('Given the image of a scene, the task is to decide which object to use and predict the part of the object that matches the provided task. The task instruction is "I want to sit down.". ')
-    head, pixels = decoded(turn["content"][1])
-    assert head == "data:image/png;base64"
-    np.testing.assert_array_equal(pixels, np.asarray(Image.fromarray(erp).resize((2000, 1000), Image.LANCZOS)))
+    head, pixels = decoded(turn["content"][1 if openai else 0])
+    resized = np.asarray(Image.fromarray(erp).resize((2000, 1000), Image.LANCZOS))
+    if openai:
+        assert head == "data:image/png;base64"
+        np.testing.assert_array_equal(pixels, resized)
+    else:  # image.save(buf, format='JPEG'): PIL's default quality, 75
+        assert head == "data:image/jpeg;base64"
+        np.testing.assert_array_equal(pixels, roundtrip(resized, "jpeg:75"))
+    # the choice is in the trace
+    request = pred.trace()["request"]
+    assert request["interface"] == ("OpenAIInterface" if openai else "LocalInterface") and request["model"] == model
+    assert request["max_tokens"] == expected["max_tokens"] and request["generation_config_known"] == (generation_config is not None)
     # the spotter: Rex-Omni detection, then pointing, of object_part on the same image (agent.py:36-63)
     asked = [m["content"][-1]["text"] for m in (r["body"]["messages"][-1] for r in rex_server.requests)]
     assert asked == ["Detect the seat of the chair. Output the bounding box coordinates in [x0, y0, x1, y1] format.", "Point to the seat of the chair."]
@@ -258,6 +284,23 @@ def test_a4_agent_pairing_and_failures(server, rex_server):
     pred = get_method("a4-agent").predict(panorama(), "sit", **a4_backends(server, rex_server))
     assert len(pred.prompts) == 2 and all(p.box is None and len(p.points) == 1 for p in pred.prompts)
     assert pred.failure.kind is FailureKind.EMPTY_MASK  # the box segmenter fills boxes only
+    # Rex-Omni's negative detection answer with points found: {part: []} is not None (agent.py:46-52,65-68;
+    # rex_omni/parser.py:126-128), so spotter_segmentation prompts each point alone (agent.py:95-110)
+    rex_server.requests.clear()
+    rex_server.script = [("ok", "<|object_ref_start|>the seat of the chair<|object_ref_end|><|box_start|>None<|box_end|><|im_end|>"), ("ok", rex("n", ("the seat of the chair", [(300, 600)])))]
+    pred = get_method("a4-agent").predict(panorama(), "sit", **a4_backends(server, rex_server))
+    assert pred.detections["boxes"] == [] and pred.detections["box_categories"] == ["the seat of the chair"]
+    assert len(pred.prompts) == 1 and pred.prompts[0].box is None and len(pred.prompts[0].points) == 1
+    # key_list[0] is the answer's first category even when it holds nothing: a later category's box is not used
+    rex_server.requests.clear()
+    rex_server.script = [("ok", rex("n", ("the seat", []), ("chair", [(0, 0, 999, 999)]))), ("ok", rex("n", ("the seat", [(300, 600)])))]
+    pred = get_method("a4-agent").predict(panorama(), "sit", **a4_backends(server, rex_server))
+    assert len(pred.prompts) == 1 and pred.prompts[0].box is None
+    # no category in the box answer: bboxes = None, no mask (agent.py:51-52,66-68), though points were found
+    rex_server.requests.clear()
+    rex_server.script = [("ok", "nothing<|im_end|>"), ("ok", rex("n", ("the seat of the chair", [(300, 600)])))]
+    pred = get_method("a4-agent").predict(panorama(), "sit", **a4_backends(server, rex_server))
+    assert pred.failure.kind is FailureKind.NOTHING_DETECTED and not pred.mask.any() and pred.prompts == []
     # no point at all: spotter_detection returns None, None (agent.py:58-68): no mask
     rex_server.requests.clear()
     rex_server.script = [("ok", rex("n", ("the seat of the chair", [(250, 500, 500, 750)]))), ("ok", "nothing<|im_end|>")]
@@ -436,3 +479,79 @@ def test_a_baseline_gets_its_official_sam2_checkpoint_by_default(method, checkpo
     args = build_parser().parse_args(["eval", "data", "--out", "run", "--method", method, "--segmenter", "sam2:mine"])
     check_method_args(args)
     assert describe_backends(args, need_vlm=False)["segmenter"]["model"] == "mine"
+
+
+# ----------------------------------------------------------------------------------------------- --method-input
+
+class RecordingBoxSegmenter(BoxSegmenter):
+    """The box segmenter, recording the images it is given."""
+
+    def __init__(self):
+        super().__init__()
+        self.images = []
+
+    def segment(self, image, prompts, *, multimask="auto"):
+        self.images.append(np.array(image))
+        return super().segment(image, prompts, multimask=multimask)
+
+
+@pytest.mark.parametrize("name", ["vision-reasoner", "affordance-r1"])
+@pytest.mark.parametrize("method_input", ["resized", "original"])
+def test_method_input_says_where_sam_runs(server, name, method_input):
+    server.script = [("ok", box_answer([{"bbox_2d": [210, 210, 630, 630], "point_2d": [420, 420]}]))]
+    erp = panorama(h=600)  # 1200x600
+    seg = RecordingBoxSegmenter()
+    method = get_method(name, method_input)
+    assert method.identity()["method_input"] == method_input
+    pred = method.predict(erp, TASK, vlm=served_vlm(server), segmenter=seg)
+    # the VLM gets 840x840 either way (vision_reasoner_model.py:248, evaluation_aff_r1.py:139)
+    (turn,) = server.requests[0]["body"]["messages"]
+    np.testing.assert_array_equal(decoded(turn["content"][0])[1], np.asarray(Image.fromarray(erp).resize((840, 840), Image.BILINEAR)))
+    (image,) = seg.images
+    if method_input == "resized":  # the ERP at 840x840 segmented, the mask nearest-resized back
+        assert image.shape == (840, 840, 3)
+        np.testing.assert_array_equal(pred.prompts[0].box, [210, 210, 630, 630])
+    else:  # the full ERP segmented, the answer scaled by W / 840, H / 840, int(v * f + 0.5) (vrm:135-144,246; eval:32-41,197-198,216)
+        np.testing.assert_array_equal(image, erp)
+        np.testing.assert_array_equal(pred.prompts[0].box, [int(210 * 1200 / 840 + 0.5), int(210 * 600 / 840 + 0.5), int(630 * 1200 / 840 + 0.5), int(630 * 600 / 840 + 0.5)])
+        np.testing.assert_array_equal(pred.prompts[0].points, [[600, 300]])
+        ys, xs = np.nonzero(pred.mask)
+        assert (xs.min(), xs.max() + 1, ys.min(), ys.max() + 1) == (300, 900, 150, 450)
+    assert pred.failure is None and pred.mask.shape == (600, 1200)
+
+
+def test_method_input_flag_is_checked_and_recorded(server, tmp_path, capsys):
+    from pap_agent.cli import main
+    from pap_agent.eval.runner import read_run_info
+
+    data = _synth(tmp_path)
+    base = ["eval", str(data), "--vlm-base-url", server.url, "--vlm-model", "vr", "--segmenter", "box", "--no-progress", "--limit", "1", "--vlm-retries", "0"]
+    for method in ("a4-agent", "pap"):
+        assert main(base + ["--out", str(tmp_path / method), "--method", method, "--method-input", "original"]) == 2
+        assert "--method-input original: only --method vision-reasoner or affordance-r1" in capsys.readouterr().err
+    server.script = [("ok", box_answer([{"bbox_2d": [0, 0, 420, 420], "point_2d": [200, 200]}]))]
+    assert main(base + ["--out", str(tmp_path / "vr"), "--method", "vision-reasoner", "--method-input", "original"]) == 0
+    identity = read_run_info(tmp_path / "vr")["identity"]
+    assert identity["method"]["method_input"] == "original" and identity["method"]["segmenter_dtype"] == "float32"
+    assert main(base + ["--out", str(tmp_path / "vr"), "--method", "vision-reasoner"]) == 2  # resized: another run
+    assert "method.method_input" in capsys.readouterr().err
+
+
+def test_a4_agent_thinker_choice_is_in_the_run_identity(server, tmp_path):
+    from pap_agent.cli import main
+    from pap_agent.eval.runner import read_run_info
+
+    data = _synth(tmp_path)
+    gen = tmp_path / "generation_config.json"
+    gen.write_text(json.dumps(QWEN_LIKE_GENERATION_CONFIG))
+    server.script = [("ok", thinker())]
+    base = ["eval", str(data), "--method", "a4-agent", "--vlm-base-url", server.url, "--detector", "color:1,2,3", "--segmenter", "box", "--no-progress", "--limit", "1", "--vlm-retries", "0"]
+    assert main(base + ["--out", str(tmp_path / "qwen"), "--vlm-model", "Qwen/Qwen2.5-VL-7B-Instruct", "--vlm-generation-config", str(gen)]) == 0
+    body = server.requests[-1]["body"]
+    assert body["max_tokens"] == 1280 and body["top_p"] == 0.001 and body["messages"][0]["content"][0]["type"] == "image_url"
+    thinker_id = read_run_info(tmp_path / "qwen")["identity"]["method"]["thinker"]
+    assert thinker_id["interface"] == "LocalInterface" and thinker_id["sampling"] == {"top_p": 0.001, "top_k": 1, "repetition_penalty": 1.05} and thinker_id["temperature"] == 0.1
+    assert main(base + ["--out", str(tmp_path / "gpt"), "--vlm-model", "gpt-4o"]) == 0
+    assert server.requests[-1]["body"]["max_tokens"] == 8192
+    thinker_id = read_run_info(tmp_path / "gpt")["identity"]["method"]["thinker"]
+    assert thinker_id["interface"] == "OpenAIInterface" and thinker_id["temperature"] == 0.7 and thinker_id["text_first"]

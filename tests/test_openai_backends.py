@@ -166,3 +166,26 @@ def test_rex_omni_parser_matches_the_official_parser(text, boxes, points):
     assert d.box_names == tuple(n for n, _ in boxes) and d.point_names == tuple(n for n, _ in points)
     np.testing.assert_allclose(d.boxes, np.array([c for _, c in boxes]).reshape(-1, 4), atol=1e-2)
     np.testing.assert_allclose(d.points, np.array([c for _, c in points]).reshape(-1, 2), atol=1e-2)
+
+
+def test_a_checkpoint_generation_config_becomes_explicit_sampling(tmp_path, server):
+    import json as _json
+
+    from pap_agent.backends.base import ChatRequest
+    from pap_agent.backends.generation import generate_defaults, served_generation_config
+
+    # do_sample: the file's values, transformers' defaults for what it leaves out (top_k 50, top_p 1, penalty 1)
+    assert generate_defaults({"do_sample": True, "temperature": 0.1, "top_p": 0.001}) == (0.1, (("top_p", 0.001), ("top_k", 50), ("repetition_penalty", 1.0)))
+    assert generate_defaults({"do_sample": False, "temperature": 0.7}) == (0.0, ())
+    assert generate_defaults(None) == (0.0, ())  # unknown: greedy
+    (tmp_path / "ckpt").mkdir()
+    assert served_generation_config(str(tmp_path / "ckpt")) is None
+    (tmp_path / "ckpt" / "generation_config.json").write_text(_json.dumps({"do_sample": True, "top_k": 1}))
+    assert served_generation_config(str(tmp_path / "ckpt")) == {"do_sample": True, "top_k": 1}
+    assert served_generation_config(None) is None
+    # the sampling values travel as request parameters
+    server.script = [("ok", "fine")]
+    vlm = OpenAIVLM(OpenAIChatClient(server.url, "m", api_key_env=None, retries=0)).with_request(ChatRequest(max_tokens=5, temperature=0.1, sampling=(("top_k", 1), ("repetition_penalty", 1.05))))
+    vlm.chat(np.zeros((8, 8, 3), np.uint8), "hi")
+    body = server.requests[-1]["body"]
+    assert (body["temperature"], body["max_tokens"], body["top_k"], body["repetition_penalty"]) == (0.1, 5, 1, 1.05)

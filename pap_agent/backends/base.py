@@ -56,6 +56,10 @@ class Detections:
       box_names, point_names: the category the model named for each box /
         point (Rex-Omni answers with a name per group; other detectors repeat
         the query).
+      box_categories, point_categories: the categories the box / point answer named, in the
+        order they first appear, those given no box or point included (Rex-Omni's
+        ``<|box_start|>None<|box_end|>``; the keys of the official parser's dict, in order).
+        Default: the distinct names of the boxes / points, in order.
     """
 
     boxes: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 4), np.float32))
@@ -64,6 +68,8 @@ class Detections:
     query: str = ""
     box_names: tuple[str, ...] | None = None
     point_names: tuple[str, ...] | None = None
+    box_categories: tuple[str, ...] | None = None
+    point_categories: tuple[str, ...] | None = None
 
     def __post_init__(self):
         self.boxes = np.asarray(self.boxes, np.float32).reshape(-1, 4)
@@ -76,6 +82,8 @@ class Detections:
                 raise ValueError(f"{len(self.boxes)} boxes but {len(self.scores)} scores")
         self.box_names = _names(self.box_names, len(self.boxes), self.query, "boxes")
         self.point_names = _names(self.point_names, len(self.points), self.query, "points")
+        self.box_categories = tuple(dict.fromkeys(self.box_names)) if self.box_categories is None else tuple(str(c) for c in self.box_categories)
+        self.point_categories = tuple(dict.fromkeys(self.point_names)) if self.point_categories is None else tuple(str(c) for c in self.point_categories)
 
     def __len__(self) -> int:
         """Number of boxes, or of points when there is no box."""
@@ -85,7 +93,7 @@ class Detections:
         """The detections at the given box / point indices (all when None)."""
         b = np.arange(len(self.boxes)) if boxes is None else np.asarray(boxes, int).reshape(-1)
         p = np.arange(len(self.points)) if points is None else np.asarray(points, int).reshape(-1)
-        return Detections(self.boxes[b], self.scores[b], self.points[p], self.query, tuple(self.box_names[i] for i in b), tuple(self.point_names[i] for i in p))
+        return Detections(self.boxes[b], self.scores[b], self.points[p], self.query, tuple(self.box_names[i] for i in b), tuple(self.point_names[i] for i in p), self.box_categories, self.point_categories)
 
     def top(self, k: int | None, threshold: float = 0.0) -> "Detections":
         """The ``k`` best boxes (all when None) with score >= ``threshold``, best first; points kept."""
@@ -106,6 +114,8 @@ class Detections:
             points=self.points.round(2).tolist(),
             box_names=list(self.box_names),
             point_names=list(self.point_names),
+            box_categories=list(self.box_categories),
+            point_categories=list(self.point_categories),
         )
 
 
@@ -164,12 +174,19 @@ class ChatRequest:
         checkpoint's defaults (``generation_config.json``); > 0 samples.
       text_first: the text before the image in the user turn (default: image first).
       image_encoding: how the image travels (:mod:`.encoding`).
+      sampling: further sampling parameters sent as they are, ``(("top_p", 0.001), ("top_k", 1), ...)``
+        (a checkpoint's ``generation_config.json`` values asked for over HTTP; empty: none).
     """
 
     max_tokens: int
     temperature: float | None = 0.0
     text_first: bool = False
     image_encoding: str = "png"
+    sampling: tuple[tuple[str, float], ...] = ()
+
+    def to_dict(self) -> dict:
+        """JSON-friendly form (``sampling`` as a dict), as run identities record it."""
+        return dict(max_tokens=self.max_tokens, temperature=self.temperature, text_first=self.text_first, image_encoding=self.image_encoding, sampling=dict(self.sampling))
 
 
 @runtime_checkable

@@ -6,9 +6,10 @@ torchvision needed) configured from the checkpoint's own
 ``preprocessor_config.json``, so a hub checkpoint brings its own settings.
 Only SAM-2's processor needs torchvision; :mod:`.hf_sam` reproduces it.
 
-Precision: ``dtype=None`` picks what the model card recommends on a CUDA GPU
-(``gpu_dtype``) and float32 elsewhere; pass ``"float32"`` to force full
-precision. ``device="auto"`` spreads a model that does not fit one device over
+Precision: ``dtype=None`` loads the weights in what the model card recommends on a
+CUDA GPU (``gpu_dtype``) and float32 elsewhere; pass ``"float32"`` to load them in
+full precision. SAM and SAM-2 load in float32 either way; the precision their call
+computes in is an autocast of its own (:data:`.hf_sam.SEGMENTER_DTYPES`). ``device="auto"`` spreads a model that does not fit one device over
 all of them (``device_map="auto"``, needs ``accelerate``).
 """
 
@@ -88,15 +89,15 @@ def to_model(batch: dict, model) -> dict:
     return out
 
 
-def inference(model, autocast_dtype: str | None = None):
-    """``torch.inference_mode()``, plus CUDA autocast to ``autocast_dtype`` when given and on CUDA."""
+def inference(model, autocast_dtype: str | None = None, devices: tuple[str, ...] = ("cuda",)):
+    """``torch.inference_mode()``, plus autocast to ``autocast_dtype`` when given and the model is on one of ``devices`` (device types)."""
     import torch
 
     stack = contextlib.ExitStack()
     stack.enter_context(torch.inference_mode())
     device, _ = model_device_dtype(model)
-    if autocast_dtype and device.type == "cuda":
-        stack.enter_context(torch.autocast("cuda", dtype=getattr(torch, autocast_dtype)))
+    if autocast_dtype and device.type in devices:
+        stack.enter_context(torch.autocast(device.type, dtype=getattr(torch, autocast_dtype)))
     return stack
 
 

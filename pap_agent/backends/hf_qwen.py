@@ -114,6 +114,7 @@ class QwenVL:
 
     def __init__(self, name_or_path: str, device: str | None = None, dtype: str | None = None, *, max_new_tokens: int = 1024, min_pixels: int | None = None, max_pixels: int | None = None, image_encoding: str = "png", skip_special_tokens: bool = True, generation: dict | None = None):
         parse_image_encoding(image_encoding)
+        self.model_name = name_or_path
         self.model = load_model(model_class(name_or_path), name_or_path, device, dtype, gpu_dtype=self.gpu_dtype)
         self.inputs = QwenInputs(name_or_path, min_pixels=min_pixels, max_pixels=max_pixels)
         self.tokenizer = self.inputs.tokenizer
@@ -138,6 +139,7 @@ class QwenVL:
         out.text_first = request.text_first
         t = request.temperature
         out.sampling = {} if t is None else ({"do_sample": False} if t == 0 else {"do_sample": True, "temperature": float(t)})
+        out.sampling.update(dict(request.sampling))
         return out
 
     def chat(self, image: np.ndarray, prompt: str, *, system: str | None = None) -> str:

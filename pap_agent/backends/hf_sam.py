@@ -27,6 +27,16 @@ import numpy as np
 from .base import MULTIMASK_POLICIES, Prompt
 from .hf_common import checkpoint_json, inference, load_model, pil_image_processor, rgb_images, to_model
 
+SEGMENTER_DTYPES: tuple[str, ...] = ("auto", "float32", "bfloat16", "float16")
+"""The precisions a SAM / SAM-2 call can run in (``--segmenter-dtype``).
+
+``"auto"``: the class's CUDA autocast (SAM-2: bf16, as the ``sam2`` README and the PAP authors
+run it), float32 elsewhere. ``"float32"``: no autocast anywhere (VisionReasoner's
+``generate_masks``). ``"bfloat16"`` / ``"float16"``: autocast to it on whatever device the model
+is on, the CPU included (Affordance-R1 ``evaluation_aff_r1.py:192``, A4-Agent ``agent.py:85``).
+The weights stay as loaded (``dtype``); only the computation is cast.
+"""
+
 POINT_PAD = -10
 """Label (and coordinate) of padding points, as ``SamProcessor`` / ``Sam2Processor`` pad."""
 
@@ -82,12 +92,23 @@ class _SamBase:
     """The shared loop: encode all images once, decode each image's prompt groups, upscale the chosen masks."""
 
     model_class = ""  # the transformers class name
-    autocast: str | None = None  # CUDA autocast dtype (the official inference code's)
+    autocast: str | None = None  # CUDA autocast dtype under precision "auto" (the official inference code's)
 
-    def __init__(self, name_or_path: str, device: str | None = None, dtype: str | None = None):
+    def __init__(self, name_or_path: str, device: str | None = None, dtype: str | None = None, precision: str = "auto"):
         import transformers
 
+        if precision not in SEGMENTER_DTYPES:
+            raise ValueError(f"precision must be one of {list(SEGMENTER_DTYPES)}, got {precision!r}")
+        self.precision = precision
         self.model = load_model(getattr(transformers, self.model_class), name_or_path, device, dtype)
+
+    def autocast_args(self) -> tuple[str | None, tuple[str, ...]]:
+        """``(autocast dtype, device types it applies on)`` of :attr:`precision` (see :data:`SEGMENTER_DTYPES`)."""
+        if self.precision == "auto":
+            return self.autocast, ("cuda",)
+        if self.precision == "float32":
+            return None, ()
+        return self.precision, ("cuda", "cpu", "mps")
 
     def segment(self, image: np.ndarray, prompts: Sequence[Prompt], *, multimask: str = "auto") -> np.ndarray:
         """Masks ``(len(prompts), h, w)`` bool, one per prompt (see :mod:`pap_agent.backends.base`)."""
@@ -112,7 +133,7 @@ class _SamBase:
         if not todo:
             return out
         batch = self._preprocess([images[i] for i in todo])
-        with inference(self.model, self.autocast):
+        with inference(self.model, *self.autocast_args()):
             embeddings = self.model.get_image_embeddings(to_model({"pixel_values": batch.pop("pixel_values")}, self.model)["pixel_values"])
             for b, i in enumerate(todo):
                 for (_, _, multi), idx in groups[i].items():
@@ -129,10 +150,10 @@ class SamSegmenter(_SamBase):
 
     model_class = "SamModel"
 
-    def __init__(self, name_or_path: str, device: str | None = None, dtype: str | None = None):
+    def __init__(self, name_or_path: str, device: str | None = None, dtype: str | None = None, precision: str = "auto"):
         from transformers import SamImageProcessorPil
 
-        super().__init__(name_or_path, device, dtype)
+        super().__init__(name_or_path, device, dtype, precision)
         self.image_processor = pil_image_processor(SamImageProcessorPil, name_or_path)
 
     def _preprocess(self, images):
@@ -206,13 +227,17 @@ def sam2_masks(low_res, original_size: tuple[int, int]) -> np.ndarray:
 
 
 class Sam2Segmenter(_SamBase):
-    """SAM-2 (``Sam2Model``); bf16 autocast on CUDA like the official predictor (``sam2`` README, the PAP authors)."""
+    """SAM-2 (``Sam2Model``); ``precision="auto"``: bf16 autocast on CUDA like the official predictor's README and the PAP authors.
+
+    ``precision`` (:data:`SEGMENTER_DTYPES`) is each method's own: float32 for VisionReasoner,
+    bf16 autocast for Affordance-R1 and A4-Agent (``--segmenter-dtype``).
+    """
 
     model_class = "Sam2Model"
     autocast = "bfloat16"
 
-    def __init__(self, name_or_path: str, device: str | None = None, dtype: str | None = None):
-        super().__init__(name_or_path, device, dtype)
+    def __init__(self, name_or_path: str, device: str | None = None, dtype: str | None = None, precision: str = "auto"):
+        super().__init__(name_or_path, device, dtype, precision)
         self.image_inputs = Sam2ImageInputs(checkpoint_json(name_or_path, "preprocessor_config.json"))
 
     def _preprocess(self, images):

@@ -102,22 +102,33 @@ class OpenAIVLM:
     Args:
       image_encoding: ``"png"`` (lossless, default) or ``"jpeg:Q"`` (the authors send ``"jpeg:75"``).
       json_schema: constrain the answer (vLLM / SGLang ``response_format``).
+      sampling: further request parameters (``top_p``, ``top_k``, ``repetition_penalty``; vLLM takes them).
+      generation_config: the served checkpoint's ``generation_config.json`` when known
+        (:func:`~pap_agent.backends.generation.served_generation_config`); a method that asks
+        with the checkpoint's own sampling reads it (A4-Agent's local thinker).
     """
 
     transport = "http"
 
-    def __init__(self, client: OpenAIChatClient, *, temperature: float | None = 0.0, max_tokens: int = 1024, json_schema: dict | None = None, image_encoding: str = "png", text_first: bool = False):
+    @property
+    def model_name(self) -> str:
+        """The served model's name (what the official code of a method may choose its request by)."""
+        return self.client.model
+
+    def __init__(self, client: OpenAIChatClient, *, temperature: float | None = 0.0, max_tokens: int = 1024, json_schema: dict | None = None, image_encoding: str = "png", text_first: bool = False, sampling: dict | None = None, generation_config: dict | None = None):
         parse_image_encoding(image_encoding)
         self.client = client
         self.image_encoding = image_encoding
         self.text_first = text_first
+        self.generation_config = generation_config
         self.params = dict(max_tokens=max_tokens) if temperature is None else dict(temperature=temperature, max_tokens=max_tokens)
+        self.params.update(sampling or {})
         if json_schema is not None:
             self.params["response_format"] = {"type": "json_schema", "json_schema": {"name": "routing", "schema": json_schema}}
 
     def with_request(self, request: ChatRequest) -> "OpenAIVLM":
         """The same server and model asked as ``request`` says (a method's official settings; no schema)."""
-        return OpenAIVLM(self.client, temperature=request.temperature, max_tokens=request.max_tokens, image_encoding=request.image_encoding, text_first=request.text_first)
+        return OpenAIVLM(self.client, temperature=request.temperature, max_tokens=request.max_tokens, image_encoding=request.image_encoding, text_first=request.text_first, sampling=dict(request.sampling), generation_config=self.generation_config)
 
     def chat(self, image: np.ndarray, prompt: str, *, system: str | None = None) -> str:
         """Answer ``prompt`` about one ``(H, W, 3)`` uint8 RGB image."""

@@ -70,8 +70,8 @@ def make_detector(spec: str, device: str | None = None, dtype: str | None = None
     raise ValueError(f"unknown detector spec {spec!r}")
 
 
-def make_segmenter(spec: str, device: str | None = None, dtype: str | None = None):
-    """A segmenter from a spec (``sam2[:PATH]``, ``sam[:PATH]``, ``box``)."""
+def make_segmenter(spec: str, device: str | None = None, dtype: str | None = None, precision: str = "auto"):
+    """A segmenter from a spec (``sam2[:PATH]``, ``sam[:PATH]``, ``box``); ``precision`` is the SAM call's (``hf_sam.SEGMENTER_DTYPES``)."""
     kind, arg = _split(spec)
     if kind == "box":
         from .scripted import BoxSegmenter
@@ -80,9 +80,9 @@ def make_segmenter(spec: str, device: str | None = None, dtype: str | None = Non
     if kind == "sam2":
         from .hf_sam import Sam2Segmenter
 
-        return Sam2Segmenter(arg, device, dtype)
+        return Sam2Segmenter(arg, device, dtype, precision)
     if kind == "sam":
         from .hf_sam import SamSegmenter
 
-        return SamSegmenter(arg, device, dtype)
+        return SamSegmenter(arg, device, dtype, precision)
     raise ValueError(f"unknown segmenter spec {spec!r}")

@@ -48,16 +48,20 @@ def parse_rex_omni(text: str, width: int, height: int) -> Detections:
     <|box_start|>...<|box_end|>`` group is split at commas; an item with 2
     numbers is a point, with 4 a box, anything else (polygons, a truncated
     item) is dropped. Numbers are bins 0..999 of the image size: ``x = bin /
-    999 * width``. Each box and point carries its group's NAME (stripped).
+    999 * width``. Each box and point carries its group's NAME (stripped), and
+    every NAME is a category in order of first appearance, one whose group
+    holds no box or point too (``<|box_start|>None<|box_end|>``: the official
+    parser's ``result[category] = []``, ``parser.py:126-128``).
     Unlike the official parser, a box given as ``x1 < x0`` is reordered (a
     prompt needs ``x0 <= x1``).
     """
     text = (text or "").split("<|im_end|>")[0]
     if not text.endswith("<|box_end|>"):
         text = text + "<|box_end|>"
-    boxes, points, box_names, point_names = [], [], [], []
+    boxes, points, box_names, point_names, categories = [], [], [], [], {}
     for name, body in _GROUP.findall(text):
         name = name.strip()
+        categories[name] = None
         for item in body.split(","):
             nums = [int(n) for n in _NUM.findall(item.strip())]
             if len(nums) == 4:
@@ -68,12 +72,13 @@ def parse_rex_omni(text: str, width: int, height: int) -> Detections:
                 point_names.append(name)
     b = np.asarray(boxes, np.float32).reshape(-1, 4)
     b = np.concatenate([np.minimum(b[:, :2], b[:, 2:]), np.maximum(b[:, :2], b[:, 2:])], axis=1)
-    return Detections(boxes=b, scores=np.ones(len(b), np.float32), points=points, box_names=box_names, point_names=point_names)
+    return Detections(boxes=b, scores=np.ones(len(b), np.float32), points=points, box_names=box_names, point_names=point_names, box_categories=tuple(categories), point_categories=tuple(categories))
 
 
 def combine(query: str, boxes: Detections, points: Detections) -> Detections:
     """The box answer and the point answer of one query as one :class:`Detections`."""
-    return Detections(boxes=boxes.boxes, scores=boxes.scores, points=points.points, query=query, box_names=boxes.box_names, point_names=points.point_names)
+    return Detections(boxes=boxes.boxes, scores=boxes.scores, points=points.points, query=query, box_names=boxes.box_names, point_names=points.point_names,
+                      box_categories=boxes.box_categories, point_categories=points.point_categories)
 
 
 def detect_with(ask, image: np.ndarray, query: str, points: bool = True) -> Detections:

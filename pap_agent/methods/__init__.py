@@ -16,9 +16,22 @@ METHOD_NAMES = ("pap", "vision-reasoner", "affordance-r1", "a4-agent")
 GROUNDER_NAMES = ("vision-reasoner", "affordance-r1")
 """Methods that can be PAP's grounding stage (``--grounder``): they answer boxes and points."""
 
+METHOD_INPUT_NAMES = GROUNDER_NAMES
+"""Methods with a ``method_input`` (``--method-input resized|original``: where their SAM-2 runs)."""
 
-def get_method(name: str) -> Method:
-    """The method called ``name`` (one of :data:`METHOD_NAMES`); ValueError otherwise."""
+
+def get_method(name: str, method_input: str = "resized") -> Method:
+    """The method called ``name`` (one of :data:`METHOD_NAMES`); ValueError otherwise.
+
+    ``method_input="original"`` (VisionReasoner, Affordance-R1 only): the VLM gets the ERP
+    resized to 840x840 and SAM-2 the full-resolution ERP (:mod:`.box_point_json`).
+    """
+    if method_input != "resized":
+        if name not in METHOD_INPUT_NAMES:
+            raise ValueError(f"method_input {method_input!r}: only {', '.join(METHOD_INPUT_NAMES)} have one (got method {name!r})")
+        import dataclasses
+
+        return dataclasses.replace(get_method(name), method_input=method_input)
     if name == "pap":
         from .pap import METHOD
     elif name == "vision-reasoner":
@@ -42,4 +55,4 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["GROUNDER_NAMES", "METHOD_NAMES", "Method", "MethodPrediction", "get_method"]
+__all__ = ["GROUNDER_NAMES", "METHOD_INPUT_NAMES", "METHOD_NAMES", "Method", "MethodPrediction", "get_method"]

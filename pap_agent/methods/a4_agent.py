@@ -8,22 +8,37 @@ Transcribed from ``mausam48/A4-Agent`` at ``0f6af78`` (commits by the author;
   the PAP authors' own resize to 2000x1000 (EnVision-Research/PAP ``run.py:654``), is used;
 - thinker prompt: ``thinker-base.md`` byte for byte with ``TASK`` replaced by the question
   (``agent.py:254``; ``prompt_texts/a4_agent_thinker_base.md``);
-- thinker request over an OpenAI-compatible server (``OpenAIInterface``, ``model_utils.py:137-177``):
-  one user turn, the text *then* the image as a PNG data URL (``model_utils.py:150-163``),
-  ``temperature=0.7``, ``max_tokens=8192`` (the ``BaseModelInterface`` defaults, ``model_utils.py:61``,
-  never overridden by ``generate_response``, ``model_utils.py:257-294``). In process (``LocalInterface``
-  to ``inference/qwen_2_5vl_server.py``): the image as a JPEG at PIL's default quality
-  (``model_utils.py:205``), the image then the text (``qwen_2_5vl_server.py:55-58``),
-  ``max_new_tokens=1280`` and the checkpoint's own generation defaults (``qwen_2_5vl_server.py:82``);
+- thinker request, chosen by the model's name as ``create_model`` chooses its interface
+  (``model_utils.py:242-255``; :func:`thinker_request`): a name containing ``gpt``, ``openai``,
+  ``o1`` or ``o3`` (lower-cased, after ``gpt-4o*`` became ``gpt-4o``) goes through ``OpenAIInterface``
+  (``model_utils.py:137-177``): one user turn, the text *then* the image as a PNG data URL
+  (``model_utils.py:150-163``), ``temperature=0.7``, ``max_tokens=8192`` (the ``BaseModelInterface``
+  defaults, ``model_utils.py:61``, never overridden by ``generate_response``, ``model_utils.py:257-294``).
+  Every other name (a Qwen-VL, as the paper runs it) goes through ``LocalInterface``
+  (``model_utils.py:179-224``) to ``inference/qwen_2_5vl_server.py``: the image as a JPEG at PIL's
+  default quality (75, ``model_utils.py:205``), the image then the text (``qwen_2_5vl_server.py:55-58``),
+  ``max_new_tokens=1280`` and the checkpoint's own generation defaults (``qwen_2_5vl_server.py:82``).
+  Over an OpenAI-compatible server that request is sent with ``max_tokens=1280`` and the sampling
+  values of the served checkpoint's ``generation_config.json`` when it is known here (a local folder,
+  the local Hugging Face cache, or ``--vlm-generation-config``), else greedy decoding; in process,
+  ``generate`` gets ``max_new_tokens=1280`` and nothing else, as the server calls it. The choice
+  (interface, model name, request) is in the trace (``request``) and the run identity (``thinker``);
 - parser (``agent_utils.py:5-56``): the text after the last ``### Output\\n``, greedy ``\\{.*\\}``
   (DOTALL), ``json.loads``, then ``object_part``, ``[part_bbox]``, ``key_points`` and their first
   elements read. Anything failing there raises in the official code (no mask for the sample): here a
   typed failure (``no_answer``, ``unparseable``, ``no_object`` for a missing ``object_part``). Only
   ``object_part`` is used further (``agent.py:308-313``);
 - spotter: Rex-Omni detection then pointing of ``[object_part]`` on the same image
-  (``agent.py:36-72``), each keeping only the first category of the answer (``key_list[0]``);
-  no box or no point: no mask (``agent.py:66-68,78-80``);
-- SAM-2 (``facebook/sam2.1-hiera-large``, ``agent.py:200``) under bf16 autocast: box ``i`` with
+  (``agent.py:36-72``), each keeping only the first category of its answer (``key_list[0]``,
+  ``agent.py:46-49,57-60``), even when that category has no box or point
+  (:func:`first_category`). An answer naming no category at all makes that list None and the
+  spotter returns no mask (``agent.py:51-52,62-68``); a category with an empty list (Rex-Omni's
+  ``<|box_start|>None<|box_end|>`` parses to ``{part: []}``, ``rex_omni/parser.py:126-128``) does not:
+  no box with points found segments each point alone (``agent.py:95-110``), no point gives no prompt
+  and an all-empty mask (``agent.py:95-109``);
+- SAM-2 (``facebook/sam2.1-hiera-large``, ``agent.py:200``) under bf16 autocast on the model's
+  device (``torch.autocast(device.type, dtype=torch.bfloat16)``, ``agent.py:85``; the method's
+  ``segmenter_dtype``, ``--segmenter-dtype``): box ``i`` with
   point ``i`` when the counts agree, else each point alone (``agent.py:95-110``);
   ``multimask_output=True``, argmax score, OR-ed (``agent.py:111-121``); the mask nearest-resized
   onto the panorama. A4-Agent has no metric script.
@@ -39,10 +54,53 @@ from importlib import resources
 import numpy as np
 
 from ..backends.base import ChatRequest, Detections, Prompt
+from ..backends.generation import generate_defaults
 from ..failures import Failure, FailureKind, backend_failure
-from .base import MethodPrediction, announce_whole, ordered_box, segment_onto_erp, send_image, with_request
+from .base import MethodPrediction, announce_whole, ordered_box, segment_onto_erp, send_image
 
 PROMPT_FILE = "a4_agent_thinker_base.md"
+
+OPENAI_REQUEST = ChatRequest(max_tokens=8192, temperature=0.7, text_first=True, image_encoding="png")
+"""``OpenAIInterface``: the text then a PNG (``model_utils.py:150-163``), ``temperature=0.7``, ``max_tokens=8192`` (``model_utils.py:61,165-170``)."""
+
+IN_PROCESS_REQUEST = ChatRequest(max_tokens=1280, temperature=None, text_first=False, image_encoding="jpeg:75")
+"""``LocalInterface`` to ``qwen_2_5vl_server.py`` run in process: a PIL JPEG (q75, ``model_utils.py:205``), image then text
+(``qwen_2_5vl_server.py:55-58``), ``generate(max_new_tokens=1280)`` with the checkpoint's defaults (``qwen_2_5vl_server.py:82``)."""
+
+
+def uses_openai_interface(model_name: str) -> bool:
+    """Whether ``create_model`` (``model_utils.py:242-255``) gives ``model_name`` the ``OpenAIInterface`` (else ``LocalInterface``)."""
+    name = "gpt-4o" if "gpt-4o" in model_name else model_name  # model_utils.py:242-243
+    low = name.lower()
+    return "gpt" in low or "openai" in low or "o1" in low or "o3" in low  # model_utils.py:250-253
+
+
+def local_request(generation_config: dict | None) -> ChatRequest:
+    """``LocalInterface``'s request over an OpenAI-compatible server: image first, JPEG q75, 1280 tokens, the checkpoint's sampling or greedy."""
+    temperature, sampling = generate_defaults(generation_config)
+    return ChatRequest(max_tokens=1280, temperature=temperature, text_first=False, image_encoding="jpeg:75", sampling=sampling)
+
+
+def thinker_request(model_name: str, transport: str, generation_config: dict | None = None) -> tuple[str, ChatRequest]:
+    """``(interface, request)``: how the official code asks a thinker called ``model_name`` (module docstring).
+
+    Args:
+      model_name: the VLM's name (the served model, or the in-process checkpoint).
+      transport: ``"http"`` (an OpenAI-compatible server) or ``"in-process"``.
+      generation_config: the checkpoint's ``generation_config.json`` when known (HTTP, ``LocalInterface``).
+    """
+    if transport == "in-process":
+        return "LocalInterface", IN_PROCESS_REQUEST  # a model loaded here is qwen_2_5vl_server.py's
+    if uses_openai_interface(model_name or ""):
+        return "OpenAIInterface", OPENAI_REQUEST
+    return "LocalInterface", local_request(generation_config)
+
+
+def thinker_choice(model_name: str, transport: str, generation_config: dict | None = None) -> dict:
+    """The thinker's interface and request as recorded in a trace and a run's identity (JSON-friendly)."""
+    interface, request = thinker_request(model_name, transport, generation_config)
+    return dict(interface=interface, model=model_name, transport=transport, generation_config_known=generation_config is not None,
+                **request.to_dict())
 
 
 def thinker_template() -> str:
@@ -80,10 +138,15 @@ def parse_thinker(text: str, width: int, height: int) -> tuple[str, Failure | No
     return str(data["object_part"]), None
 
 
-def first_category(det: Detections) -> tuple[np.ndarray, np.ndarray]:
-    """Boxes and points of the first category Rex-Omni named (``predictions[key_list[0]]``, ``agent.py:44-61``)."""
-    boxes = det.boxes[[i for i, n in enumerate(det.box_names) if n == det.box_names[0]]] if len(det.boxes) else det.boxes
-    points = det.points[[i for i, n in enumerate(det.point_names) if n == det.point_names[0]]] if len(det.points) else det.points
+def first_category(det: Detections) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Boxes and points of the first category each answer named (``predictions[key_list[0]]``, ``agent.py:44-61``).
+
+    The first category is the answer's first key even when it holds no box or
+    point (then an empty array); an answer naming no category gives None
+    (``key_list[0]`` raises, the official ``except`` sets None, ``agent.py:51-52,62-63``).
+    """
+    boxes = det.boxes[[i for i, n in enumerate(det.box_names) if n == det.box_categories[0]]] if det.box_categories else None
+    points = det.points[[i for i, n in enumerate(det.point_names) if n == det.point_categories[0]]] if det.point_categories else None
     return boxes, points
 
 
@@ -101,12 +164,9 @@ class A4AgentMethod:
     name: str = "a4-agent"
     size: tuple[int, int] = (2000, 1000)
     resample: str = "lanczos"
-    requests: tuple[tuple[str, ChatRequest], ...] = (
-        ("http", ChatRequest(max_tokens=8192, temperature=0.7, text_first=True, image_encoding="png")),
-        ("in-process", ChatRequest(max_tokens=1280, temperature=None, text_first=False, image_encoding="jpeg:75")),
-    )
     needs: tuple[str, ...] = ("vlm", "detector", "segmenter")
     segmenter: str = "sam2:facebook/sam2.1-hiera-large"  # agent.py:200, the default --segmenter
+    segmenter_dtype: str = "bfloat16"  # torch.autocast(device.type, dtype=torch.bfloat16), agent.py:85; the default --segmenter-dtype
 
     def prompt(self, task: str) -> str:
         """The thinker prompt: the template with ``TASK`` replaced (``agent.py:254``)."""
@@ -115,7 +175,9 @@ class A4AgentMethod:
     def identity(self) -> dict:
         """The method's name and every constant that decides its results."""
         return dict(name=self.name, size=f"{self.size[0]}x{self.size[1]}", resize=f"PIL {self.resample}", template=thinker_template(),
-                    requests={k: dataclasses.asdict(v) for k, v in self.requests}, spotter="Rex-Omni detect + point of object_part, first category; SAM-2 zip or points only, 3 masks, argmax, OR")
+                    requests=dict(openai=OPENAI_REQUEST.to_dict(), local="1280 tokens, image first, JPEG q75, the checkpoint's sampling (else greedy)", in_process=IN_PROCESS_REQUEST.to_dict()),
+                    spotter="Rex-Omni detect + point of object_part, first category (key_list[0]); SAM-2 zip or points only, 3 masks, argmax, OR",
+                    segmenter_dtype=self.segmenter_dtype)
 
     def predict(self, image, task: str, config=None, *, vlm, detector, segmenter) -> MethodPrediction:
         """Thinker, then spotter, on the ERP resized to ``size``; the mask nearest-resized onto the ERP."""
@@ -123,8 +185,11 @@ class A4AgentMethod:
         erp_hw = src.shape
         out = MethodPrediction(np.zeros(erp_hw, bool), task, self.name, self.size, prompt=self.prompt(task))
         announce_whole([vlm, detector, segmenter], sent.shape[:2], erp_hw)
+        if hasattr(vlm, "with_request"):  # scripted answers and oracles are used as they are
+            out.request = thinker_choice(getattr(vlm, "model_name", ""), getattr(vlm, "transport", "http"), getattr(vlm, "generation_config", None))
+            vlm = vlm.with_request(thinker_request(out.request["model"], out.request["transport"], getattr(vlm, "generation_config", None))[1])
         try:
-            out.answer = with_request(vlm, dict(self.requests)).chat(sent, out.prompt)
+            out.answer = vlm.chat(sent, out.prompt)
         except Exception as e:  # noqa: BLE001 - a backend error, recorded
             out.failure = backend_failure("answer", e)
             out.errors = (out.failure,)
@@ -140,8 +205,11 @@ class A4AgentMethod:
             return out
         out.detections = det.to_dict()
         boxes, points = first_category(det)
-        if not len(boxes) or not len(points):
-            out.failure = Failure(FailureKind.NOTHING_DETECTED, "detection", f"Rex-Omni gave {len(boxes)} box(es) and {len(points)} point(s) for {out.object_name!r}; the official spotter needs both (agent.py:66-68)")
+        if boxes is None or points is None:
+            out.failure = Failure(FailureKind.NOTHING_DETECTED, "detection", f"Rex-Omni named no category in its {'box' if boxes is None else 'point'} answer for {out.object_name!r}: the official spotter returns no mask (agent.py:51-52,62-68)")
+            return out
+        if not len(points):
+            out.failure = Failure(FailureKind.NOTHING_DETECTED, "detection", f"Rex-Omni gave {len(boxes)} box(es) and no point for {out.object_name!r}: the official spotter has no prompt, an empty mask (agent.py:95-109)")
             return out
         return segment_onto_erp(out, segmenter, sent, spotter_prompts(boxes, points), erp_hw)
 

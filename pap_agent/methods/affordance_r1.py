@@ -17,7 +17,9 @@ benchmark numbers come from the evaluation script, so that is what runs here.
 - parser: the same ``<answer>`` expression and ``json.loads`` (``eval.py:26-41``); an exception is
   caught and scored intersection 0, union = the GT's pixels (``eval.py:194-214``); no ``<answer>``:
   no boxes, an empty mask (``eval.py:27-30``);
-- SAM-2 (``facebook/sam2-hiera-large``, ``eval.py:18``) under bf16 autocast (``eval.py:192``):
+- SAM-2 (``facebook/sam2-hiera-large``, ``eval.py:18``) under bf16 autocast (``eval.py:192``;
+  ``segmenter_dtype="bfloat16"``) on the image the script was given (``eval.py:216``; where that
+  is: ``method_input``, :mod:`.box_point_json`):
   per box and point ``predict(point_coords=[point], point_labels=[1], box=bbox)``, three masks, the
   highest score, OR-ed (``eval.py:216-233``); ``calculate_iou.py:36-61`` gives gIoU, cIoU, P@50, P@50:95.
 """
@@ -48,6 +50,7 @@ METHOD = BoxPointMethod(
     strip=".\"?!",
     request=ChatRequest(max_tokens=1024, temperature=0.0),
     size=840,
+    segmenter_dtype="bfloat16",  # torch.autocast("cuda", dtype=torch.bfloat16), evaluation_aff_r1.py:192
     facts=(
         ("repository", "hq-King/Affordance-R1 at d040e27"),
         ("checkpoint", "hqking/affordance-r1 (a Qwen2.5-VL-7B), `evaluation_scripts/evaluation_aff_r1.py:17`"),

@@ -55,10 +55,13 @@ class MethodPrediction:
       task: the question; method: the method's name.
       sent_size: ``(width, height)`` of the image the method was sent.
       prompt, answer: what the VLM was asked and what it said.
-      prompts: the segmenter prompts, in pixels of the sent image.
+      prompts: the segmenter prompts, in pixels of the image segmented (the sent image, or the
+        full-resolution ERP under ``method_input="original"``).
       object_name: what the answer named (methods that name one).
       failure: why the mask is empty (typed), else None.
       errors: backend errors met (the sample is then not a result).
+      request: how the VLM was asked, where the method chooses that by the model (A4-Agent's
+        thinker: interface, model, decoding); None otherwise.
     """
 
     mask: np.ndarray
@@ -72,6 +75,7 @@ class MethodPrediction:
     failure: Failure | None = None
     errors: tuple[Failure, ...] = ()
     detections: dict | None = None
+    request: dict | None = None
 
     cells: tuple[int, ...] = ()  # no grid routing
     follow: tuple = ()  # no follow_mask rounds
@@ -87,7 +91,7 @@ class MethodPrediction:
         return dict(
             method=self.method, task=self.task, erp_size=[int(self.mask.shape[1]), int(self.mask.shape[0])], sent_size=list(self.sent_size),
             prompt=self.prompt, answer=self.answer, object_name=self.object_name, detections=self.detections,
-            segmenter_prompts=[p.to_dict() for p in self.prompts], mask_pixels=int(self.mask.sum()),
+            segmenter_prompts=[p.to_dict() for p in self.prompts], mask_pixels=int(self.mask.sum()), request=self.request,
             failure=None if self.failure is None else self.failure.to_dict(), errors=[e.to_dict() for e in self.errors],
         )
 

@@ -5,11 +5,19 @@ inference: the image resized to 840x840 (PIL bilinear, aspect ratio not kept),
 one user turn (image, then the filled template), greedy decoding, the answer
 parsed by the same regular expression and ``json.loads``, every box with its
 point prompted to SAM-2 (best of three by score), the masks OR-ed. They differ
-in the template, the question's normalisation and the token budget
-(:mod:`.vision_reasoner`, :mod:`.affordance_r1`). The method is handed the ERP
-already resized to 840x840 (the paper's resize to the training resolution),
-so the official resize inside is the identity and boxes come back in that
-image's pixels; the mask returns onto the panorama by nearest neighbour.
+in the template, the question's normalisation, the token budget and the precision of
+the SAM-2 call (:mod:`.vision_reasoner`, :mod:`.affordance_r1`).
+
+Where SAM-2 runs (``method_input``, ``--method-input``). The official code resizes the
+image it is given to 840x840 for the VLM, scales the answer by ``W / 840``, ``H / 840``
+and segments the image it was given (VisionReasoner ``vision_reasoner_model.py:198,246``,
+Affordance-R1 ``evaluation_aff_r1.py:197-198,216``). ``"resized"`` (the default; the paper
+says it resized the ERP to the training resolution): the method is handed the ERP already
+resized to 840x840, so the official resize inside is the identity, SAM-2 segments that
+840x840 image and the mask returns onto the panorama by nearest neighbour. ``"original"``:
+the method is handed the full-resolution ERP; the VLM still gets it resized to 840x840, the
+boxes and points are scaled up by ``W / 840``, ``H / 840`` with the official rounding, and
+SAM-2 segments the full-resolution ERP.
 """
 
 from __future__ import annotations
@@ -23,6 +31,9 @@ import numpy as np
 from ..backends.base import ChatRequest, Detections, Prompt
 from ..failures import Failure, FailureKind, backend_failure
 from .base import MethodPrediction, announce_whole, ordered_box, segment_onto_erp, send_image, with_request
+
+METHOD_INPUTS: tuple[str, ...] = ("resized", "original")
+"""What a box-and-point method is handed (module docstring): the ERP at 840x840, or the ERP itself."""
 
 ANSWER = re.compile(r"<answer>\s*(.*?)\s*</answer>", re.DOTALL)
 """The official parsers' expression (both repositories)."""
@@ -76,6 +87,9 @@ class BoxPointMethod:
       size: the square side the image is resized to (the training resolution).
       facts: where each constant is in the official repository (README table, run identity).
       segmenter: the official SAM-2 checkpoint, ``--segmenter``'s default for the method.
+      segmenter_dtype: the precision of the official SAM-2 call, ``--segmenter-dtype``'s default
+        (:data:`~pap_agent.backends.hf_sam.SEGMENTER_DTYPES`).
+      method_input: ``"resized"`` or ``"original"`` (:data:`METHOD_INPUTS`, module docstring).
     """
 
     name: str
@@ -87,6 +101,12 @@ class BoxPointMethod:
     facts: tuple[tuple[str, str], ...] = ()
     needs: tuple[str, ...] = ("vlm", "segmenter")
     segmenter: str = "sam2:facebook/sam2-hiera-large"  # the official SAM-2 checkpoint (the default --segmenter)
+    segmenter_dtype: str = "float32"
+    method_input: str = "resized"
+
+    def __post_init__(self):
+        if self.method_input not in METHOD_INPUTS:
+            raise ValueError(f"method_input must be one of {list(METHOD_INPUTS)}, got {self.method_input!r}")
 
     def prompt(self, task: str) -> str:
         """The filled template (``str.format``, as the official code fills it)."""
@@ -95,7 +115,8 @@ class BoxPointMethod:
     def identity(self) -> dict:
         """The method's name and every constant that decides its results."""
         return dict(name=self.name, size=self.size, resize="PIL bilinear", template=self.template, answer_example=self.answer_example, strip=self.strip,
-                    request=dataclasses.asdict(self.request), segmenter_call="box + point per item, multimask_output=True, argmax score, OR")
+                    request=self.request.to_dict(), segmenter_call="box + point per item, multimask_output=True, argmax score, OR",
+                    segmenter_dtype=self.segmenter_dtype, method_input=self.method_input)
 
     def detect(self, vlm, image: np.ndarray, query: str, target_hw: tuple[int, int] | None = None) -> tuple[Detections, str, Failure | None]:
         """Ask the method about ``image`` (already at its size) for ``query``: ``(detections, answer, failure)``.
@@ -111,13 +132,16 @@ class BoxPointMethod:
         return Detections(boxes=b, points=np.asarray(points, np.float32).reshape(-1, 2), query=query), answer, failure
 
     def predict(self, image, task: str, config=None, *, vlm, detector=None, segmenter) -> MethodPrediction:
-        """The official inference on the ERP resized to ``size`` x ``size``; the mask nearest-resized onto the ERP."""
+        """The official inference: the VLM on the ERP resized to ``size`` x ``size``; SAM-2 on that image or the full ERP (``method_input``); the mask on the ERP."""
         src, sent = send_image(image, (self.size, self.size), "bilinear")
         erp_hw = src.shape
+        original = self.method_input == "original"
         out = MethodPrediction(np.zeros(erp_hw, bool), task, self.name, (self.size, self.size), prompt=self.prompt(task))
-        announce_whole([vlm, segmenter], sent.shape[:2], erp_hw)
+        announce_whole([vlm], sent.shape[:2], erp_hw)
+        announce_whole([segmenter], erp_hw if original else sent.shape[:2], erp_hw)
         try:
-            det, out.answer, out.failure = self.detect(vlm, sent, task)
+            # original: x_factor = W / 840, y_factor = H / 840 (vision_reasoner_model.py:246, evaluation_aff_r1.py:197-198)
+            det, out.answer, out.failure = self.detect(vlm, sent, task, target_hw=erp_hw if original else None)
         except Exception as e:  # noqa: BLE001 - a backend error, recorded
             out.failure = backend_failure("answer", e)
             out.errors = (out.failure,)
@@ -125,4 +149,5 @@ class BoxPointMethod:
         out.detections = det.to_dict()
         if out.failure is not None:
             return out
-        return segment_onto_erp(out, segmenter, sent, box_point_prompts(det.boxes, det.points), erp_hw)
+        # set_image on the image the official code was given (vision_reasoner_model.py:198, evaluation_aff_r1.py:216)
+        return segment_onto_erp(out, segmenter, src.full() if original else sent, box_point_prompts(det.boxes, det.points), erp_hw)

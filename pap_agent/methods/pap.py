@@ -13,6 +13,7 @@ class PapMethod:
 
     name: str = "pap"
     needs: tuple[str, ...] = ("vlm", "detector", "segmenter")
+    segmenter_dtype: str = "auto"  # SAM-2 under bf16 autocast on CUDA (hf_sam.SEGMENTER_DTYPES)
 
     def identity(self) -> dict:
         """Just the name: the pipeline's options are the run's ``config``."""

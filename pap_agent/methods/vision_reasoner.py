@@ -16,9 +16,14 @@
 - SAM-2 (``facebook/sam2-hiera-large``, ``evaluation_segmentation.py:24``): ``set_image`` on the
   method's image, per item ``predict(point_coords=[point], point_labels=[1], box=bbox)``
   (``multimask_output`` defaults to True), the mask of the highest score, OR-ed (``vrm.py:197-209``);
-  no box: an empty mask (``vrm.py:191-192``);
+  no box: an empty mask (``vrm.py:191-192``). In float32: ``SAM2ImagePredictor.from_pretrained``
+  (``vrm.py:72``) loads float32 weights and ``generate_masks`` / ``segment_objects_batch`` run no
+  autocast (``vrm.py:176-221,575-612``; the file's one autocast, ``vrm.py:861``, is the depth
+  model's): ``segmenter_dtype="float32"``. Where it runs: ``method_input`` (:mod:`.box_point_json`);
 - metric: a failed sample counts intersection 0, union = the GT's pixels
-  (``evaluation_segmentation.py:34-39,211-223``; ``calculate_iou.py:36-49``): ``--failure-policy zero``.
+  (``evaluation_segmentation.py:34-39,211-223``), scored by ``calculate_iou_with_bbox.py``, the
+  script ``eval_segmentation.sh:40`` runs (per-sample IoU, gIoU = their mean, cIoU = summed
+  intersections over summed unions, ``calculate_iou_with_bbox.py:41-72``): ``--failure-policy zero``.
 """
 
 from __future__ import annotations
@@ -46,6 +51,7 @@ METHOD = BoxPointMethod(
     strip=".\"?!",
     request=ChatRequest(max_tokens=2048, temperature=0.0),
     size=840,
+    segmenter_dtype="float32",  # no autocast around generate_masks (vision_reasoner_model.py:176-221)
     facts=(
         ("repository", "JIA-Lab-research/VisionReasoner at c013132"),
         ("checkpoint", "Ricky06662/VisionReasoner-7B (a Qwen2.5-VL-7B), `vision_reasoner_model.py:43`"),
@@ -55,7 +61,7 @@ METHOD = BoxPointMethod(
         ("decoding", "greedy, `max_new_tokens=2048` (`:289`), special tokens skipped (`:295-299`)"),
         ("parser", "`<answer>\\s*(.*?)\\s*</answer>`, `json.loads`, `int(v * f + 0.5)` (`:125-144`)"),
         ("unparseable answer", "exception caught, no boxes, empty mask (`:145-146,191-192`); scored intersection 0, union \\|GT\\| (`evaluation/evaluation_segmentation.py:34-39`)"),
-        ("SAM-2 call", "`facebook/sam2-hiera-large` (`evaluation_segmentation.py:24`); per item box + point, label 1, 3 masks, highest score (`:197-208`)"),
+        ("SAM-2 call", "`facebook/sam2-hiera-large` (`evaluation_segmentation.py:24`), float32, no autocast (`:72,176-221`); per item box + point, label 1, 3 masks, highest score (`:197-208`)"),
         ("instances", "OR of the items' masks (`:209`)"),
     ),
 )
