@@ -10,9 +10,12 @@ For `pap dataset qa` a task is one panorama: one request with its seven images (
 
 For each command, executor (local threads, Ray actors) and worker count, it reports the wall time of the
 command, the questions per second over the whole command, and the steady rate between the first and the last
-result written (which leaves out the Ray actors' start: each actor imports the pipeline and compiles its JAX
-kernels before its first question). Ray runs on a local instance started here with 8 logical CPUs (the actors
-mostly wait on the server). Each run writes into a fresh folder, so nothing is resumed.
+result written (which leaves out the Ray actors' start: each actor imports the pipeline before its first
+question). Every command uses one persistent JAX compilation cache folder, filled first by an untimed run on
+one panorama, so neither executor compiles during the timed runs (each Ray actor reads the cache the command
+names). For Ray it also records, per actor, the seconds from the actor's process start to its first task
+(executors' "ray actors" log line). Ray runs on a local instance started here with 8 logical CPUs on 127.0.0.1
+(the actors mostly wait on the server). Each run writes into a fresh folder, so nothing is resumed.
 
     python benchmarks/engine_throughput.py --command pseudo --executor local
     python benchmarks/engine_throughput.py --command pseudo --executor ray
@@ -31,6 +34,7 @@ import argparse
 import contextlib
 import io
 import json
+import logging
 import os
 import sys
 import tempfile
@@ -79,7 +83,20 @@ def watch(log: Path, stop: threading.Event, times: list[float]) -> None:
         time.sleep(0.02)
 
 
-def run_one(command: str, executor: str, workers: int, root: Path, url: str, dataset: Path | None) -> dict:
+class ActorLines(logging.Handler):
+    """Collects the executors' "ray actors: {...}" lines (seconds from each actor's process start to its first task)."""
+
+    def __init__(self):
+        super().__init__(logging.INFO)
+        self.summaries: list[dict] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        msg = record.getMessage()
+        if msg.startswith("ray actors: "):
+            self.summaries.append(json.loads(msg[len("ray actors: "):]))
+
+
+def run_one(command: str, executor: str, workers: int, root: Path, url: str, dataset: Path | None, cache: Path, limit: int | None = None) -> dict:
     from pap_agent.cli import main as cli_main
 
     out = Path(tempfile.mkdtemp(dir=root, prefix=f"{command}-{executor}-{workers}-"))
@@ -93,7 +110,12 @@ def run_one(command: str, executor: str, workers: int, root: Path, url: str, dat
     else:
         argv = ["eval", str(dataset), "--out", str(out / "run"), *http, *STANDINS]
         log = out / "run" / "results.jsonl"
-    argv += ["--workers", str(workers), "--executor", executor]
+    argv += ["--workers", str(workers), "--executor", executor, "--compilation-cache", str(cache)]
+    argv += ["--limit", str(limit)] if limit else []
+    actors = ActorLines()
+    log_of = logging.getLogger("pap_agent.executors")
+    log_of.addHandler(actors)
+    log_of.setLevel(logging.INFO)
     times: list[float] = []
     stop = threading.Event()
     t = threading.Thread(target=watch, args=(log, stop, times), daemon=True)
@@ -102,12 +124,16 @@ def run_one(command: str, executor: str, workers: int, root: Path, url: str, dat
     with contextlib.redirect_stdout(io.StringIO()):
         rc = cli_main(argv)
     wall = time.perf_counter() - t0
+    log_of.removeHandler(actors)
     time.sleep(0.1)
     stop.set()
     t.join()
     n = log.read_bytes().count(b"\n")
     steady = (len(times) - 1) / (times[-1] - times[0]) if len(times) > 1 and times[-1] > times[0] else float("nan")
-    return dict(command=command, executor=executor, workers=workers, questions=n, rc=rc, wall_s=round(wall, 2), per_s=round(n / wall, 3), steady_per_s=round(steady, 3), first_result_s=round(times[0] - t0, 2) if times else None)
+    row = dict(command=command, executor=executor, workers=workers, questions=n, rc=rc, wall_s=round(wall, 2), per_s=round(n / wall, 3), steady_per_s=round(steady, 3), first_result_s=round(times[0] - t0, 2) if times else None)
+    if actors.summaries:
+        row["actor_first_task_s"] = actors.summaries[-1]  # the pipeline's pool (pseudo with --queue runs no QA step)
+    return row
 
 
 def measure(args) -> None:
@@ -123,13 +149,16 @@ def measure(args) -> None:
             assert cli_main(["dataset", "pseudo", str(root / "panos"), "--out", str(root / "labels"), "--queue", str(root / "qa"), "--vlm-base-url", server.url, "--vlm-model", "m", *STANDINS, "--workers", "4"]) == 0
             server.delay = args.delay
         dataset = root / "labels"
+    cache = Path(tempfile.gettempdir()) / "pap-engine-bench-jax"  # shared by every invocation: kernels compile once
+    with contextlib.redirect_stdout(io.StringIO()):
+        run_one(args.command, "local", 1, root, server.url, dataset, cache, limit=1)  # untimed: fills the compilation cache
     if args.executor == "ray":
-        import ray
+        from pap_agent.executors import init_ray
 
-        ray.init(num_cpus=8, include_dashboard=False, log_to_driver=False)
+        init_ray(num_cpus=8, log_to_driver=False)  # on 127.0.0.1
     rows = []
     for w in args.workers:
-        row = dict(run_one(args.command, args.executor, w, root, server.url, dataset), delay_s=args.delay, cores=os.cpu_count(), load=round(os.getloadavg()[0], 1), when=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+        row = dict(run_one(args.command, args.executor, w, root, server.url, dataset, cache), delay_s=args.delay, cores=os.cpu_count(), load=round(os.getloadavg()[0], 1), when=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
         print(json.dumps(row), flush=True)
         rows.append(row)
     server.close()
@@ -150,16 +179,19 @@ def table() -> None:
         f"Loopback VLM server answering each request {rows[0]['delay_s']:g} s after it arrives (concurrently), colour detector and box segmenter",
         f"stand-ins, {next(r['questions'] for r in rows if r['command'] != 'qa')} questions (256x128 panoramas, `--route-width 512`, one routing request each); {rows[0]['cores']} cores, shared with other jobs (load average in",
         "the table). `pap dataset qa`: one task per panorama (one request with its seven images). Ray: a local instance with 8 logical",
-        "CPUs, one actor per worker. *q/s* (tasks per second) is over the whole command; *steady q/s*",
-        "between the first and the last result (without the actors' start); *speedup* is q/s over local with 1 worker of the same command.",
+        "CPUs on 127.0.0.1, one actor per worker. *q/s* (tasks per second) is over the whole command; *steady q/s*",
+        "between the first and the last result (without the actors' start); *speedup* is q/s over local with 1 worker of the same command;",
+        "*actor start s*: the slowest actor's seconds from its process start to its first task (rows measured since the runs share one",
+        "warm compilation cache; '-' before). Rows carry their own load average: compare rows of one `when` session only.",
         "",
-        "| command | executor | workers | wall s | q/s | steady q/s | first result s | speedup | load |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+        "| command | executor | workers | wall s | q/s | steady q/s | first result s | actor start s | speedup | load | when |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
     names = {"pseudo": "dataset pseudo", "eval": "eval", "qa": "dataset qa"}
     for r in sorted(rows, key=lambda r: (list(names).index(r["command"]), r["executor"], r["workers"])):
         speed = r["per_s"] / base[r["command"]]["per_s"] if r["command"] in base else float("nan")
-        lines.append(f"| `pap {names[r['command']]}` | {r['executor']} | {r['workers']} | {r['wall_s']:.1f} | {r['per_s']:.2f} | {r['steady_per_s']:.2f} | {r['first_result_s']:.1f} | {speed:.2f}x | {r['load']} |")
+        actor = r.get("actor_first_task_s", {}).get("first_task_s_max")
+        lines.append(f"| `pap {names[r['command']]}` | {r['executor']} | {r['workers']} | {r['wall_s']:.1f} | {r['per_s']:.2f} | {r['steady_per_s']:.2f} | {r['first_result_s']:.1f} | {'-' if actor is None else f'{actor:.1f}'} | {speed:.2f}x | {r['load']} | {r['when'][:16]} |")
     lines += [
         "",
         "The server never saturates here (it answers every request concurrently after 1 s); the two shared cores do. Local threads",
@@ -167,10 +199,29 @@ def table() -> None:
         "costs the pipeline's own CPU work (routing image, gaze views, back-projection, PNG encoding). `pap dataset qa` does little",
         "besides waiting (seven small images per panorama), so its threads follow the worker count to 8; before the commands' HTTP",
         "clients let `--workers` requests be in flight (a client allowed 4), 8 QA workers ran 3.84 tasks/s against 3.80 for 4 (16",
-        "panoramas, the same session). Ray's steady rate grows with the actors in the same way, but every actor is a new process",
-        "that imports the pipeline and compiles its JAX kernels before its first result (*first result s*: 10-12 s for one actor",
-        "and about 30 s for eight on these two cores), which dominates a run this short: on one small machine threads win end to",
-        "end. The actor pool is for a cluster, where actors start on their own cores and GPUs and a job lasts hours.",
+        "panoramas, the same session).",
+        "",
+        "**Ray at 8 workers (2026-12-23 rows, 32 questions, a warm compilation cache).** Ray starts its worker processes at nice 15",
+        "(`worker_niceness`): on a busy machine the actors lose every core to the driver and to everything else. Measured with it",
+        "(load 35): 227 s from an actor's process start to its first task, steady 0.40 q/s against local threads' 0.98 (load 16) minutes",
+        "before. `init_ray` now starts a local instance's workers at nice 0; with it: 93 s to the first task (median 87) and steady",
+        "0.63 q/s (load 18.9) against 1.82 for threads (load 4.8, three minutes before); `pap eval` 0.64 q/s against 0.46 (loads 24 and",
+        "21). So the 0.9x target is **not shown** on this machine: the load of the other jobs on its two cores moved by 4x between two",
+        "runs three minutes apart, and each of the 8 actors imports the pipeline (about 450 MB each) on the same two cores, which is",
+        "what *actor start s* measures: the actors read the warm compilation cache (tests/test_pseudo.py checks they use the",
+        "command's folder), so the start is imports, not compiles. On one machine threads remain the better executor; the pool is for",
+        "nodes with their own cores and GPUs.",
+        "",
+        "**The head node of 32 actors on 8 nodes (on paper, from `benchmarks/head_node_load.py`).** Each result reaches the head as its",
+        "record (about 1.3 KB of JSON) and its mask as PNG bytes, never the array: at PAP-12K's 11904x5952 a 0/255 mask PNG is 73-102 KB",
+        "(objects of 0.5-8 % of the panorama, in one or eight pieces) against 70.9 MB as a bool array; the actor encodes it (4-7 s here",
+        "on a loaded core, part of the actor's time per question). The head writes each result as one atomic mask file (fsynced,",
+        "renamed) and one fsynced log line: 11 ms median per result on this machine's disk (p90 27 ms, load 20), so about 90 results/s.",
+        "32 actors that each take t seconds per question (VLM routing, detector and SAM-2 on several views, back-projection at full",
+        "resolution) send 32/t results/s: at t = 2 s (fast) 16/s, i.e. about 1.7 MB/s received and 32 fsyncs/s, under a fifth of what",
+        "one head takes here; at t = 10 s, 3.2/s. The head is therefore not the limit, and workers writing the object folders is not",
+        "needed at this scale; it would be on a file system whose fsync takes over about 30 ms (16 results/s x 2 fsyncs), where the",
+        "actors should write the masks and the head only the fsynced log. Not measured: a shared file system, several machines.",
     ]
     replace_section(Path(__file__).with_name("RESULTS.md"), "<!-- engine -->", "\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -23,9 +23,15 @@ def test_pseudo_starts_one_ray_instance_for_the_qa_step_and_the_pipeline(tmp_pat
     img = (np.full((128, 256, 3), 120)).astype(np.uint8)
     img[55:75, 40:80] = (220, 40, 40)
     write_image(tmp_path / "panos" / "room" / "pano0.png", img)
-    inits = []
+    inits, nodes = [], []
     real_init = ray.init
-    monkeypatch.setattr(ray, "init", lambda *a, **k: inits.append(k) or real_init(*a, **k))
+
+    def init(*a, **k):
+        inits.append(k)
+        real_init(*a, **k)
+        nodes.extend(n["NodeManagerAddress"] for n in ray.nodes())
+
+    monkeypatch.setattr(ray, "init", init)
     server = FakeServer()
     server.reply = lambda body: QA if body["messages"][0]["content"] == QA_SYSTEM_PROMPT else ROUTE
     out = tmp_path / "ds"
@@ -35,6 +41,7 @@ def test_pseudo_starts_one_ray_instance_for_the_qa_step_and_the_pipeline(tmp_pat
     finally:
         server.close()
     assert len(inits) == 1  # one instance for both steps (two, one per step, before)
+    assert nodes == ["127.0.0.1"]  # the command's own instance is on loopback (it bound to the machine's network address before)
     assert not ray.is_initialized()  # the command started it, so the command shut it down
     answers = read_jsonl(out / ".pap_pseudo" / "qa" / "answers.jsonl")
     assert answers and all(r["worker"].split(":")[1] != str(os.getpid()) for r in answers)  # the QA step ran in an actor
