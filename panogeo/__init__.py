@@ -29,6 +29,7 @@ tensors with autograd.
 
 from . import compile_cache, conventions, frames, io, peers, tiles
 from .backprojection import WindowedValues, backproject, backproject_window
+from .bfov import bfov_camera, bfov_from_camera, bfov_from_mask, bfov_intersection, bfov_iou, bfov_mask, bfov_nms, bfov_solid_angle, from_sph2pob, to_sph2pob
 from .camera import Camera
 from .compile_cache import disable_compilation_cache, enable_compilation_cache
 from .conventions import (
@@ -40,10 +41,10 @@ from .conventions import (
     image_center,
     matching_fov,
 )
-from .cubemap import c2e, e2c, face_cameras, faces_from_format, faces_to_format
+from .cubemap import CubemapSampler, c2e, e2c, face_cameras, faces_from_format, faces_to_format
 from .erp_rotation import rotate_erp
+from .fitting import CameraFit, fit_camera, photo_loss
 from .framing import region_cameras, view_shape
-from .kept_memory import kept_bytes, release_kept_memory
 from .masks import (
     HardCriteria,
     binarize,
@@ -69,21 +70,25 @@ from .spherical import (
     vec_to_pixel,
     wrap_lon,
 )
+from .upright import UprightFit, upright, upright_rotation
 from .view_masks import view_border_contact, view_mask_region
-from .views import gaze, gaze_coordinates
+from .views import ViewSampler, gaze, gaze_coordinates
 from .windows import ErpWindow, footprint_window, region_window
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "compile_cache", "conventions", "frames", "io", "peers", "tiles", "Camera", "DEFAULT_FOV_CONVENTION", "ErpWindow", "FovConvention", "Grid",
+    "compile_cache", "conventions", "frames", "io", "peers", "tiles", "Camera", "CubemapSampler", "DEFAULT_FOV_CONVENTION", "ErpWindow", "FovConvention", "Grid",
     "HardCriteria",
-    "SphericalRegion", "WindowedValues", "angular_distance", "backproject", "backproject_window", "binarize", "c2e",
+    "SphericalRegion", "ViewSampler", "WindowedValues", "angular_distance", "backproject", "backproject_window", "binarize", "c2e",
     "crop_region", "disable_compilation_cache", "e2c", "enable_compilation_cache", "erp_grid_lonlat", "erp_pixels_per_radian", "erp_row_solid_angles", "face_cameras",
     "faces_from_format", "faces_to_format", "focal_from_fov", "footprint_window", "fov_from_focal", "gaze",
-    "gaze_coordinates", "hard_criteria", "image_center", "kept_bytes", "lonlat_to_pixel", "lonlat_to_vec", "mask_region",
+    "gaze_coordinates", "hard_criteria", "image_center", "lonlat_to_pixel", "lonlat_to_vec", "mask_region",
     "matching_fov", "pixel_fraction", "pixel_to_lonlat", "pixel_to_vec", "region_cameras", "region_erp_width",
-    "region_window", "release_kept_memory", "remap", "rotate_erp", "rotation_from_ypr", "rotation_look_at", "sample_erp",
+    "region_window", "remap", "rotate_erp", "rotation_from_ypr", "rotation_look_at", "sample_erp",
     "solid_angle_fraction", "touches_both_borders", "union_regions", "vec_to_lonlat", "vec_to_pixel", "view_border_contact", "view_erp_width", "view_mask_region",
     "view_shape", "wrap_lon", "ypr_from_direction", "ypr_from_rotation",
+    "CameraFit", "fit_camera", "photo_loss", "UprightFit", "upright", "upright_rotation",
+    "bfov_camera", "bfov_from_camera", "bfov_from_mask", "bfov_intersection", "bfov_iou", "bfov_mask", "bfov_nms", "bfov_solid_angle",
+    "from_sph2pob", "to_sph2pob",
 ]

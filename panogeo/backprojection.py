@@ -13,10 +13,11 @@ compiles a bounded number of times whatever the windows' sizes.
 pastes it into full ERP-sized arrays, per view or merged. Both take one
 camera or a batch ``(N,)`` with ``N`` views.
 
-With concrete inputs the results are host numpy arrays. Under
-``jit``/``vmap``/``grad`` (traced cameras or views) :func:`backproject`
-computes every ERP pixel in one jitted kernel instead and returns jax arrays,
-differentiable w.r.t. the view and the camera (bilinear mode).
+Every result is a ``jax.Array``. Under ``jit``/``vmap``/``grad`` (traced
+cameras or views) :func:`backproject` computes every ERP pixel in one jitted
+kernel instead (window sizes depend on the camera's values), with the same
+per-pixel formula (:func:`project_window`), differentiable w.r.t. the view and
+the camera (bilinear mode); ``window="full"`` asks for that kernel eagerly too.
 """
 
 from __future__ import annotations
@@ -52,21 +53,44 @@ MERGES = ("or", "max", "sum")
 
 @dataclasses.dataclass(frozen=True)
 class WindowedValues:
-    """Back-projected values on an :class:`ErpWindow` (host arrays).
+    """Back-projected values on an :class:`ErpWindow`.
 
     Attributes:
       window: where the values sit in the panorama.
-      values: ``(window.height, window.width)`` or ``(..., C)`` numpy, zero where invalid.
-      valid: ``(window.height, window.width)`` bool numpy, True where the view saw the pixel.
+      values: ``jax.Array`` ``(window.height, window.width)`` or ``(..., C)``, zero where invalid.
+      valid: ``jax.Array`` ``(window.height, window.width)`` bool, True where the view saw the pixel.
     """
 
     window: ErpWindow
-    values: np.ndarray
-    valid: np.ndarray
+    values: Array
+    valid: Array
 
-    def to_full(self, *, fill=0) -> tuple[np.ndarray, np.ndarray]:
-        """Full ERP-sized ``(values, valid)`` numpy arrays."""
-        return self.window.paste(self.values, fill=fill), self.window.paste(self.valid, fill=False)
+    def to_full(self, *, fill=0) -> tuple[Array, Array]:
+        """Full ERP-sized ``(values, valid)`` ``jax.Array``s."""
+        return _full(self.window, np.asarray(self.values), np.asarray(self.valid), fill)
+
+
+def _full(window: ErpWindow, values: np.ndarray, valid: np.ndarray, fill=0) -> tuple[Array, Array]:
+    """Host window ``values`` and ``valid`` pasted into full ERP-sized ``jax.Array``s."""
+    full = _zeros(window.erp_hw + values.shape[2:], values.dtype)
+    if np.any(fill):
+        full[...] = fill
+    mask = _zeros(window.erp_hw, np.bool_)
+    return _on_device(window.paste(values, out=full)), _on_device(window.paste(valid, out=mask))
+
+
+def _zeros(shape: tuple[int, ...], dtype) -> np.ndarray:
+    """``np.zeros`` whose data starts on a 64-byte boundary, so that ``jax.device_put`` shares it on a CPU instead of copying (pages still mapped lazily)."""
+    dtype = np.dtype(dtype)
+    n = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+    buf = np.zeros(n + 64, np.uint8)
+    start = -buf.ctypes.data % 64
+    return buf[start : start + n].view(dtype).reshape(shape)
+
+
+def _on_device(a: np.ndarray) -> Array:
+    """A host result as a ``jax.Array`` (on a CPU, the same memory when it is aligned)."""
+    return jax.device_put(a)
 
 
 def project_window(yaw, pitch, roll, fov_x, fov_y, width, height, convention: str, erp_hw, row0, col0, win_hw):
@@ -162,8 +186,8 @@ def _check_inputs(views, camera, erp_hw, mode) -> tuple[tuple[int, int], int | N
     return hw, n
 
 
-def _windowed(views: np.ndarray, camera: Camera, hw, mode: str, pad: int) -> list[WindowedValues]:
-    """The window path for ``N`` views ``(N, h, w[, C])`` and a camera of batch ``(N,)``."""
+def _windowed(views: np.ndarray, camera: Camera, hw, mode: str, pad: int) -> list[tuple[ErpWindow, np.ndarray, np.ndarray]]:
+    """The window path for ``N`` views ``(N, h, w[, C])`` and a camera of batch ``(N,)``: ``(window, values, valid)`` host arrays per view."""
     n = views.shape[0]
     windows = [footprint_window(camera[i], hw, pad=pad) for i in range(n)]
     plan = plan_tiles([(win.height, win.width) for win in windows], TILE)
@@ -174,7 +198,7 @@ def _windowed(views: np.ndarray, camera: Camera, hw, mode: str, pad: int) -> lis
     flat = jnp.asarray(_flat_views(views))
     kernel = partial(_backproject_tiles, flat, erp_hw=hw, tile=TILE, mode=mode, convention=camera.convention)
     values, valid = run_tiles(kernel, plan, params, offsets, origins)
-    return [WindowedValues(win, v, m) for win, v, m in zip(windows, values, valid, strict=True)]
+    return list(zip(windows, values, valid, strict=True))
 
 
 def backproject_window(view, camera: Camera, erp_hw: tuple[int, int], *, mode: str = "nearest", pad: int = 2):
@@ -189,31 +213,31 @@ def backproject_window(view, camera: Camera, erp_hw: tuple[int, int], *, mode: s
       pad: extra ERP pixels around each footprint (see :func:`~panogeo.footprint_window`).
 
     Returns:
-      :class:`WindowedValues` (host arrays: the window, the values in the
-      view dtype, zero where invalid, and the validity mask); a list of
-      ``N`` of them for a batched camera.
+      :class:`WindowedValues` (the window, the values in the view dtype, zero
+      where invalid, and the validity mask, as ``jax.Array``); a list of ``N``
+      of them for a batched camera.
     """
     hw, n = _check_inputs(view, camera, erp_hw, mode)
     if not (is_concrete(camera) and V.is_concrete(view)):
         raise ValueError("backproject_window needs concrete camera values and views (under jit use backproject)")
     views = np.asarray(view)
-    res = _windowed(views if n is not None else views[None], camera if n is not None else Camera.stack([camera]), hw, mode, pad)
+    res = [WindowedValues(win, _on_device(v), _on_device(m))
+           for win, v, m in _windowed(views if n is not None else views[None], camera if n is not None else Camera.stack([camera]), hw, mode, pad)]
     return res if n is not None else res[0]
 
 
-def _merge_host(results: list[WindowedValues], hw, merge: str, values_shape, dtype) -> tuple[np.ndarray, np.ndarray]:
+def _merge_host(results: list[tuple[ErpWindow, np.ndarray, np.ndarray]], hw, merge: str, values_shape, dtype) -> tuple[Array, Array]:
     out_dtype = {"or": np.bool_, "max": dtype, "sum": np.int32 if dtype == np.bool_ else dtype}[merge]
-    values = np.zeros(hw + values_shape, out_dtype)
-    valid = np.zeros(hw, bool)
+    values = _zeros(hw + values_shape, out_dtype)
+    valid = _zeros(hw, bool)
     op = {"or": np.logical_or, "max": np.maximum, "sum": np.add}[merge]
-    for res in results:
-        win = res.window
+    for win, win_values, win_valid in results:
         r = slice(win.row0, win.row0 + win.height)
         for dst, src in win.runs():
             # Every window's values are zero where its view saw nothing, the identity of all three merges.
-            op(values[r, dst], res.values[:, src].astype(out_dtype), out=values[r, dst])
-            valid[r, dst] |= res.valid[:, src]
-    return values, valid
+            op(values[r, dst], win_values[:, src].astype(out_dtype), out=values[r, dst])
+            valid[r, dst] |= win_valid[:, src]
+    return _on_device(values), _on_device(valid)
 
 
 def _merge_traced(values: Array, valid: Array, merge: str | None):
@@ -250,9 +274,8 @@ def backproject(view, camera: Camera, erp_hw: tuple[int, int], *, mode: str = "n
 
     Returns:
       ``(values, valid)``: ``([N,] H, W[, C])`` values (zero where invalid)
-      and ``([N,] H, W)`` bool; no ``N`` axis for a single camera or with
-      ``merge``. Host numpy arrays on the window path, jax arrays otherwise.
-      Differentiable w.r.t. ``view`` and the camera (bilinear mode, under
+      and ``([N,] H, W)`` bool (``jax.Array``); no ``N`` axis for a single
+      camera or with ``merge``. Differentiable w.r.t. ``view`` and the camera (bilinear mode, under
       jit/vmap/grad).
     """
     hw, n = _check_inputs(view, camera, erp_hw, mode)
@@ -263,16 +286,16 @@ def backproject(view, camera: Camera, erp_hw: tuple[int, int], *, mode: str = "n
     if window == "auto" and is_concrete(camera) and V.is_concrete(view):
         views = np.asarray(view)
         if n is None:
-            return backproject_window(views, camera, hw, mode=mode, pad=pad).to_full()
+            return _full(*_windowed(views[None], Camera.stack([camera]), hw, mode, pad)[0])
         results = _windowed(views, camera, hw, mode, pad)
         if merge is not None:
             return _merge_host(results, hw, merge, views.shape[3:], views.dtype)
-        values = np.zeros((n,) + hw + views.shape[3:], views.dtype)
-        valid = np.zeros((n,) + hw, bool)
-        for i, res in enumerate(results):
-            res.window.paste(res.values, out=values[i])
-            res.window.paste(res.valid, out=valid[i])
-        return values, valid
+        values = _zeros((n,) + hw + views.shape[3:], views.dtype)
+        valid = _zeros((n,) + hw, bool)
+        for i, (win, win_values, win_valid) in enumerate(results):
+            win.paste(win_values, out=values[i])
+            win.paste(win_valid, out=valid[i])
+        return _on_device(values), _on_device(valid)
     view = jnp.asarray(view)
     if n is None:
         return _backproject_full(view, camera, hw, mode)

@@ -22,7 +22,7 @@ side), ``"list"`` (6 arrays), ``"dict"`` (keys ``"FRBLUD"``), ``"dice"``
 
 from __future__ import annotations
 
-import functools
+import dataclasses
 from functools import partial
 
 import jax
@@ -31,7 +31,6 @@ import numpy as np
 from jax import Array
 
 from . import _validation as V
-from ._donated import DonatingKernel
 from .camera import Camera
 from .conventions import (
     FovConvention,
@@ -44,10 +43,9 @@ from .conventions import (
     unproject,
     world_to_camera,
 )
-from .sampling import blend_padded, blend_padded_jit, blend_taps, image_channels, padded_erp, padded_taps_jit, to_device
+from .sampling import blend_padded, blend_taps
 from .spherical import erp_grid_lonlat
-from .tiles import dead_buffers
-from .views import gaze, gaze_coordinates
+from .views import gaze
 
 FACE_KEYS = "FRBLUD"
 FACE_YAW_PITCH_DEG = ((0, 0), (90, 0), (180, 0), (-90, 0), (0, 90), (0, -90))
@@ -116,7 +114,7 @@ def faces_from_format(cubemap, *, cube_format: str = "dice") -> Array:
 
 
 def e2c(erp, face_w: int = 256, *, mode: str = "bilinear", cube_format: str = "dice", convention: FovConvention = "centers"):
-    """ERP panorama to cubemap (py360convert's ``e2c``).
+    """ERP panorama to cubemap (py360convert's ``e2c``): :func:`panogeo.gaze` of :func:`face_cameras`.
 
     Args:
       erp: ``(H, W)`` or ``(H, W, C)``, ``W == 2 H``.
@@ -126,24 +124,16 @@ def e2c(erp, face_w: int = 256, *, mode: str = "bilinear", cube_format: str = "d
       convention: FoV convention of the 90-degree faces.
 
     Returns:
-      The cubemap in ``cube_format`` (arrays, or a list / dict of faces) of ``erp.dtype``: numpy
-      for a concrete panorama (writable; except for ``"dice"``, views of the kernel's output, whose
-      memory a later call reuses once every view of it is dropped), jax under jit/vmap/grad.
+      The cubemap in ``cube_format`` (``jax.Array``, or a list / dict of them) of ``erp.dtype``,
+      the same eagerly and under jit/vmap/grad. To convert many panoramas of one size, keep the
+      faces' sampler: ``faces_to_format(ViewSampler(face_cameras(face_w), erp.shape[:2])(erp))``.
     """
     V.check_positive_int("face_w", face_w)
     V.check_erp_image("erp", erp)
     V.check_mode(mode)
     V.check_dtype_for_mode("erp", erp.dtype, mode)
     _check_cube_format(cube_format)
-    if not V.is_concrete(erp):
-        return faces_to_format(gaze(erp, face_cameras(face_w, convention=convention), mode=mode), cube_format=cube_format)
-    # The face cameras never change: their sampling map is computed once and kept, laid out as the
-    # output (no re-layout copy); a call pads the panorama and samples it (one kernel).
-    hw = tuple(erp.shape[:2])
-    layout = "horizon" if cube_format == "horizon" else "faces"
-    taps = _sampler(_cached_e2c_taps, _cached_e2c_taps.__wrapped__, 6 * face_w * face_w, face_w, hw, mode, convention, layout)
-    out = dead_buffers().lend(blend_padded_jit(padded_erp(erp), *taps, channels=image_channels(erp)))  # its memory serves the next call once dropped
-    return out if layout == "horizon" else faces_to_format(out, cube_format=cube_format)
+    return faces_to_format(gaze(erp, face_cameras(face_w, convention=convention), mode=mode), cube_format=cube_format)
 
 
 def _face_geometry(face_w: int, convention: str, dtype):
@@ -200,7 +190,7 @@ _c2e_map = jax.jit(_c2e_taps, static_argnums=(0, 1, 2, 3))
 
 
 def _blend_layout_of(src: Array, index: Array, weights, odd, lead: int) -> Array:
-    """The c2e kernel: the ERP pixels of a cubemap in its layout, from a sampler of :func:`_layout_c2e_map`.
+    """The kernel of :class:`CubemapSampler`: the ERP pixels of a cubemap in its layout, from a sampler of :func:`_layout_c2e_map`.
 
     The cubemap is read as rows of its layout, ``(rows, row length[, C])`` (the ``lead`` pixel axes
     flattened inside the kernel: free there, a copy outside), by
@@ -219,25 +209,7 @@ def _blend_layout_of(src: Array, index: Array, weights, odd, lead: int) -> Array
     return flat.at[pixels].set(fixed, mode="promise_in_bounds", unique_indices=True).reshape(out.shape)
 
 
-_blend_layout = DonatingKernel(_blend_layout_of, static_argnames=("lead",))
-"""The jitted c2e kernel :func:`_blend_layout_of`; it writes into a dropped result of an earlier call when one fits (:mod:`panogeo._donated`)."""
-
-CACHED_MAP_PIXELS = 1 << 22
-"""Largest output (pixels) whose sampling map :func:`e2c` / :func:`c2e` keep between calls (about 100 MB for bilinear)."""
-
-
-@functools.lru_cache(maxsize=4)
-def _cached_e2c_taps(face_w: int, erp_hw, mode: str, convention: str, layout: str):
-    """Where the face pixels read the padded panorama (:func:`~panogeo.sampling.padded_taps`), ``(6, w, w)`` or ``(w, 6 w)`` for ``layout="horizon"``."""
-    u, v = gaze_coordinates(face_cameras(face_w, convention=convention), erp_hw)
-    if layout == "horizon":
-        u, v = (a.transpose(1, 0, 2).reshape(face_w, 6 * face_w) for a in (u, v))
-    return padded_taps_jit(jax.device_put(np.ascontiguousarray(u)), jax.device_put(np.ascontiguousarray(v)), erp_hw=erp_hw, mode=mode)
-
-
-def _sampler(cached, compute, n_pixels: int, *key):
-    """The sampling map for ``key``: kept between calls (like py360convert's samplers) when small enough."""
-    return cached(*key) if n_pixels <= CACHED_MAP_PIXELS else compute(*key)
+_blend_layout = jax.jit(_blend_layout_of, static_argnames=("lead",))
 
 
 def c2e(cubemap, erp_hw: tuple[int, int], *, mode: str = "bilinear", cube_format: str = "dice", convention: FovConvention = "centers") -> Array:
@@ -254,28 +226,66 @@ def c2e(cubemap, erp_hw: tuple[int, int], *, mode: str = "bilinear", cube_format
       convention: FoV convention of the 90-degree faces.
 
     Returns:
-      ``(H, W[, C])`` array of the cubemap's dtype: numpy for a concrete cubemap (writable; the
-      kernel's output memory, which a later call reuses once every view of it is dropped), jax under
-      jit/vmap/grad.
+      ``jax.Array`` ``(H, W[, C])`` of the cubemap's dtype, one jitted kernel that computes the
+      map and blends, the same eagerly and under jit/vmap/grad. To convert many cubemaps of one
+      size, keep the map: :class:`CubemapSampler` gives the same pixels to the last bit.
     """
     hw = V.check_erp_hw("erp_hw", erp_hw)
     V.check_mode(mode)
-    if cube_format in ("dice", "horizon") and all(V.is_concrete(a) for a in jax.tree.leaves(cubemap)):
-        # Concrete dice or horizon: the map reads the layout itself (no faces re-laid out); it is a
-        # kernel of its own, kept for the next call, so a call is one gather-and-blend kernel.
-        fw = _layout_face_w(cubemap, cube_format)
-        V.check_dtype_for_mode("cubemap", cubemap.dtype, mode)
-        src = to_device(cubemap) if isinstance(cubemap, np.ndarray) else jnp.asarray(cubemap)
-        layout = cube_format
-    else:
-        src = faces_from_format(cubemap, cube_format=cube_format)
-        V.check_dtype_for_mode("cubemap", src.dtype, mode)
-        if not V.is_concrete(src):
-            return _c2e(src, hw, mode, convention)
-        fw, layout = src.shape[1], "faces"
-    taps = _sampler(_cached_c2e_map, _layout_c2e_map, hw[0] * hw[1], fw, hw, mode, convention, layout)
-    # Lent: once the caller drops the panorama, the next call writes there instead of into memory XLA maps anew.
-    return dead_buffers().lend(_blend_layout(src, *taps, lead=3 if layout == "faces" else 2))
+    src = faces_from_format(cubemap, cube_format=cube_format)
+    V.check_dtype_for_mode("cubemap", src.dtype, mode)
+    return _c2e(src, hw, mode, convention)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class CubemapSampler:
+    """:func:`c2e` with its map kept by its owner: a call reads the cubemap in its own layout and blends (one kernel).
+
+    The map (each ERP pixel's top-left tap in the layout, its weights, and the face-edge pixels
+    whose taps are not a 2x2 block) is computed once, when the object is made, and freed with it.
+    ``CubemapSampler(face_w, erp_hw)(cube)`` equals ``c2e(cube, erp_hw)`` to the last bit.
+
+    Attributes:
+      face_w: face size of the cubemaps it reads.
+      erp_hw: ``(H, W)`` of the panoramas it makes.
+      mode: ``"bilinear"`` or ``"nearest"``.
+      cube_format: ``"dice"``, ``"horizon"``, ``"list"`` or ``"dict"`` (list and dict are stacked first).
+      convention: FoV convention of the faces.
+    """
+
+    face_w: int
+    erp_hw: tuple[int, int]
+    mode: str = "bilinear"
+    cube_format: str = "dice"
+    convention: FovConvention = "centers"
+    _map: tuple = dataclasses.field(default=(), repr=False)
+
+    def __post_init__(self):
+        V.check_positive_int("face_w", self.face_w)
+        hw = V.check_erp_hw("erp_hw", self.erp_hw)
+        V.check_mode(self.mode)
+        _check_cube_format(self.cube_format)
+        layout = self.cube_format if self.cube_format in ("dice", "horizon") else "faces"
+        object.__setattr__(self, "erp_hw", hw)
+        object.__setattr__(self, "_map", _layout_c2e_map(int(self.face_w), hw, self.mode, self.convention, layout))
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the kept map."""
+        return sum(int(a.nbytes) for a in jax.tree.leaves(self._map))
+
+    def __call__(self, cubemap) -> Array:
+        """The panorama ``(H, W[, C])`` (``jax.Array``) of ``cubemap`` in :attr:`cube_format`."""
+        if self.cube_format in ("dice", "horizon"):
+            if _layout_face_w(cubemap, self.cube_format) != self.face_w:
+                raise ValueError(f"cubemap has faces of {_layout_face_w(cubemap, self.cube_format)} px, this sampler reads {self.face_w}")
+            src, lead = jnp.asarray(cubemap), 2
+        else:
+            src, lead = faces_from_format(cubemap, cube_format=self.cube_format), 3
+            if src.shape[1] != self.face_w:
+                raise ValueError(f"cubemap has faces of {src.shape[1]} px, this sampler reads {self.face_w}")
+        V.check_dtype_for_mode("cubemap", src.dtype, self.mode)
+        return _blend_layout(src, *self._map, lead=lead)
 
 
 def _layout_face_w(cubemap, cube_format: str) -> int:
@@ -304,7 +314,7 @@ def _layout_index(texel: np.ndarray, face_w: int, layout: str) -> np.ndarray:
 
 
 def _layout_c2e_map(face_w: int, erp_hw, mode: str, convention: str, layout: str):
-    """:func:`_c2e_taps` with the indices into the cubemap as laid out (``"dice"``, ``"horizon"`` or stacked ``"faces"``): the sampler of :func:`_blend_layout_of`.
+    """:func:`_c2e_taps` with the indices into the cubemap as laid out (``"dice"``, ``"horizon"`` or stacked ``"faces"``): the map of :class:`CubemapSampler`.
 
     Returns ``(index, weights, odd)`` on the device: ``index`` ``(H, W)`` uint32, each pixel's
     top-left tap (bilinear: its taps are ``index``, ``+ 1``, ``+ L`` and ``+ L + 1`` for the
@@ -324,4 +334,3 @@ def _layout_c2e_map(face_w: int, erp_hw, mode: str, convention: str, layout: str
     return jax.device_put(index), weights, jax.device_put(odd)
 
 
-_cached_c2e_map = functools.lru_cache(maxsize=4)(_layout_c2e_map)

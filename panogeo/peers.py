@@ -32,14 +32,31 @@ equilib (pyequilib 0.6.0), ``equi2pers(equi, rots, height, width, fov_x, z_down)
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Mapping, Sequence
+from typing import Any, Mapping, Protocol, Sequence
 
 import numpy as np
 
 from .conventions import fov_from_focal, rotation_from_ypr
 
-if TYPE_CHECKING:
-    from .camera import Camera
+class CameraLike(Protocol):
+    """What the ``to_*`` converters read of a :class:`panogeo.Camera` (this module never imports :mod:`panogeo.camera`, which calls into it)."""
+
+    yaw: Any
+    pitch: Any
+    roll: Any
+    fov_x: Any
+    fov_y: Any
+    width: int
+    height: int
+    convention: str
+
+    @property
+    def fx(self) -> Any: ...
+
+    @property
+    def fy(self) -> Any: ...
+
+    def broadcast(self) -> "CameraLike": ...
 
 EQUILIB_VIEW_OFFSET = 0.5
 """equilib's view pixel ``(x, y)`` is panogeo's pixel coordinate ``(x - 0.5, y - 0.5)`` (principal point at ``w / 2``)."""
@@ -99,14 +116,14 @@ def from_py360convert(fov_deg, u_deg, v_deg, out_hw: tuple[int, int], in_rot_deg
     return dict(yaw=u_deg, pitch=v_deg, roll=in_rot_deg, fov_x=h_fov, fov_y=v_fov, width=w, height=h, convention="centers")
 
 
-def _centers_fov(camera: "Camera") -> tuple[Any, Any]:
+def _centers_fov(camera: CameraLike) -> tuple[Any, Any]:
     """The camera's FoV over pixel centres (what py360convert calls FoV), in degrees."""
     fx = fov_from_focal(np.asarray(camera.fx, np.float64), camera.width, convention="centers")
     fy = fov_from_focal(np.asarray(camera.fy, np.float64), camera.height, convention="centers")
     return _value(np.rad2deg(fx)), _value(np.rad2deg(fy))
 
 
-def to_py360convert(camera: "Camera") -> dict:
+def to_py360convert(camera: CameraLike) -> dict:
     """``py360convert.e2p`` keyword arguments giving ``camera``'s view (any FoV convention).
 
     Returns:
@@ -127,7 +144,7 @@ def from_pytorch360convert(fov_deg, h_deg=0.0, v_deg=0.0, out_hw: tuple[int, int
     return from_py360convert(fov_deg, h_deg, v_deg, out_hw, in_rot_deg)
 
 
-def to_pytorch360convert(camera: "Camera") -> dict:
+def to_pytorch360convert(camera: CameraLike) -> dict:
     """``pytorch360convert.e2p`` keyword arguments: ``dict(fov_deg, h_deg, v_deg, out_hw, in_rot_deg)``."""
     k = to_py360convert(camera)
     return dict(fov_deg=k["fov_deg"], h_deg=k["u_deg"], v_deg=k["v_deg"], out_hw=k["out_hw"], in_rot_deg=k["in_rot_deg"])
@@ -176,7 +193,7 @@ def from_equilib(rots: Mapping[str, float] | Sequence[Mapping[str, float]], *, f
                 width=width, height=height, convention="edges")
 
 
-def to_equilib(camera: "Camera", *, z_down: bool = False) -> dict:
+def to_equilib(camera: CameraLike, *, z_down: bool = False) -> dict:
     """``equilib.equi2pers`` keyword arguments for ``camera``: ``dict(rots, fov_x, height, width, z_down)``.
 
     ``rots`` is a dict for a single camera, a list for a batch ``(N,)``.

@@ -11,9 +11,8 @@ Two samplers read the same pixels with the same weights:
   image (the path under jit/vmap/grad);
 - :func:`sample_padded` reads :func:`pad_erp`'s copy with one more pixel on
   every side, so a sample needs one tap index instead of four and its seam and
-  pole tests vanish (the concrete views, :func:`remap` and :func:`panogeo.e2c`;
-  :func:`padded_erp` keeps the copy for the next call with the same jax array,
-  uint8 colour as one 32-bit word per pixel).
+  pole tests vanish (the views, :func:`remap` and :func:`panogeo.e2c`;
+  :func:`pad_for_sampling` pads uint8 colour as one 32-bit word per pixel).
 
 The views' map kernel returns its two coordinates packed as one complex array
 (:func:`pack_uv`), so that XLA computes both in one loop.
@@ -23,8 +22,6 @@ from __future__ import annotations
 
 import math
 import sys
-import threading
-import weakref
 from functools import partial
 
 import jax
@@ -33,12 +30,9 @@ import numpy as np
 from jax import Array, lax
 
 from . import _validation as V
-from ._donated import DonatingKernel
-from ._donated import on_cpu as _on_cpu
 from ._math import small_int
 from .conventions import lat_to_v, lon_to_u
 from .spherical import wrap_lon
-from .tiles import CHUNK, plan_chunks, run_chunks
 
 
 def compute_dtype(dtype) -> jnp.dtype:
@@ -108,15 +102,10 @@ def pad_erp(erp):
     Column ``-1`` is column ``W - 1`` and column ``W`` is column ``0`` (the seam); row ``-1`` is row
     ``0`` and row ``H`` is row ``H - 1`` half a turn away (past the poles; corners included), the
     pixels :func:`_erp_bilinear_taps` reads. Padded pixel ``(r + 1, c + 1)`` is ERP pixel ``(r, c)``.
-    A numpy ``erp`` gives a numpy array aligned for a zero-copy ``jax.device_put``; a jax one a
-    jax array (traceable and differentiable).
+    A jax array (traceable and differentiable).
     """
+    erp = jnp.asarray(erp)
     h, w = erp.shape[:2]
-    if isinstance(erp, np.ndarray):
-        out = _aligned_empty((h + 2, w + 2) + erp.shape[2:], erp.dtype)
-        out[1 : h + 1, 1 : w + 1] = erp
-        _fill_border(out, h, w)
-        return out
     rows = jnp.concatenate([jnp.roll(erp[:1], w // 2, axis=1), erp, jnp.roll(erp[-1:], w // 2, axis=1)], axis=0)
     return jnp.concatenate([rows[:, -1:], rows, rows[:, :1]], axis=1)
 
@@ -127,88 +116,31 @@ def pad_words(erp):
     A word holds a pixel's channels in its bytes (channel ``c`` in bits ``8c .. 8c + 7``; the fourth
     byte of RGB is zero), so a bilinear row of two pixels is one 8-byte read instead of two of 3
     bytes (a 1024x1024 view blends in about 0.75x the time). Samplers read words when given the
-    image's channel count with a 2-D panorama (:func:`blend_padded`). A numpy ``erp`` gives an
-    aligned numpy array; a jax one a jax array.
+    image's channel count with a 2-D panorama (:func:`blend_padded`). The words are assembled with
+    shifts, one pass (a pad to four channels and a bitcast took 2-3x as long). A jax array.
     """
     if not takes_words(erp):
         raise ValueError(f"pad_words takes uint8 images of 3 or 4 channels on little-endian hosts, got {erp.dtype} of shape {erp.shape}")
-    h, w, c = erp.shape
-    if isinstance(erp, np.ndarray):
-        rgba = _pad_rgb_words(erp) if c == 3 else pad_erp(erp)
-        return rgba.view(np.uint32).reshape(h + 2, w + 2)
-    return lax.bitcast_convert_type(pad_erp(jnp.pad(erp, ((0, 0), (0, 0), (0, 4 - c)))), jnp.uint32)
-
-
-def _fill_border(out: np.ndarray, h: int, w: int) -> None:
-    """Write :func:`pad_erp`'s border of ``out`` ``(h + 2, w + 2, ...)`` from its interior (the panorama)."""
-    out[0, 1 : w + 1] = np.roll(out[1, 1 : w + 1], w // 2, axis=0)
-    out[h + 1, 1 : w + 1] = np.roll(out[h, 1 : w + 1], w // 2, axis=0)
-    out[:, 0] = out[:, w]
-    out[:, w + 1] = out[:, 1]
-
-
-def _pad_rgb_words(erp: np.ndarray) -> np.ndarray:
-    """:func:`pad_erp` of uint8 RGB to 4 channels ``(H + 2, W + 2, 4)``, written as 32-bit words (little-endian hosts).
-
-    Pixel ``i``'s word is the four bytes from byte ``3 i`` of the image, the fourth (the next
-    pixel's first channel) masked off: one pass, where a copy into every fourth byte's gaps takes
-    7x longer (a 12K panorama 76 ms against 560).
-    """
-    h, w = erp.shape[:2]
-    full = _aligned_empty((h + 2, w + 2, 4), np.uint8)
-    words = full.view(np.uint32)[..., 0]
-    inner = words[1 : h + 1, 1 : w + 1]
-    src = np.ascontiguousarray(erp).reshape(-1)
-    # The last pixel's four bytes would run one past the image: it is assembled on its own.
-    np.bitwise_and(np.ndarray((h - 1, w), np.uint32, src, 0, (3 * w, 3)), 0xFFFFFF, out=inner[: h - 1])
-    np.bitwise_and(np.ndarray((w - 1,), np.uint32, src, 3 * w * (h - 1), (3,)), 0xFFFFFF, out=inner[h - 1, : w - 1])
-    r, g, b = (int(c) for c in src[-3:])
-    inner[h - 1, w - 1] = r | g << 8 | b << 16
-    _fill_border(words, h, w)
-    return full
+    erp = jnp.asarray(erp)
+    words = erp[..., 0].astype(jnp.uint32)
+    for c in range(1, erp.shape[2]):
+        words = words | (erp[..., c].astype(jnp.uint32) << (8 * c))
+    return pad_erp(words)
 
 
 def image_channels(erp) -> int | None:
-    """``C`` of an ``(H, W, C)`` image, ``None`` for ``(H, W)``: what a sampler returns of :func:`padded_erp`'s panorama."""
+    """``C`` of an ``(H, W, C)`` image, ``None`` for ``(H, W)``: what a sampler returns of :func:`pad_for_sampling`'s panorama."""
     return erp.shape[2] if len(erp.shape) == 3 else None
 
 
 def reads_words(padded, channels: int | None) -> bool:
-    """Whether the samplers read ``padded`` (from :func:`padded_erp`, ``channels`` from :func:`image_channels`) as :func:`pad_words`' words.
-
-    Their kernels then keep the gathered words in XLA temporaries (16 bytes per bilinear sample),
-    which other images' kernels do not: such kernels are not run as one large call
-    (:data:`panogeo.tiles.ONE_CALL_CHUNKS`).
-    """
+    """Whether the samplers read ``padded`` (from :func:`pad_for_sampling`, ``channels`` from :func:`image_channels`) as :func:`pad_words`' words."""
     return len(padded.shape) == 2 and channels is not None
 
 
 def takes_words(erp) -> bool:
-    """Whether :func:`padded_erp` keeps ``erp`` as :func:`pad_words` (a jax uint8 image of 3 or 4 channels, a little-endian host)."""
+    """Whether :func:`pad_for_sampling` pads ``erp`` as :func:`pad_words` (a uint8 image of 3 or 4 channels, a little-endian host)."""
     return np.dtype(erp.dtype) == np.uint8 and len(erp.shape) == 3 and erp.shape[2] in (3, 4) and sys.byteorder == "little"
-
-
-def _aligned_empty(shape: tuple[int, ...], dtype, align: int = 64) -> np.ndarray:
-    """An uninitialised numpy array whose data starts on an ``align``-byte boundary (XLA's CPU client then shares it instead of copying)."""
-    dtype = np.dtype(dtype)
-    n = math.prod(shape) * dtype.itemsize
-    buf = np.empty(n + align, np.uint8)
-    start = -buf.ctypes.data % align
-    return buf[start : start + n].view(dtype).reshape(shape)
-
-
-def aligned_copy(a) -> np.ndarray:
-    """A contiguous numpy copy of ``a`` in :func:`_aligned_empty` memory: a jax call reads it in place instead of copying it first (on CPU)."""
-    out = _aligned_empty(np.shape(a), a.dtype)
-    np.copyto(out, a)
-    return out
-
-
-def to_device(a: np.ndarray) -> Array:
-    """A numpy array on the default device: on CPU copied once into an aligned buffer that XLA shares (``jnp.asarray`` and an unaligned ``jax.device_put`` copy slower)."""
-    if jax.default_backend() != "cpu":
-        return jax.device_put(a)
-    return jax.device_put(aligned_copy(a))
 
 
 def padded_taps(u: Array, v: Array, erp_hw: tuple[int, int], mode: str = "bilinear", dtype=jnp.float32) -> tuple[Array, tuple[Array, ...]]:
@@ -250,7 +182,7 @@ def sample_padded(padded: Array, u: Array, v: Array, mode: str = "bilinear", cha
 def blend_padded(padded: Array, index: Array, weights: tuple[Array, ...], channels: int | None = None) -> Array:
     """Read :func:`pad_erp`'s panorama at taps from :func:`padded_taps` and blend them: the second half of :func:`sample_padded`.
 
-    Kept, ``(index, weights)`` are a precomputed sampler (how :func:`panogeo.e2c` reuses its map).
+    Kept, ``(index, weights)`` are a precomputed sampler (:class:`panogeo.ViewSampler`).
     A 2-D ``padded`` given ``channels`` is :func:`pad_words`' words: its first ``channels`` byte
     channels are returned (same pixels and weights, the same arithmetic).
     Returns ``(*S)`` or ``(*S, C)`` of ``padded.dtype`` (uint8 for words) for taps of shape ``S``.
@@ -309,10 +241,6 @@ def _gather_in_bounds(flat: Array, index: Array) -> Array:
     return flat.at[index].get(mode="promise_in_bounds")
 
 
-sample_padded_jit = DonatingKernel(sample_padded, static_argnames=("mode", "channels"))
-"""The jitted :func:`sample_padded`: the sampling kernel of :func:`remap` (it writes into a dead output when one fits)."""
-
-
 def pack_uv(u: Array, v: Array) -> Array:
     """``u + i v``: a map's two coordinates as one complex array (exact: the parts are the floats themselves).
 
@@ -332,69 +260,14 @@ def sample_packed(padded: Array, uv: Array, mode: str = "bilinear", channels: in
     return sample_padded(padded, *unpack_uv(uv), mode, channels)
 
 
-sample_packed_jit = DonatingKernel(sample_packed, static_argnames=("mode", "channels"))
-"""The jitted :func:`sample_packed`: the sampling kernel of the chunked views (it writes into a dead output when one fits, :mod:`panogeo._donated`)."""
+def pad_for_sampling(erp: Array) -> Array:
+    """The padded panorama the samplers read (jax, traceable): :func:`pad_words` for uint8 colour, :func:`pad_erp` otherwise.
 
-
-@partial(jax.jit, static_argnames=("erp_hw", "mode", "dtype"))
-def packed_taps_jit(uv: Array, erp_hw: tuple[int, int], mode: str, dtype) -> tuple[Array, tuple[Array, ...]]:
-    """:func:`padded_taps` at a map packed by :func:`pack_uv` (jitted): a sampler to keep, for :func:`blend_padded`."""
-    return padded_taps(*unpack_uv(uv), erp_hw, mode, dtype)
-
-
-blend_padded_jit = DonatingKernel(blend_padded, static_argnames=("channels",))
-"""The jitted :func:`blend_padded`: the per-call kernel of kept samplers (:func:`panogeo.gaze`, :func:`panogeo.e2c`); it writes into a dead output when one fits."""
-
-padded_taps_jit = jax.jit(padded_taps, static_argnames=("erp_hw", "mode"))
-"""The jitted :func:`padded_taps` (``erp_hw`` and ``mode`` static)."""
-
-_pad_erp_jit = jax.jit(pad_erp)
-_pad_words_jit = jax.jit(pad_words)
-_PADDED_KEPT = 2
-_padded: dict[int, tuple[weakref.ref, Array]] = {}
-_padded_lock = threading.Lock()  # callers may gaze from several threads (pap eval --workers)
-
-
-def _kept_padded() -> list[Array]:
-    """The padded panoramas :func:`padded_erp` keeps now (:func:`panogeo.kept_bytes`)."""
-    with _padded_lock:
-        return [kept[1] for kept in _padded.values()]
-
-
-def _release_padded() -> None:
-    """Drop the padded panoramas :func:`padded_erp` keeps (:func:`panogeo.release_kept_memory`)."""
-    with _padded_lock:
-        _padded.clear()
-
-
-def padded_erp(erp) -> Array:
-    """:func:`pad_erp` of a concrete panorama as a jax array, kept for the next calls with the same jax array.
-
-    A numpy panorama is padded on the host into an aligned buffer that ``jax.device_put`` shares
-    (the pad replaces the copy to the device). A jax panorama is padded once and the result kept
-    (the last :data:`_PADDED_KEPT` of them, dropped with their source array): jax arrays are
-    immutable, so views of one image pay for the pad once; a kept uint8 colour panorama is kept as
-    words (:func:`pad_words`). Pass :func:`image_channels` of ``erp`` to the samplers.
+    Pass :func:`image_channels` of ``erp`` to the samplers with it. Padding copies the panorama
+    once per call (a 2000x1000 RGB in about a millisecond); the copy is what lets every sample read
+    one tap index instead of four.
     """
-    if isinstance(erp, np.ndarray):
-        # Not kept, so bytes: padding into words costs more than their faster blend saves.
-        return jax.device_put(pad_erp(erp))
-    erp = jnp.asarray(erp)
-    key = id(erp)
-    with _padded_lock:
-        kept = _padded.get(key)
-    if kept is not None and kept[0]() is erp:
-        return kept[1]
-    pad, pad_jit = (pad_words, _pad_words_jit) if takes_words(erp) else (pad_erp, _pad_erp_jit)
-    if _on_cpu(erp):
-        out = jax.device_put(pad(np.asarray(erp)), next(iter(erp.devices())))  # numpy views the CPU buffer: no copy
-    else:
-        out = pad_jit(erp)
-    with _padded_lock:
-        _padded[key] = (weakref.ref(erp, lambda _, key=key: _padded.pop(key, None)), out)
-        while len(_padded) > _PADDED_KEPT:
-            _padded.pop(next(iter(_padded)), None)
-    return out
+    return pad_words(erp) if takes_words(erp) else pad_erp(erp)
 
 
 def erp_taps(u: Array, v: Array, erp_hw: tuple[int, int], mode: str = "bilinear", dtype=jnp.float32) -> tuple[tuple[Array, ...], tuple[Array, ...]]:
@@ -474,16 +347,17 @@ def sample_erp(erp, lon, lat, *, mode: str = "bilinear") -> Array:
     return sample_erp_uv(erp, lon_to_u(lon, w), lat_to_v(lat, h), mode)
 
 
-sample_erp_uv_jit = jax.jit(sample_erp_uv, static_argnames=("mode",))
-"""The jitted :func:`sample_erp_uv` (``mode`` static): :func:`remap` of traced input."""
+@partial(jax.jit, static_argnames=("mode",))
+def _remap(erp: Array, u: Array, v: Array, mode: str) -> Array:
+    return sample_padded(pad_for_sampling(erp), u, v, mode, image_channels(erp))
 
 
-def remap(erp, u, v, *, mode: str = "bilinear") -> np.ndarray | Array:
+def remap(erp, u, v, *, mode: str = "bilinear") -> Array:
     """Sample an ERP image with a precomputed map, e.g. from :func:`panogeo.gaze_coordinates`.
 
-    ``remap(erp, *gaze_coordinates(camera, erp.shape[:2]))`` equals
-    ``gaze(erp, camera)``; keeping the map skips the ray math when the same
-    cameras see many images (video, datasets).
+    ``remap(erp, *gaze_coordinates(camera, erp.shape[:2]))`` equals ``gaze(erp, camera)``: the
+    same sampler at the same coordinates. To sample many panoramas with one fixed map, a
+    :class:`panogeo.ViewSampler` also keeps the taps.
 
     Args:
       erp: ``(H, W)`` or ``(H, W, C)`` panorama, ``W == 2 H``.
@@ -492,47 +366,15 @@ def remap(erp, u, v, *, mode: str = "bilinear") -> np.ndarray | Array:
       mode: ``"bilinear"`` or ``"nearest"``.
 
     Returns:
-      ``(*S)`` or ``(*S, C)`` array of ``erp.dtype``: numpy when the panorama and the map are
-      concrete and on the CPU (the map is read in fixed runs of :data:`panogeo.tiles.CHUNK`
-      pixels, so the kernel compiles a bounded number of times whatever ``S``), jax otherwise
-      (traceable and differentiable).
+      ``jax.Array`` ``(*S)`` or ``(*S, C)`` of ``erp.dtype`` (one jitted kernel per map shape;
+      traceable and differentiable).
     """
     V.check_erp_image("erp", erp)
     V.check_mode(mode)
     V.check_dtype_for_mode("erp", erp.dtype, mode)
     if np.shape(u) != np.shape(v):
         raise ValueError(f"u and v must have the same shape, got {np.shape(u)} and {np.shape(v)}")
-    if V.is_concrete(erp) and V.is_concrete(u) and V.is_concrete(v):
-        padded = padded_erp(erp)
-        if np.size(u) and _on_cpu(padded) and all(isinstance(a, np.ndarray) or (isinstance(a, jax.Array) and _on_cpu(a)) for a in (u, v)):
-            return _remap_chunks(padded, u, v, mode, image_channels(erp))
-        return sample_padded_jit(padded, jnp.asarray(u), jnp.asarray(v), mode=mode, channels=image_channels(erp))
-    return sample_erp_uv_jit(jnp.asarray(erp), jnp.asarray(u), jnp.asarray(v), mode=mode)
-
-
-def _remap_chunks(padded: Array, u, v, mode: str, channels: int | None) -> np.ndarray:
-    """:func:`remap` of a CPU panorama (given padded) at a host map: the sampling kernel over runs of :data:`~panogeo.tiles.CHUNK` map pixels.
-
-    The map is read in place (numpy views of it, shared with XLA when aligned); the calls' outputs
-    are assembled as :func:`~panogeo.tiles.run_chunks` assembles views, so a call writes into a dead
-    output of an earlier one and the pixels are those of one call at the map's full size.
-    """
-    shape = np.shape(u)
-    flat_u, flat_v = (np.asarray(a).reshape(-1) for a in (u, v))
-    plan = plan_chunks(1, (1, flat_u.size), one_call=not reads_words(padded, channels))  # the map as one row of pixels
-
-    def run(start: int, size: int, a: np.ndarray) -> np.ndarray:
-        part = a[start : start + size]
-        if len(part) < size:  # the last call: any coordinate fills the rest, which is dropped
-            part = np.concatenate([part, np.zeros(size - len(part), a.dtype)])
-        return part.reshape(-1, CHUNK)
-
-    def kernel(origins: np.ndarray):
-        start, size = int(origins[0, 1]), len(origins) * CHUNK  # a call's chunks are consecutive from its first
-        return sample_padded_jit(padded, run(start, size, flat_u), run(start, size, flat_v), mode=mode, channels=channels)
-
-    (out,) = run_chunks(kernel, plan, plan.origin)
-    return out.reshape(shape + out.shape[3:])
+    return _remap(jnp.asarray(erp), jnp.asarray(u), jnp.asarray(v), mode)
 
 
 def sample_planar(img: Array, x: Array, y: Array, mode: str = "bilinear") -> Array:

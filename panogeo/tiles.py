@@ -9,10 +9,12 @@ the host assembles the tiles and crops the padding (:func:`run_tiles`). Tiles ar
 calls of :data:`TILES_PER_CALL` tiles (the last call of a job is padded with
 repeats of its first tile), so a kernel compiles at most
 ``len(TILES_PER_CALL)`` times per image size, dtype and mode, whatever the
-view and window sizes; the views' chunked kernels once more for a large job in
-one call (:data:`ONE_CALL_CHUNKS`), and twice each: each also has a version
-writing into a dead buffer of an earlier call, :mod:`panogeo._donated`. Every pixel is computed exactly as at full size: the
-output after cropping is identical.
+window sizes. Every pixel is computed exactly as at full size: the output after
+cropping is identical.
+
+The views' kernel walks its job in runs of consecutive pixels instead (:class:`RunPlan`):
+:func:`plan_runs` when called eagerly (the view size is data, the number of runs rounded),
+:func:`plan_rows` under a caller's trace (whole rows, no padding).
 """
 
 from __future__ import annotations
@@ -22,65 +24,20 @@ import math
 
 import numpy as np
 
-from ._donated import DEAD
-from ._recycled import RecycledResults
-
 TILE = 128
 """Tile side in pixels."""
 
 TILES_PER_CALL = (64, 8)
-"""Tiles (or chunks) computed per kernel call: full calls of the largest size, then the rest in calls of the next sizes.
+"""Tiles computed per kernel call of :func:`run_tiles`: full calls of the largest size, then the rest in calls of the next sizes.
 
-Two sizes mean at most two compiles per kernel version, panorama size, dtype and mode, and at most 7 chunks
-of padding per job. Calls of 64 chunks (one 1024x1024 view) beat calls of 8 on a quiet 2-core
-machine (one float32 view 19 ms against 25 ms, issue 19): fewer dispatches of the small per-call
-work; the calls of 8 keep the padding of small views and of each job's tail small."""
-
-KEPT_RESULT_BYTES = 256 << 20
-"""Bytes of dropped job results kept for the next jobs' results (0 keeps none).
-
-A job of several kernel calls (16 float32 views of 1024x1024: 201 MB) copies its calls' pixels into
-one new array. Memory that large is mapped anew by every job and faulted in as it is written (tens of
-ms of system time per such job, more once the process's memory is fragmented); a result of the same
-size that the caller has dropped (no view of it left) lends its memory instead. Results under 32 MB
-are plain ``np.empty`` (the C allocator reuses those itself)."""
-
-_results = RecycledResults(KEPT_RESULT_BYTES)
-
-ONE_CALL_CHUNKS = 1024
-"""Chunks of the one kernel call that covers a whole job of more than 3/4 of it (:func:`split_calls`), for kernels that take it.
-
-A job of 769 to 1024 chunks (12 to 16 views of 1024x1024) then returns its kernel output itself, with
-nothing copied into a result: 16 float32 views in 0.69-0.74x the time of 16 calls of 64 chunks and their
-copy into the result (`benchmarks/run.py`, issue 19). It pads the job by less than a third. Only kernels without large
-XLA temporaries take it (:func:`plan_chunks`): a sampling kernel that keeps gathered pixels in
-temporaries (uint8 colour, 16 bytes per pixel) would need 268 MB of them per call."""
-
-KEPT_DEAD_OUTPUT_BYTES = 384 << 20
-"""Bytes of dead kernel outputs kept for the next kernel calls of the same shape to write into (0 keeps none).
-
-Each call of a multi-call job gets a new output buffer from XLA, which on CPU the C allocator often
-maps anew and the kernel faults in (5k-27k page faults per 16-view float32 job in a script of repeated
-jobs). Once a call's outputs are copied into the job's result, they are given to
-:data:`panogeo._donated.DEAD`; the views' kernels donate them to their next calls of the same shape (a
-16-view uint8 job keeps about 34 MB). A one-call job's output comes back once the caller drops the
-result (:meth:`~panogeo._donated.DeadBuffers.lend`): a 16-view float32 job in one call
-(:data:`ONE_CALL_CHUNKS`) keeps its 128 MB map and its 201 MB result for the next such job."""
-
-
-
-def dead_buffers():
-    """The process's pool of dead kernel outputs (:data:`panogeo._donated.DEAD`) under the current :data:`KEPT_DEAD_OUTPUT_BYTES`.
-
-    Every path that lends a kernel output to a caller or gives one back takes the pool from here, so
-    a budget set by the user holds for all of them.
-    """
-    DEAD.set_budget(KEPT_DEAD_OUTPUT_BYTES)
-    return DEAD
-
+Two sizes mean at most two compiles per kernel, panorama size, dtype and mode, and at most 7 tiles of
+padding per job."""
 
 CHUNK = TILE * TILE
-"""Pixels per chunk of a view: the views' kernel computes runs of pixels in row-major order (see :class:`ChunkPlan`)."""
+"""Pixels per run of the views' kernel called eagerly (:func:`plan_runs`)."""
+
+RUNS_PER_CALL = 8
+"""Runs of :data:`CHUNK` pixels per loop iteration of the views' kernel called eagerly: the temporaries of one iteration."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -113,119 +70,10 @@ class TilePlan:
 
 
 
-@dataclasses.dataclass(frozen=True)
-class ChunkPlan:
-    """Runs of :data:`CHUNK` pixels covering ``items`` images of one ``shape``, each in row-major order.
-
-    A kernel call computes a batch of chunks, each one image's pixels ``start .. start + CHUNK - 1``
-    (flat, row-major), so the calls' outputs laid end to end are the images themselves: no tile
-    reordering on the host, and the padding is only the end of each image's last chunk.
-
-    Attributes:
-      item: ``(n,)`` int32, the image each chunk belongs to.
-      origin: ``(n, 2)`` int32, (row, column) of the chunk's first pixel in its image.
-      shape: the images' ``(height, width)``.
-      per_item: chunks per image.
-      chunk: pixels per chunk.
-      one_call: the size of a call covering a whole job that fills more than 3/4 of it (0: none).
-    """
-
-    item: np.ndarray
-    origin: np.ndarray
-    shape: tuple[int, int]
-    per_item: int
-    chunk: int = CHUNK
-    one_call: int = 0
-
-    @property
-    def size(self) -> int:
-        """Number of chunks."""
-        return len(self.item)
-
-    def calls(self) -> list[tuple[np.ndarray, int]]:
-        """``(chunk indices, real count)`` of each kernel call; see :func:`split_calls`."""
-        return split_calls(self.size, self.one_call)
-
-
-def plan_chunks(items: int, shape: tuple[int, int], chunk: int = CHUNK, one_call: bool = False) -> ChunkPlan:
-    """Cover ``items`` images of ``(height, width)`` pixels with runs of ``chunk`` pixels.
-
-    ``one_call``: a job of more than 3/4 of :data:`ONE_CALL_CHUNKS` chunks, and at most that, is one
-    call of that many (for kernels without large XLA temporaries); otherwise calls of :data:`TILES_PER_CALL`.
-    """
-    h, w = (int(a) for a in shape)
-    per_item = math.ceil(h * w / chunk)
-    start = np.arange(per_item, dtype=np.int64) * chunk
-    return ChunkPlan(
-        item=np.repeat(np.arange(items), per_item).astype(np.int32),
-        origin=np.tile(np.stack([start // w, start % w], -1), (items, 1)).astype(np.int32),
-        shape=(h, w),
-        per_item=per_item,
-        chunk=chunk,
-        one_call=ONE_CALL_CHUNKS if one_call else 0,
-    )
-
-
-def chunk_rows_cols(origin, width, chunk: int):
-    """(row, column) int32 of ``chunk`` consecutive pixels of a row-major image ``width`` wide, from ``origin`` (row, column) on (jax, traceable).
-
-    The row offset is ``floor((k + 0.5) / width)`` from a float product: ``(k + 0.5) / width``
-    lies at least ``0.5 / width`` from an integer and the product's relative error is below
-    ``2**-23``, so the floor is exact while ``width + chunk < 2**22`` (no vector integer division,
-    no correction steps).
-    """
-    import jax.numpy as jnp
-
-    from ._math import small_int
-
-    k = origin[1] + jnp.arange(chunk, dtype=jnp.int32)  # flat index from the start of the origin's row
-    w = jnp.asarray(width).astype(jnp.int32)
-    q = small_int(jnp.floor((k.astype(jnp.float32) + 0.5) * (1.0 / w.astype(jnp.float32))))
-    return origin[0] + q, k - q * w
-
-
-def run_chunks(kernel, plan: ChunkPlan, *per_chunk: np.ndarray) -> list[np.ndarray]:
-    """Run ``kernel`` over every call of ``plan``; one array ``(items, height, width, ...)`` per kernel output.
-
-    Args:
-      kernel: called with each ``per_chunk`` array indexed by a call's chunks; returns an array
-        or a tuple of arrays ``(K, chunk, ...)``.
-      plan: the chunk plan.
-      per_chunk: arrays with a leading axis of ``plan.size``.
-
-    Returns:
-      Writable numpy arrays, each written once from the kernel outputs (when one call covers the
-      job, a view of its output, whose memory a later call writes into once every view of it is
-      dropped, :data:`KEPT_DEAD_OUTPUT_BYTES`; else in memory of a dropped earlier result when one
-      of the size is kept, :data:`KEPT_RESULT_BYTES`). At most two calls are in flight: each call is
-      dispatched while the one before is copied.
-    """
-    calls = plan.calls()
-    _results.set_budget(KEPT_RESULT_BYTES)
-    dead = dead_buffers()
-    dead.new_job()
-    n_items, (h, w) = plan.size // plan.per_item, plan.shape
-    if len(calls) == 1:
-        (res, _, _), = _one_call_ahead(kernel, calls, per_chunk)
-        flats = [dead.lend(r).reshape((-1,) + r.shape[2:])[: plan.size * plan.chunk] for r in res]  # a later call's buffer once dropped
-    else:
-        flats = None
-        for res, idx, count in _one_call_ahead(kernel, calls, per_chunk):
-            if flats is None:
-                flats = [_results.empty((plan.size * plan.chunk,) + r.shape[2:], r.dtype) for r in res]
-            first = int(idx[0]) * plan.chunk
-            for r, flat in zip(res, flats, strict=True):
-                flat[first : first + count * plan.chunk] = np.asarray(r)[:count].reshape((-1,) + flat.shape[1:])
-            dead.give(*res)  # copied: a later call writes into them
-    return [flat.reshape((n_items, plan.per_item * plan.chunk) + flat.shape[1:])[:, : h * w].reshape((n_items, h, w) + flat.shape[1:]) for flat in flats]
-
-
 def _one_call_ahead(kernel, calls, arrays):
     """Yield ``(outputs, indices, count)`` of each call in order, the next call dispatched before a call is yielded.
 
-    The next call runs while the caller copies this one's pixels, and each finished call's buffers
-    are freed for the later ones: with every call in flight at once, a job of 16 float views
-    faulted in 160 MB of fresh buffers (219 ms against 142, issue 19).
+    The next call runs while the caller copies this one's pixels.
     """
     def dispatch(idx):
         r = kernel(*(a[idx] for a in arrays))
@@ -236,6 +84,88 @@ def _one_call_ahead(kernel, calls, arrays):
         res, ahead = ahead, (dispatch(calls[k + 1][0]) if k + 1 < len(calls) else None)
         yield res, idx, count
         del res
+
+
+@dataclasses.dataclass(frozen=True)
+class RunPlan:
+    """How the views' kernel walks a job of ``items`` views of one ``shape``: runs of ``run`` consecutive pixels.
+
+    The views are laid end to end, row-major, so the kernel's outputs in order are the job's pixels
+    (then padding): the result is their first ``pixels`` values, reshaped.
+
+    Attributes:
+      starts: ``(calls, runs_per_call, 3)`` int32 ``(view, row, column)`` of each run's first pixel
+        (padding runs repeat the first).
+      run: pixels per run.
+      views: rows of the kernel's view table (at least ``items``; padded with repeats of the first view).
+      pixels: the job's pixels, ``items * height * width``.
+    """
+
+    starts: np.ndarray
+    run: int
+    views: int
+    pixels: int
+
+
+def _rounded_calls(n: int) -> int:
+    """The smallest of 1, 2, 3 and ``m * 2**e`` (``m`` in 4..7) at least ``n``: at most a quarter of padding, few distinct sizes."""
+    if n <= 4:
+        return max(n, 1)
+    e = (n - 1).bit_length() - 3
+    return -(-n // (1 << e)) << e
+
+
+def plan_runs(items: int, shape: tuple[int, int], run: int = CHUNK, per_call: int = RUNS_PER_CALL) -> RunPlan:
+    """The eager plan: runs of ``run`` pixels over the whole job, in a rounded number of calls of ``per_call`` runs.
+
+    The kernel's shapes depend on the number of calls alone (the view size is data), so a sequence
+    of views of any sizes compiles it a few times.
+    """
+    h, w = (int(a) for a in shape)
+    npix = h * w
+    total = items * npix
+    n_runs = max(-(-total // run), items)  # a run per view at least: the view table has a row per run
+    calls = _rounded_calls(-(-n_runs // per_call))
+    first = np.arange(calls * per_call, dtype=np.int64) * run
+    first = np.where(first < total, first, 0)
+    view, rest = np.divmod(first, npix)
+    starts = np.stack([view, rest // w, rest % w], -1).astype(np.int32).reshape(calls, per_call, 3)
+    return RunPlan(starts=starts, run=run, views=calls * per_call, pixels=total)
+
+
+def plan_rows(items: int, shape: tuple[int, int], max_run: int = RUNS_PER_CALL * CHUNK) -> RunPlan:
+    """The traced plan (static shapes): each run is ``r`` whole rows of one view, ``r`` the largest divisor of the height with ``r * width <= max_run``.
+
+    The runs cover the job exactly (no padding), so the outputs reshape into the views for free.
+    """
+    h, w = (int(a) for a in shape)
+    r = max([d for d in range(1, h + 1) if h % d == 0 and d * w <= max_run] or [1])
+    view, block = np.divmod(np.arange(items * (h // r)), h // r)
+    starts = np.stack([view, block * r, np.zeros_like(view)], -1).astype(np.int32).reshape(-1, 1, 3)
+    return RunPlan(starts=starts, run=r * w, views=items, pixels=items * h * w)
+
+
+def exact_result(out, plan: RunPlan, shape: tuple[int, ...]):
+    """The job's pixels of a kernel output ``(steps, runs, run, ...)`` (its first ``plan.pixels`` values) as a ``jax.Array`` ``(*shape, ...)``.
+
+    On a CPU a concrete output's first pixels are a contiguous prefix of its buffer: the result is
+    that memory (a zero-copy numpy view given back to jax), not a copy and not a compiled slice.
+    """
+    import jax
+    import jax.numpy as jnp
+
+    tail = tuple(out.shape[3:])
+    if isinstance(out, jax.core.Tracer) or not _on_cpu(out):
+        flat = jnp.reshape(out, (-1,) + tail)
+        if flat.shape[0] != plan.pixels:
+            flat = flat[: plan.pixels]
+        return jnp.reshape(flat, tuple(shape) + tail)
+    host = np.asarray(out).reshape((-1,) + tail)[: plan.pixels].reshape(tuple(shape) + tail)
+    return jax.device_put(host, next(iter(out.devices())))
+
+
+def _on_cpu(a) -> bool:
+    return all(d.platform == "cpu" for d in a.devices())
 
 
 def plan_tiles(shapes, tile: int = TILE) -> TilePlan:
@@ -256,15 +186,12 @@ def plan_tiles(shapes, tile: int = TILE) -> TilePlan:
     )
 
 
-def split_calls(n: int, one_call: int = 0) -> list[tuple[np.ndarray, int]]:
-    """Indices ``0..n-1`` split into calls of the sizes in :data:`TILES_PER_CALL`, or one call of ``one_call`` for ``3/4 one_call < n <= one_call``.
+def split_calls(n: int) -> list[tuple[np.ndarray, int]]:
+    """Indices ``0..n-1`` split into calls of the sizes in :data:`TILES_PER_CALL`.
 
     Returns ``(indices, count)`` per call: ``indices`` has one of those sizes,
     its first ``count`` entries are real and the rest repeat the first one.
     """
-    if one_call and 3 * one_call < 4 * n <= 4 * one_call:
-        idx = np.arange(one_call)
-        return [(np.where(idx < n, idx, 0).astype(np.int32), n)]
     out, start = [], 0
     sizes = sorted(TILES_PER_CALL, reverse=True)
     for i, k in enumerate(sizes):

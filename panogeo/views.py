@@ -1,28 +1,25 @@
 """Perspective (gnomonic) views of an ERP panorama: the "gaze".
 
-For every view pixel the ray ``R @ (X_c, Y_c, 1)`` is turned into
-``(lon, lat)`` and then into ERP pixel coordinates, where the panorama is
-sampled (inverse mapping, as in the paper's appendix). One image serves any
-number of cameras: the image is shared, never copied per view.
+For every view pixel the ray ``R @ (X_c, Y_c, 1)`` is turned into ``(lon, lat)`` and then into
+ERP pixel coordinates, where the panorama is sampled (inverse mapping, as in the paper's
+appendix). One image serves any number of cameras: the image is shared, never copied per view.
 
-Two paths compute the same pixels with the same primitives:
+One implementation serves every caller. :func:`gaze` pads the panorama by one pixel
+(:func:`panogeo.sampling.pad_for_sampling`: a sample then reads one tap index, uint8 colour as one
+32-bit word per pixel) and runs one jitted kernel that walks the job's pixels in runs
+(:mod:`panogeo.tiles`): each run computes its pixels' map (packed as complex numbers, one loop) and
+samples it. Eagerly the runs are :data:`~panogeo.tiles.CHUNK` pixels laid end to end over all the
+views, the view size is data and the number of runs is rounded up to a few sizes, so the kernel
+compiles a bounded number of times whatever the view sizes; under a caller's ``jit`` / ``vmap`` /
+``grad`` the same kernel runs over whole rows of each view. Both return ``jax.Array``; their pixels
+are the same computation (:func:`_ray_uv`), so they agree to float rounding.
 
-- concrete cameras (outside ``jit``/``vmap``/``grad``): views are computed in
-  fixed-size chunks of row-major pixels (:mod:`panogeo.tiles`), so the kernel
-  compiles a bounded number of times per panorama size whatever the view
-  sizes; the chunks laid end to end are the views (returned as numpy). The
-  panorama is sampled padded by one pixel (:func:`panogeo.sampling.pad_erp`,
-  kept for the next call with the same jax array), which reads the same
-  pixels with a single tap index; the taps of cameras seen a second time are
-  kept (:data:`KEPT_VIEW_PIXELS`), so their next calls only blend; each kernel call writes into the
-  buffer of an earlier, already copied call of the same shape when one is kept
-  (:mod:`panogeo._donated`), not into new memory;
-- traced cameras or panoramas: one jitted computation at the camera's size,
-  vmapped over the camera batch, returning a jax array (differentiable).
+Nothing is kept between calls. To reuse a map (a fixed rig, video), hold a :class:`ViewSampler`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from functools import partial
 
 import jax
@@ -31,168 +28,171 @@ import numpy as np
 from jax import Array, lax
 
 from . import _validation as V
-from .camera import Camera, is_concrete, tile_params
+from ._math import small_int
+from .camera import Camera, is_concrete
 from .conventions import axis_center, focal_from_fov, lat_to_v, lon_to_u, pixel_ray_coefficients, rotation_from_ypr, xyz_to_lonlat
-from ._donated import DEAD, DonatingKernel
-from ._kept import KeptLRU
-from .sampling import aligned_copy, blend_padded_jit, compute_dtype, image_channels, pack_uv, packed_taps_jit, padded_erp, reads_words, sample_erp_uv, sample_packed_jit, unpack_uv
-from .tiles import CHUNK, chunk_rows_cols, plan_chunks, run_chunks
-
-KEPT_VIEW_PIXELS = 1 << 22
-"""Pixels of view samplers :func:`gaze` keeps between calls (about 50 MB of taps, bilinear); 0 keeps none.
-
-Like py360convert's kept samplers: a call with the cameras, panorama size and mode of a recent
-call (a fixed rig, video, a dataset's fixed views) only reads and blends the panorama. The
-least recently used samplers are dropped first; a job larger than the budget is never kept."""
-
-_kept_taps = KeptLRU(KEPT_VIEW_PIXELS)
-_seen_once = KeptLRU(64)  # keys of recent jobs not (yet) kept: a sampler is kept the second time its cameras come
+from .sampling import blend_padded, compute_dtype, image_channels, pack_uv, pad_for_sampling, padded_taps, sample_packed, unpack_uv
+from .tiles import RunPlan, exact_result, plan_rows, plan_runs
 
 
 def view_ray_coefficients(yaw, pitch, roll, fov_x, fov_y, width, height, convention: str) -> Array:
     """``(..., 3, 3)`` rows ``a, b, c`` of a view's pixel rays ``x a + y b + c`` (see :func:`~panogeo.conventions.pixel_ray_coefficients`).
 
-    Per view, not per pixel: computed once and shared by every pixel of the view (the barrier
-    keeps XLA from moving their trigonometry into the per-pixel loop).
+    ``width``/``height`` may be static ints or traced values. Per view, not per pixel: the kernels
+    compute it once and share it with every pixel of the view.
     """
     fx = focal_from_fov(fov_x, width, convention=convention)
     fy = focal_from_fov(fov_y, height, convention=convention)
-    k = pixel_ray_coefficients(rotation_from_ypr(yaw, pitch, roll), fx, fy, axis_center(width), axis_center(height))
-    return lax.optimization_barrier(k)
+    return pixel_ray_coefficients(rotation_from_ypr(yaw, pitch, roll), fx, fy, axis_center(width), axis_center(height))
 
 
-def coefficients_uv(k, xs, ys, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
-    """ERP coordinates ``(u, v)`` of view pixels at columns ``xs`` and rows ``ys`` (broadcast against each other), from a view's ray coefficients ``k`` ``(3, 3)``.
+def _ray_uv(k, xs, ys, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
+    """The single formula of a view's sampling map: ERP ``(u, v)`` of the rays ``x a + y b + c`` at view pixels ``(xs, ys)``.
 
-    The single formula of a view's sampling map: ``xs`` ``(1, w)`` and ``ys`` ``(h, 1)`` give the
-    grid, equal-shaped ``xs`` and ``ys`` any list of pixels (the chunked kernel), with the same
-    arithmetic per pixel.
+    ``k`` is the nine coefficients ``(a_x, a_y, a_z, b_x, b_y, b_z, c_x, c_y, c_z)``, each an array
+    broadcasting against ``xs`` and ``ys`` (one view's scalars, or one per pixel).
     """
-    x, y, z = (k[0, i] * xs + k[1, i] * ys + k[2, i] for i in range(3))
+    x, y, z = (k[i] * xs + k[3 + i] * ys + k[6 + i] for i in range(3))
     lon, lat = xyz_to_lonlat(x, y, z)
     return lon_to_u(lon, erp_hw[1]), lat_to_v(lat, erp_hw[0])
 
 
 def view_uv(yaw, pitch, roll, fov_x, fov_y, width, height, convention: str, xs, ys, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
-    """ERP coordinates ``(u, v)`` of view pixels at columns ``xs`` and rows ``ys`` of one view (see :func:`coefficients_uv`).
-
-    ``width``/``height`` (the view size) may be static ints or traced values.
-    """
+    """ERP coordinates ``(u, v)`` of view pixels at columns ``xs`` and rows ``ys`` of one view (see :func:`_ray_uv`)."""
     k = view_ray_coefficients(yaw, pitch, roll, fov_x, fov_y, width, height, convention)
-    return coefficients_uv(k, xs, ys, erp_hw)
+    return _ray_uv([k[..., r, i] for r in range(3) for i in range(3)], xs, ys, erp_hw)
 
 
-def _camera_uv(c: Camera, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
-    """``(u, v)`` of every pixel of one unbatched (traced) camera, each ``(height, width)``."""
-    dt = jnp.result_type(c.fov_x, c.fov_y)
-    return view_uv(c.yaw, c.pitch, c.roll, c.fov_x, c.fov_y, c.width, c.height, c.convention,
-                   jnp.arange(c.width, dtype=dt)[None, :], jnp.arange(c.height, dtype=dt)[:, None], erp_hw)
+def _pixel_uv(table: Array, start: Array, width, height, run: int, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
+    """``(u, v)``, each ``(run,)``, of ``run`` consecutive pixels of a job of views laid end to end, row-major.
+
+    ``start`` is ``(view, row, column)`` of the run's first pixel and ``table`` ``(T, 3, 3)`` the
+    views' ray coefficients; a run may span any number of views. A pixel's row and view come from
+    float products, exact because the run is short: ``(k + 0.5) / width`` lies at least
+    ``0.5 / width`` from an integer and its relative error is below ``2**-23``, so its floor is
+    exact while ``width + run < 2**22`` (likewise for rows; no vector integer division).
+    """
+    w = jnp.asarray(width).astype(jnp.int32)
+    h = jnp.asarray(height).astype(jnp.int32)
+    k = start[2] + jnp.arange(run, dtype=jnp.int32)
+    q = small_int(jnp.floor((k.astype(jnp.float32) + 0.5) * (1.0 / w.astype(jnp.float32))))
+    r = start[1] + q
+    p = small_int(jnp.floor((r.astype(jnp.float32) + 0.5) * (1.0 / h.astype(jnp.float32))))
+    view = jnp.minimum(start[0] + p, table.shape[0] - 1)  # past the job's last view: any view
+    return _coords_uv(table, view, k - q * w, r - p * h, erp_hw)
 
 
-def _chunk_uv(p: Array, origin: Array, chunk: int, convention: str, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
-    """``(u, v)``, each ``(chunk,)``, of ``chunk`` row-major pixels from ``origin`` of a view with parameters ``p`` (see ``tile_params``)."""
-    rows, cols = chunk_rows_cols(origin, p[5], chunk)
-    return view_uv(p[0], p[1], p[2], p[3], p[4], p[5], p[6], convention, cols.astype(p.dtype), rows.astype(p.dtype), erp_hw)
+def _rows_uv(table: Array, start: Array, width: int, run: int, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
+    """:func:`_pixel_uv` of a run of ``run // width`` whole rows of view ``start[0]`` from row ``start[1]`` (static sizes): the same pixels, their columns and rows by broadcasting."""
+    shape = (run // width, width)
+    cols = jnp.broadcast_to(jnp.arange(width, dtype=jnp.int32)[None, :], shape).reshape(-1)
+    rows = jnp.broadcast_to(start[1] + jnp.arange(run // width, dtype=jnp.int32)[:, None], shape).reshape(-1)
+    return _coords_uv(table, jnp.broadcast_to(start[0], cols.shape), cols, rows, erp_hw)
 
 
-def _map_cameras(fn, camera: Camera):
-    """Apply ``fn(single_camera)`` over the camera's batch axes (vmap over a flat batch)."""
-    shape = camera.batch_shape
+def _coords_uv(table: Array, view: Array, col: Array, row: Array, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
+    """The sampling map (:func:`_ray_uv`) at pixels ``(col, row)`` of views ``view``.
+
+    Each coefficient is gathered from its own column of the table (a scalar per pixel, fused into
+    the loop), not as a ``(run, 3, 3)`` array, which XLA writes to memory and reads back.
+    """
+    flat = table.reshape(table.shape[0], 9)
+    return _ray_uv([flat[:, j][view] for j in range(9)], col.astype(table.dtype), row.astype(table.dtype), erp_hw)
+
+
+def _table(params, width, height, convention: str):
+    """``(T, 3, 3)`` ray coefficients of ``T`` views from their ``(yaw, pitch, roll, fov_x, fov_y)`` rows, in the kernel (eager and traced alike)."""
+    dt = params.dtype
+    return view_ray_coefficients(*(params[:, i] for i in range(5)), jnp.asarray(width).astype(dt), jnp.asarray(height).astype(dt), convention)
+
+
+@partial(jax.jit, static_argnames=("run", "erp_hw", "convention", "out", "rows"))
+def _view_runs(source, params, starts, width, height, *, run: int, erp_hw: tuple[int, int], convention: str, out: tuple,
+               rows: int = 0):
+    """The views' kernel: ``(calls, runs_per_call, run, ...)`` per output, one loop iteration per call.
+
+    Args:
+      source: the panorama (padded here, :func:`~panogeo.sampling.pad_for_sampling`), or ``None`` for maps.
+      params: ``(T, 5)`` view angles (:func:`_params`); ``width``/``height``: the views' size
+        (traced or static).
+      starts: ``(calls, runs_per_call, 3)`` int32 ``(view, row, column)`` of each run's first pixel.
+      run: pixels per run.
+      out: ``("pixels", mode, channels)``, ``("taps", mode, dtype)`` or ``("uv",)``.
+      rows: the views' width when the runs are whole rows (:func:`~panogeo.tiles.plan_rows`), else 0.
+
+    The map is packed (one loop computes both coordinates) and materialised before the sampling
+    reads it (:func:`_pipelined`). A loop over calls keeps the temporaries one call's size.
+    """
+    table = _table(params, width, height, convention)
+
+    def uv_of(s):
+        if rows:
+            return jax.vmap(lambda st: pack_uv(*_rows_uv(table, st, rows, run, erp_hw)))(s)
+        return jax.vmap(lambda st: pack_uv(*_pixel_uv(table, st, width, height, run, erp_hw)))(s)
+
+    if out[0] == "uv":
+        second = unpack_uv
+    elif out[0] == "taps":
+        def second(uv):
+            index, weights = padded_taps(*unpack_uv(uv), erp_hw, out[1], out[2])
+            return (index,) + tuple(weights)
+    else:
+        padded = pad_for_sampling(source)
+
+        def second(uv):
+            return sample_packed(padded, uv, out[1], out[2])
+    zero = jnp.zeros(starts.shape[1:2] + (run,), jnp.result_type(table.dtype, jnp.complex64))
+    return _pipelined(uv_of, second, starts, zero)
+
+
+def _pipelined(first, second, xs, carry_like):
+    """``[second(first(x)) for x in xs]`` stacked, then one spare entry: ``(n + 1, ...)``; every ``first`` runs inside the loop.
+
+    In one XLA module a per-pixel map is fused into the sampling loop that reads it and recomputed
+    there for every tap (3-4x the time of two kernels; an optimization barrier does not stop it on
+    the CPU). So the loop is software-pipelined, and loop state is always materialised: walking the
+    calls backwards, the step at ``k`` samples call ``k``'s map, which came as loop state from the
+    step before, and computes call ``k - 1``'s map. The first step (``k = n``) samples the zero map
+    ``carry_like`` into the spare last entry, so the results are a prefix. Each map is computed by
+    the same loop body, so a view's pixels do not depend on its place in the job.
+    """
+    steps = jnp.concatenate([xs[:1], xs])  # step k computes the map of call k - 1 (step 0: a spare)
+    return lax.scan(lambda carry, x: (first(x), second(carry)), carry_like, steps, reverse=True)[1]
+
+
+def _params(camera: Camera):
+    """``(N, 5)`` angles of a camera's views, flat over its batch (numpy for a concrete camera)."""
     cam = camera.broadcast()
-    if not shape:
-        return fn(cam)
-    flat = jax.tree.map(lambda a: a.reshape(-1), cam)
-    out = jax.vmap(fn)(flat)
-    return jax.tree.map(lambda a: a.reshape(shape + a.shape[1:]), out)
+    fields = (cam.yaw, cam.pitch, cam.roll, cam.fov_x, cam.fov_y)
+    if is_concrete(camera):
+        return np.stack([np.asarray(f, np.float64).reshape(-1) for f in fields], -1)
+    return jnp.stack([jnp.reshape(f, (-1,)) for f in fields], -1)
 
 
-@partial(jax.jit, static_argnames=("erp_hw",))
-def _gaze_uv(camera: Camera, erp_hw: tuple[int, int]):
-    return _map_cameras(lambda c: _camera_uv(c, erp_hw), camera)
+def _run_job(source, camera: Camera, erp_hw: tuple[int, int], out: tuple) -> tuple[tuple[Array, ...], RunPlan]:
+    """Run :func:`_view_runs` over every pixel of ``camera``'s views: its raw outputs ``(calls, runs, run, ...)`` and the plan."""
+    params = _params(camera)
+    n = params.shape[0]
+    h, w = camera.height, camera.width
+    if is_concrete(camera) and (source is None or V.is_concrete(source)):
+        # Eagerly: the view size is data and the job's runs a rounded number, so compiles stay few.
+        plan = plan_runs(n, (h, w))
+        params = np.concatenate([params, np.repeat(params[:1], plan.views - n, 0)]).astype(jnp.result_type(float))
+        res = _view_runs(source, params, plan.starts, jnp.int32(w), jnp.int32(h), run=plan.run, erp_hw=erp_hw,
+                         convention=camera.convention, out=out)
+    else:
+        # Traced: static sizes, whole rows of each view.
+        plan = plan_rows(n, (h, w))
+        if is_concrete(camera):
+            params = params.astype(jnp.result_type(float))
+        res = _view_runs(source, params, plan.starts, w, h, run=plan.run, erp_hw=erp_hw, convention=camera.convention, out=out, rows=w)
+    return (res if isinstance(res, tuple) else (res,)), plan
 
 
-@partial(jax.jit, static_argnames=("mode",))
-def _gaze(erp: Array, camera: Camera, mode: str) -> Array:
-    hw = erp.shape[:2]
-    return _map_cameras(lambda c: sample_erp_uv(erp, *_camera_uv(c, hw), mode), camera)
-
-
-def _uv_chunks_of(params, origins, erp_hw, chunk, convention):
-    """``u + i v`` (complex, :func:`~panogeo.sampling.pack_uv`) ``(K, chunk)`` of ``K`` chunks of views: the map kernel.
-
-    Packed, ``u`` and ``v`` come out of one loop that computes each pixel's ray once (as two
-    outputs XLA computes them in two loops, each with its own ray: 1.3x the time).
-    """
-    return jax.vmap(lambda p, o: pack_uv(*_chunk_uv(p, o, chunk, convention, erp_hw)))(params, origins)
-
-
-_uv_chunks = DonatingKernel(_uv_chunks_of, static_argnames=("erp_hw", "chunk", "convention"))
-"""The jitted map kernel :func:`_uv_chunks_of` (it writes into a dead map when one fits, :mod:`panogeo._donated`)."""
-
-
-def _gaze_chunks(padded, params, origins, chunk, mode, convention, channels):
-    """``(K, chunk[, C])`` view pixels of ``K`` chunks of the panorama given padded (:func:`~panogeo.sampling.pad_erp`): the map kernel, then the sampling kernel.
-
-    Two compiled kernels, not one: in a single XLA module the per-pixel map is fused into the
-    sampling loop and recomputed there (about twice the time).
-    """
-    hp, wp = padded.shape[:2]
-    uv = _uv_chunks(params, origins, erp_hw=(hp - 2, wp - 2), chunk=chunk, convention=convention)
-    out = sample_packed_jit(padded, uv, mode=mode, channels=channels)
-    DEAD.give(uv)  # the next call's map writes into it, once this sampling has read it (jax orders the two)
-    return out
-
-
-def _chunked(camera: Camera, kernel, params=None, one_call: bool = False):
-    """Run a per-chunk view kernel over every view of a concrete camera; ``(*B, h, w, ...)`` numpy per kernel output.
-
-    ``params``: the camera's ``tile_params`` when the caller has them already; ``one_call``: the
-    kernel may cover a large job in one call (:func:`~panogeo.tiles.plan_chunks`).
-    """
-    params = tile_params(camera) if params is None else params
-    plan = plan_chunks(len(params), (camera.height, camera.width), one_call=one_call)
-    outs = [o.reshape(camera.batch_shape + o.shape[1:]) for o in run_chunks(kernel, plan, params[plan.item], plan.origin)]
-    return outs[0] if len(outs) == 1 else tuple(outs)
-
-
-def _gaze_concrete(padded: Array, camera: Camera, mode: str, channels: int | None):
-    """:func:`gaze` of concrete cameras and panorama (given padded): the chunked kernels, with the samplers of recent cameras kept.
-
-    A kept sampler is the taps of every kernel call (:func:`~panogeo.sampling.padded_taps`); a call
-    with them only blends (:func:`~panogeo.sampling.blend_padded`), the same arithmetic as the
-    sampling kernel, so the pixels are identical. ``run_chunks`` calls the kernel in call order.
-    Cameras seen for the first time take the map and sampling kernels and keep nothing: computing
-    and keeping taps costs more than sampling (a 1024x1024 uint8 view 13 ms against 9), which
-    only pays when the cameras come again.
-    """
-    hw = (padded.shape[0] - 2, padded.shape[1] - 2)
-    n_pixels = camera.height * camera.width * max(1, int(np.prod(camera.batch_shape)))
-    _kept_taps.set_budget(KEPT_VIEW_PIXELS)
-    fresh = partial(_gaze_chunks, padded, chunk=CHUNK, mode=mode, convention=camera.convention, channels=channels)
-    one_call = not reads_words(padded, channels)
-    if n_pixels > KEPT_VIEW_PIXELS:
-        return _chunked(camera, fresh, one_call=one_call)
-    dtype = compute_dtype(padded.dtype)
-    params = tile_params(camera)
-    key = (params.tobytes(), camera.batch_shape, camera.height, camera.width, camera.convention, hw, mode, dtype.name)
-    kept = _kept_taps.get(key)
-    if kept is not None:
-        taps = iter(kept)
-        return _chunked(camera, lambda p, o: blend_padded_jit(padded, *next(taps), channels=channels), params)
-    if _seen_once.get(key) is None:
-        _seen_once.put(key, True, 1)
-        return _chunked(camera, fresh, params, one_call=one_call)
-    computed = []
-
-    def kernel(p, o):
-        uv = _uv_chunks(p, o, erp_hw=hw, chunk=CHUNK, convention=camera.convention)
-        computed.append(packed_taps_jit(uv, hw, mode, dtype))
-        DEAD.give(uv)
-        return blend_padded_jit(padded, *computed[-1], channels=channels)
-
-    out = _chunked(camera, kernel, params)
-    _kept_taps.put(key, tuple(computed), n_pixels)
-    return out
+def _views_of(res: tuple, plan: RunPlan, camera: Camera):
+    """Each raw output as ``(*B, h, w, ...)`` (:func:`~panogeo.tiles.exact_result`); one array or a tuple."""
+    outs = tuple(exact_result(r, plan, camera.batch_shape + (camera.height, camera.width)) for r in res)
+    return outs if len(outs) > 1 else outs[0]
 
 
 def gaze_coordinates(camera: Camera, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
@@ -203,50 +203,105 @@ def gaze_coordinates(camera: Camera, erp_hw: tuple[int, int]) -> tuple[Array, Ar
       erp_hw: ``(H, W)`` of the panorama, ``W == 2 H``.
 
     Returns:
-      ``(u, v)``, each float ``(*B, height, width)``: ERP column in
-      ``[-0.5, W - 0.5]`` and row in ``[-0.5, H - 0.5]`` (pixel centres on
-      integers). Numpy arrays for a concrete camera, jax arrays under
-      jit/vmap/grad. Usable with :func:`panogeo.remap`, with ``cv2.remap``
-      after wrapping, or for cross-checks.
+      ``(u, v)``, each float ``jax.Array`` ``(*B, height, width)``: ERP column in
+      ``[-0.5, W - 0.5]`` and row in ``[-0.5, H - 0.5]`` (pixel centres on integers).
+      ``panogeo.remap(erp, u, v)`` equals ``gaze(erp, camera)``; for ``cv2.remap``, wrap and
+      convert with ``np.asarray``.
     """
     V.check_instance("camera", camera, Camera, "panogeo.Camera")
     hw = V.check_erp_hw("erp_hw", erp_hw)
-    if is_concrete(camera):
-        uv = _chunked(camera, partial(_uv_chunks, erp_hw=hw, chunk=CHUNK, convention=camera.convention), one_call=True)
-        return tuple(aligned_copy(a) for a in unpack_uv(uv))  # read in place by remap (a zero-copy jax view)
-    return _gaze_uv(camera, hw)
+    return _views_of(*_run_job(None, camera, hw, ("uv",)), camera)
 
 
 def gaze(erp, camera: Camera, *, mode: str = "bilinear") -> Array:
     """Render perspective views of an ERP panorama.
 
     Args:
-      erp: ``(H, W)`` or ``(H, W, C)`` panorama with ``W == 2 H``, any dtype
-        (uint8 photos, float images, integer label maps with ``"nearest"``).
-      camera: a :class:`Camera` with batch shape ``B`` (e.g. ``(N,)`` for N
-        views of the same image; the image is not copied per view).
+      erp: ``(H, W)`` or ``(H, W, C)`` panorama with ``W == 2 H``, any dtype (uint8 photos, float
+        images, integer label maps with ``"nearest"``); numpy or jax.
+      camera: a :class:`Camera` with batch shape ``B`` (e.g. ``(N,)`` for N views of the same
+        image; the image is not copied per view).
       mode: ``"bilinear"`` (default) or ``"nearest"``.
 
     Returns:
-      ``(*B, height, width)`` or ``(*B, height, width, C)`` array of
-      ``erp.dtype``: numpy when the camera and the image are concrete (tiled
-      kernel, bounded compiles), jax under jit/vmap/grad. Differentiable
-      w.r.t. ``erp`` and every camera angle and FoV (bilinear mode). Concrete
-      calls keep the sampler of cameras seen a second time
-      (:data:`KEPT_VIEW_PIXELS`): later calls with them read the same pixels
-      without computing the map again.
+      ``jax.Array`` ``(*B, height, width)`` or ``(*B, height, width, C)`` of ``erp.dtype``, the
+      same eagerly and under ``jit``/``vmap``/``grad``. Differentiable w.r.t. ``erp`` and every
+      camera angle and FoV (bilinear mode). Eagerly on a CPU the result is the kernel's output
+      itself (no copy); a job's pixels are rounded up to a few run counts, so the last
+      run's padding (under a quarter of the job) lives as long as the result.
 
     Raises:
-      ValueError: a non-2:1 image, a bad mode, bilinear on a boolean mask,
-        or a non-Camera ``camera``.
+      ValueError: a non-2:1 image, a bad mode, bilinear on a boolean mask, or a non-Camera
+        ``camera``.
     """
     V.check_erp_image("erp", erp)
     V.check_mode(mode)
     V.check_dtype_for_mode("erp", erp.dtype, mode)
     V.check_instance("camera", camera, Camera, "panogeo.Camera")
-    if is_concrete(camera) and V.is_concrete(erp):
-        return _gaze_concrete(padded_erp(erp), camera, mode, image_channels(erp))
-    return _gaze(jnp.asarray(erp), camera, mode)
+    erp = jnp.asarray(erp)
+    hw = tuple(erp.shape[:2])
+    return _views_of(*_run_job(erp, camera, hw, ("pixels", mode, image_channels(erp))), camera)
 
 
-__all__ = ["gaze", "gaze_coordinates", "view_uv"]
+@partial(jax.jit, static_argnames=("channels",))
+def _blend_runs(erp, taps, *, channels):
+    """A :class:`ViewSampler`'s kernel: pad ``erp`` and blend kept taps ``(calls, runs, run)``, one loop iteration per call."""
+    padded = pad_for_sampling(erp)
+    return lax.map(lambda t: blend_padded(padded, t[0], tuple(t[1:]), channels=channels), taps)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ViewSampler:
+    """The sampler of fixed cameras on panoramas of one size, kept by its owner: each call only reads and blends.
+
+    Like py360convert's kept samplers, without a hidden cache: the object holds its taps (the
+    top-left tap index and the bilinear weights of every view pixel, 12 bytes a pixel in float32)
+    and frees them when dropped. ``ViewSampler(camera, erp_hw)(erp)`` equals ``gaze(erp, camera)``:
+    the same map and the same blend (integer images to the last bit; float ones to an ulp, where XLA
+    rounds a blend of taps read from memory differently).
+
+    Attributes:
+      camera: the concrete cameras (batch shape ``B``).
+      erp_hw: ``(H, W)`` of the panoramas it samples.
+      mode: ``"bilinear"`` or ``"nearest"``.
+      dtype: the float dtype of the weights: ``float32`` (images of every dtype but float64).
+    """
+
+    camera: Camera
+    erp_hw: tuple[int, int]
+    mode: str = "bilinear"
+    dtype: str = "float32"
+    _taps: tuple = dataclasses.field(default=(), repr=False)
+    _plan: RunPlan | None = dataclasses.field(default=None, repr=False)
+
+    def __post_init__(self):
+        V.check_instance("camera", self.camera, Camera, "panogeo.Camera")
+        if not is_concrete(self.camera):
+            raise ValueError("ViewSampler needs a concrete camera (under jit, call gaze)")
+        hw = V.check_erp_hw("erp_hw", self.erp_hw)
+        V.check_mode(self.mode)
+        dtype = compute_dtype(self.dtype)
+        taps, plan = _run_job(None, self.camera, hw, ("taps", self.mode, dtype))
+        object.__setattr__(self, "erp_hw", hw)
+        object.__setattr__(self, "dtype", dtype.name)
+        object.__setattr__(self, "_taps", taps)
+        object.__setattr__(self, "_plan", plan)
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the kept taps."""
+        return sum(int(t.nbytes) for t in self._taps)
+
+    def __call__(self, erp) -> Array:
+        """The views of ``erp`` ``(H, W[, C])``: ``jax.Array`` ``(*B, height, width[, C])`` of ``erp.dtype``."""
+        hw = V.check_erp_image("erp", erp)
+        if hw != self.erp_hw:
+            raise ValueError(f"erp has size {hw} but this sampler was made for {self.erp_hw}")
+        V.check_dtype_for_mode("erp", erp.dtype, self.mode)
+        if compute_dtype(erp.dtype).name != self.dtype:
+            raise ValueError(f"erp of dtype {erp.dtype} interpolates in {compute_dtype(erp.dtype).name}; make the sampler with dtype=that")
+        erp = jnp.asarray(erp)
+        return _views_of((_blend_runs(erp, self._taps, channels=image_channels(erp)),), self._plan, self.camera)
+
+
+__all__ = ["ViewSampler", "gaze", "gaze_coordinates", "view_uv"]

@@ -13,6 +13,12 @@ os.environ.setdefault("PANOGEO_COMPILATION_CACHE", "off")
 
 import pytest
 
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "slow: minutes of CPU (a Ray cluster on this machine); deselect with -m 'not slow'")
+
+
 FIXTURES = Path(__file__).resolve().parents[1].parent / "shared" / "fixtures"
 
 

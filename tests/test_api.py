@@ -17,6 +17,7 @@ POSITIONAL_DATA = {
     "rotation_from_ypr": {"roll"},
     "rotate_erp": {"yaw", "pitch", "roll"},
     "e2c": {"face_w"},
+    "fit_camera": {"init"},  # the issue's signature: fit_camera(photo, erp, init=None, *, ...)
     "enable_compilation_cache": {"path"},
     "Grid.cells": {"indices"},
     # The peers' own positional signatures (py360convert.e2p, pytorch360convert.e2p), angles and sizes.

@@ -71,6 +71,20 @@ def test_cli_help_documents_every_option(capsys):
             assert "--" + f.name.replace("_", "-") in text
 
 
+def test_pap_help_lists_every_command(capsys):
+    with pytest.raises(SystemExit):
+        cli_main(["--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    for command in ("predict", "eval", "pap eval merge", "score", "report", "synth", "demo", "pap dataset qa", "pap dataset pseudo", "pap dataset stats", "pap annotate"):
+        assert command in text, command
+    assert "{predict,eval,demo,dataset,annotate}" in text
+    assert cli_main(["dataset", "--help"]) == 0  # what the list names answers its own --help
+    assert "pseudo" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        cli_main(["dataset", "pseudo", "--help"])
+    assert "--ray-address" in capsys.readouterr().out
+
+
 def test_demo_runs(tmp_path):
     assert cli_main(["demo", "--out", str(tmp_path)]) == 0
     assert (tmp_path / "red_chair" / "trace.png").is_file()

@@ -45,7 +45,7 @@ def _query(rng, erp, erp_hw):
     w, h = int(rng.integers(20, 200)), int(rng.integers(20, 200))
     cam = pg.Camera.from_degrees(rng.uniform(-180, 180), rng.uniform(-80, 80), 0.0, rng.uniform(20, 120), width=w, height=h)
     view = pg.gaze(erp, cam)
-    mask = view[..., 0] > 127
+    mask = np.asarray(view)[..., 0] > 127  # host work on a jax result: numpy (jnp ops compile per shape)
     res = pg.backproject_window(mask, cam, erp_hw)
     return view, res
 
@@ -61,7 +61,7 @@ def test_distinct_queries_after_warmup_compile_nothing():
     for _ in range(12):
         view, res = _query(rng, erp, erp_hw)
         sizes.add(view.shape[:2])
-        assert res.valid.any()
+        assert np.asarray(res.valid).any()
     assert len(sizes) == 12  # every query a new view size and window
     assert _compiles() - before == 0
 

@@ -83,8 +83,8 @@ def test_rotate_erp_round_trip_and_yaw_is_a_roll():
 @pytest.mark.parametrize("convention", ["centers", "edges"])
 @pytest.mark.parametrize("cube_format", ["dice", "horizon", "list"])
 def test_c2e_one_index_sampler_equals_the_four_tap_blend(cube_format, convention):
-    """The concrete c2e reads one tap index per pixel and re-blends the face-edge pixels from their own four taps: the
-    pixels of a blend of the four taps everywhere (``blend_taps``, the kernel it replaced), to the last bit."""
+    """CubemapSampler reads one tap index per pixel and re-blends the face-edge pixels from their own four taps: the
+    pixels of a blend of the four taps everywhere (``blend_taps``), to the last bit; c2e (one kernel) to float rounding."""
     import jax
 
     from panogeo import cubemap, sampling
@@ -103,6 +103,7 @@ def test_c2e_one_index_sampler_equals_the_four_tap_blend(cube_format, convention
             indices, weights = cubemap._c2e_map(fw, hw, mode, convention)
             taps = tuple(jnp.asarray(cubemap._layout_index(np.asarray(i).astype(np.int64), fw, layout).astype(np.uint32)) for i in indices)
             want = np.asarray(four(jnp.asarray(src).reshape((-1,) + faces.shape[3:]), taps, weights))
-            np.testing.assert_array_equal(pg.c2e(cube, hw, mode=mode, cube_format=cube_format, convention=convention), want)
-            traced = np.asarray(cubemap._c2e(jnp.asarray(faces), hw, mode, convention))
+            sampler = pg.CubemapSampler(fw, hw, mode=mode, cube_format=cube_format, convention=convention)
+            np.testing.assert_array_equal(sampler(cube), want)
+            traced = np.asarray(pg.c2e(cube, hw, mode=mode, cube_format=cube_format, convention=convention))
             assert np.abs(want.astype(np.float64) - traced).max() <= 1e-6  # vectorised and scalar code may round apart

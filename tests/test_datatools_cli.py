@@ -13,7 +13,7 @@ import httpx
 import pytest
 
 from pap_agent.cli import main as cli_main
-from pap_agent.datatools.annotate.server import is_loopback
+from pap_agent.preflight import is_loopback
 from pap_agent.datatools.qa import read_queue
 from pap_agent.eval.synth import generate
 
@@ -151,3 +151,41 @@ def test_pap_annotate_refuses_a_bad_or_busy_port_in_one_line(panoramas, tmp_path
     assert proc.stdout == "" and proc.stderr.count("\n") == 1, proc
     assert f"--port {port}: address already in use on 127.0.0.1" in proc.stderr
     assert not (tmp_path / "ds").exists()  # nothing started: no dataset folder made
+
+
+def test_pap_annotate_on_loopback_needs_the_token_and_holds_the_dataset(panoramas, tmp_path):
+    """The token from PAP_ANNOTATE_TOKEN (not the command line), a foreign Host refused, and a second server on the dataset stopped in one line."""
+    a = tmp_path / "a.txt"
+    a.write_text('{"object": "red thing", "affordance_question": "Where is it?"}')
+    assert cli_main(["dataset", "qa", str(panoramas), "--out", str(tmp_path / "qa"), "--scripted-vlm", str(a), "--erp-width", "64", "--face-size", "8", "--no-progress"]) == 0
+    bad = tmp_path / "ds" / "office" / "room" / "lamp"  # a malformed object already in the dataset: named at start
+    bad.mkdir(parents=True)
+    (bad / "affordance_question.txt").write_text("Where is the lamp?\n")
+    (bad / "annotation.json").write_text('{"version": 1, "history": "x"}')
+    port, port2 = _free_port(), _free_port()
+    env = dict(os.environ, PYTHONPATH=str(ROOT), PAP_ANNOTATE_TOKEN="from-the-env")
+    cmd = [sys.executable, "-m", "pap_agent.cli", "annotate", str(tmp_path / "ds"), "--queue", str(tmp_path / "qa"), "--segmenter", "fill"]
+    proc = subprocess.Popen(cmd + ["--port", str(port)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    try:
+        line = proc.stdout.readline()
+        assert f"open http://127.0.0.1:{port}/?token=from-the-env" in line, line
+        skipped = proc.stdout.readline()
+        assert "skipped office/room/lamp: annotation.json: 'history' must be a list" in skipped, skipped
+        url = f"http://127.0.0.1:{port}"
+        for _ in range(100):
+            try:
+                r = httpx.get(url + "/api/info", timeout=2)
+                break
+            except httpx.TransportError:
+                time.sleep(0.1)
+        assert r.status_code == 401
+        assert httpx.get(url + "/api/info", headers={"X-Token": "from-the-env"}, timeout=5).status_code == 200
+        assert httpx.get(url + "/api/info", headers={"X-Token": "from-the-env", "Host": f"evil.example:{port}"}, timeout=5).status_code == 403
+        second = subprocess.run(cmd + ["--port", str(port2)], capture_output=True, text=True, env=env, timeout=120)
+        assert second.returncode == 2 and second.stdout == "" and second.stderr.count("\n") == 1, second
+        assert f"already being served by pid {proc.pid}" in second.stderr and f"http://127.0.0.1:{port}/" in second.stderr, second.stderr
+        assert "from-the-env" not in second.stderr
+    finally:
+        proc.terminate()
+        proc.wait(timeout=20)
+        proc.stdout.close()

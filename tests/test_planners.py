@@ -99,17 +99,27 @@ def test_split_calls_use_the_fixed_sizes_and_cover_each_tile_once():
         np.testing.assert_array_equal(real, np.arange(n))
 
 
-def test_a_job_filling_most_of_the_one_call_size_is_one_call():
-    """More than 3/4 of ``one_call`` (and at most it): one padded call; else the fixed sizes."""
-    for n in (769, 800, 1024):
-        (idx, count), = tiles.split_calls(n, 1024)
-        assert len(idx) == 1024 and count == n
-        np.testing.assert_array_equal(idx[:n], np.arange(n))
-        assert (idx[n:] == 0).all()
-    for n in (768, 1025, 2048, 100):
-        assert all(len(idx) in tiles.TILES_PER_CALL for idx, _ in tiles.split_calls(n, 1024))
-    assert tiles.plan_chunks(16, (1024, 1024), one_call=True).calls()[0][0].size == tiles.ONE_CALL_CHUNKS
-    assert len(tiles.plan_chunks(16, (1024, 1024)).calls()) == 16
+def test_eager_run_plans_cover_the_job_once_in_a_few_rounded_call_counts():
+    """Runs laid end to end over the views start where the job's pixels are; the call count is rounded to few sizes."""
+    for items, shape in ((1, (1024, 1024)), (3, (601, 1200)), (16, (1024, 1024)), (2, (130, 128))):
+        plan = tiles.plan_runs(items, shape)
+        h, w = shape
+        flat = np.arange(plan.starts.shape[0] * plan.starts.shape[1]) * tiles.CHUNK
+        real = flat < items * h * w
+        view, row, col = plan.starts.reshape(-1, 3).T
+        np.testing.assert_array_equal((view * h * w + row * w + col)[real], flat[real])
+        assert plan.views == plan.starts.shape[0] * plan.starts.shape[1] >= items and plan.pixels == items * h * w
+        assert plan.starts.shape[0] * plan.starts.shape[1] * tiles.CHUNK < 1.26 * items * h * w + 2 * tiles.RUNS_PER_CALL * tiles.CHUNK
+    sizes = {tiles.plan_runs(1, (int(h), 1200)).starts.shape[0] for h in np.linspace(600, 1200, 200)}
+    assert len(sizes) <= 5  # 200 view sizes, five kernel shapes
+
+
+def test_traced_row_plans_are_exact_whole_rows():
+    for items, shape in ((1, (20, 24)), (3, (601, 1200)), (2, (1024, 1024))):
+        plan = tiles.plan_rows(items, shape)
+        rows = plan.run // shape[1]
+        assert plan.run % shape[1] == 0 and shape[0] % rows == 0 and plan.pixels == items * shape[0] * shape[1]
+        assert plan.starts.shape[0] * plan.run == plan.pixels
 
 
 def test_tile_plan_assembles_rectangles():

@@ -47,7 +47,10 @@ def inputs(tmp_path_factory):
 @pytest.fixture(scope="module")
 def ray_instance():
     ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False)
+    from pap_agent.executors import init_ray, is_loopback
+
+    init_ray(num_cpus=2)  # on 127.0.0.1 (ray.init's _node_ip_address="127.0.0.1" alone is not kept by Ray 2.61)
+    assert all(is_loopback(n["NodeManagerAddress"]) for n in ray.nodes()), [n["NodeManagerAddress"] for n in ray.nodes()]
     yield ray.get_runtime_context().gcs_address
     ray.shutdown()
 
@@ -272,6 +275,13 @@ def test_parquet_export_round_trips_every_mask(inputs, tmp_path):
         q = json.loads((Path(s.mask).parent / "annotation.json").read_text())["pseudo_label"]["quality"]
         assert row["pseudo"] and row["status"] == "annotated" and row["object"] in ("red box", "grey wall")
         assert row["detector_score"] == q["detector_score"] and row["border_free"] == q["border_free"] and row["views"] == q["views"]
+        # Each label's BFoV and rotated BFoV: boxes that hold the mask, the rotated one no larger.
+        m = decoded > 127
+        box, rbox = np.asarray(row["bfov"]), np.asarray(row["rbfov"])
+        assert box.shape == (4,) and rbox.shape == (5,)
+        np.testing.assert_allclose(box, pg.bfov_from_mask(m)[:4], atol=1e-5)
+        assert np.asarray(pg.bfov_mask(box, m.shape))[m].all() and np.asarray(pg.bfov_mask(rbox, m.shape))[m].all()
+        assert float(pg.bfov_solid_angle(rbox)) <= float(pg.bfov_solid_angle(box)) * (1 + 1e-6) < 4 * pg.solid_angle_fraction(m) * np.pi * 4
 
 
 def test_quality_signals_from_the_views():
@@ -329,6 +339,7 @@ def test_executor_choices_and_gpus():
     [
         (["--min-quality", "iou=1"], "--min-quality iou=1: each rule is KEY=VALUE"),
         (["--ray-address", "auto"], "--ray-address and --ray-gpus-per-worker need --executor ray"),
+        (["--ray-node-ip", "127.0.0.1"], "--ray-node-ip needs --executor ray"),
         (["--export-dir", "x"], "--export-dir needs --export parquet"),
         (["--workers", "0"], "argument --workers: must be >= 1"),
     ],
