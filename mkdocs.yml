@@ -47,8 +47,10 @@ nav:
       - Views and sampling: api/views.md
       - Back-projection and windows: api/backprojection.md
       - Cubemaps and rotation: api/cubemap.md
+      - Fitting cameras: api/fitting.md
       - Regions and planning: api/regions.md
       - Masks: api/masks.md
+      - Spherical boxes (BFoV): api/bfov.md
       - Spherical coordinates: api/spherical.md
       - Conventions: api/conventions.md
       - Peers: api/peers.md

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-MARKERS = ("<!-- before-after -->", "<!-- budget -->", "<!-- budget-16 -->", "<!-- peers -->", "<!-- compiles -->", "<!-- pipeline -->", "<!-- viewcap -->", "<!-- ceilings -->", "<!-- follow -->", "<!-- follow-2976 -->", "<!-- methods -->", "<!-- engine -->")
+MARKERS = ("<!-- one-path -->", "<!-- peers -->", "<!-- compiles -->", "<!-- pipeline -->", "<!-- viewcap -->", "<!-- ceilings -->", "<!-- follow -->", "<!-- follow-2976 -->", "<!-- methods -->", "<!-- engine -->", "<!-- bfov -->")
 
 
 def replace_section(path: Path, marker: str, section: str) -> None:

@@ -116,8 +116,9 @@ def cv2_map_for(cams: pg.Camera, erp_hw):
     return u.astype(np.float32), np.asarray(v).astype(np.float32)
 
 
-FRESH = "panogeo, a new camera each call"
-"""The views row without kept samplers: the map and the sampling of every call (what the floor target is judged on)."""
+EAGER = "panogeo gaze, a new camera each call"
+JIT = "jax.jit(panogeo.gaze), a new camera each call"
+"""The one path, called eagerly and inside a caller's jit: the map and the sampling of every call."""
 
 
 def bench_views(P, repeat, before=None):
@@ -125,6 +126,7 @@ def bench_views(P, repeat, before=None):
     rng = np.random.default_rng(0)
     erp8 = rng.integers(0, 255, (1000, 2000, 3)).astype(np.uint8)
     erpf = erp8.astype(np.float32) / 255
+    jitted = jax.jit(pg.gaze)
     for n_views in (1, 16):
         yaws = np.linspace(-180, 180, n_views, endpoint=False) + 7.0
         cams = pg.Camera.from_degrees(yaws, 10.0, 0.0, 90.0, width=1024, height=1024)
@@ -132,13 +134,15 @@ def bench_views(P, repeat, before=None):
             case = f"e2p 2000x1000 -> {n_views} x 1024x1024 ({dtype})"
             fns = {}
             e_j = jax.device_put(erp)
-            fns["panogeo"] = lambda e_j=e_j, cams=cams: pg.gaze(e_j, cams)
-            fresh = fresh_cameras(yaws)
-            fns[FRESH] = lambda e_j=e_j, fresh=fresh: pg.gaze(e_j, next(fresh))
+            fresh, fresh_j = fresh_cameras(yaws), fresh_cameras(yaws)
+            fns[EAGER] = lambda e_j=e_j, fresh=fresh: pg.gaze(e_j, next(fresh))
+            fns[JIT] = lambda e_j=e_j, fresh=fresh_j: jitted(e_j, next(fresh))
+            sampler = pg.ViewSampler(cams, erp.shape[:2])
+            fns["panogeo ViewSampler (its taps kept by the caller)"] = lambda e_j=e_j, sampler=sampler: sampler(e_j)
             if before is not None:
                 cams_b = before.Camera.from_degrees(yaws, 10.0, 0.0, 90.0, width=1024, height=1024)
-                fns["panogeo before"] = lambda e_j=e_j, cams_b=cams_b: before.gaze(e_j, cams_b)
-            map_u, map_v = (jax.device_put(m) for m in pg.gaze_coordinates(cams, erp.shape[:2]))  # the map stays on the device
+                fns["panogeo before (same camera each call)"] = lambda e_j=e_j, cams_b=cams_b: before.gaze(e_j, cams_b)
+            map_u, map_v = pg.gaze_coordinates(cams, erp.shape[:2])  # the map stays on the device
             fns["panogeo remap (precomputed map)"] = lambda e_j=e_j, map_u=map_u, map_v=map_v: pg.remap(e_j, map_u, map_v)
             if "py360convert" in P:
                 m = P["py360convert"]
@@ -168,8 +172,11 @@ def bench_cubemap(P, repeat, before=None):
     rng = np.random.default_rng(1)
     erp8 = rng.integers(0, 255, (1000, 2000, 3)).astype(np.uint8)
     rows = []
+    faces = pg.face_cameras(512)
     for dtype, erp in (("uint8", erp8), ("float32", erp8.astype(np.float32) / 255)):
-        fns = {"panogeo": lambda erp=erp: pg.e2c(erp, 512, cube_format="horizon")}
+        sampler = pg.ViewSampler(faces, erp.shape[:2])
+        fns = {"panogeo e2c": lambda erp=erp: pg.e2c(erp, 512, cube_format="horizon"),
+               "panogeo e2c with kept face taps (ViewSampler)": lambda erp=erp, s=sampler: pg.faces_to_format(s(erp), cube_format="horizon")}
         if before is not None:
             fns["panogeo before"] = lambda erp=erp: before.e2c(erp, 512, cube_format="horizon")
         if "py360convert" in P:
@@ -179,12 +186,14 @@ def bench_cubemap(P, repeat, before=None):
             t = torch.from_numpy(erp)
             fns["pytorch360convert"] = lambda m=m, t=t: m.e2c(t, 512, cube_format="horizon", channels_first=False)
         if "cv2" in P:
-            mu, mv = cv2_map_for(pg.face_cameras(512), erp.shape[:2])
+            mu, mv = cv2_map_for(faces, erp.shape[:2])
             fns[FLOOR] = remap_floor(erp, mu, mv)
         rows.append((f"e2c 2000x1000 -> 6 faces of 512 ({dtype})", measure(fns, repeat)))
     for dtype, erp in (("uint8", erp8), ("float32", erp8.astype(np.float32) / 255)):
         dice = np.asarray(pg.e2c(erp, 512, cube_format="dice"))
-        fns = {"panogeo": lambda dice=dice: pg.c2e(dice, (1000, 2000))}
+        sampler = pg.CubemapSampler(512, (1000, 2000))
+        fns = {"panogeo c2e": lambda dice=dice: pg.c2e(dice, (1000, 2000)),
+               "panogeo CubemapSampler (its map kept by the caller)": lambda dice=dice, s=sampler: s(dice)}
         if before is not None:
             fns["panogeo before"] = lambda dice=dice: before.c2e(dice, (1000, 2000))
         if "py360convert" in P:
@@ -255,9 +264,10 @@ def to_markdown(sections, before_label: str | None = None) -> str:
         "(compiles included where the case is the first to need a kernel shape); warm: the median of the timed calls "
         "after 3, in ms, every library's calls interleaved round-robin in a new order every round, each call under 0.1 s preceded by an untimed "
         "settling call of its own (a call right after another library's single-threaded work runs up to 1.5x slower, "
-        "whichever library it is). The views repeat one camera: py360convert's `(cached map)` rows reuse its kept "
-        "samplers and `panogeo` rows panogeo's kept taps (a camera's second call keeps them); the `a new camera each "
-        "call` rows change the camera every call, so nothing kept is reused. Ratios = warm / the fastest peer library's warm "
+        "whichever library it is). py360convert's `(cached map)` rows repeat one camera and reuse its kept "
+        "samplers; panogeo keeps nothing between calls: its `a new camera each call` rows (eager, and inside a caller's "
+        "`jax.jit`) compute the map and sample every call, and the `ViewSampler` / `CubemapSampler` rows are the "
+        "explicit reuse, an object the caller holds. Ratios = warm / the fastest peer library's warm "
         f"(`vs peer`), and warm / `{FLOOR}`'s warm (`vs floor`: OpenCV sampling with the same map computed beforehand, into outputs allocated once, "
         "the cost of sampling alone); < 1 means faster. Page faults: the median minor page faults of a timed call (memory "
         "mapped anew and zeroed as it is first written; what varies most with the process's history). "

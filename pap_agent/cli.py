@@ -1,4 +1,4 @@
-"""The ``pap`` command line: ``pap predict``, ``pap eval`` (and merge / score / report / synth) and ``pap demo``.
+"""The ``pap`` command line: ``pap predict``, ``pap eval`` (and merge / score / report / synth), ``pap demo``, and the data tools ``pap dataset qa | pseudo | stats`` and ``pap annotate``.
 
 Every :class:`~pap_agent.config.PapConfig` option has a flag of the same name
 (``--grid-cols 5``); ``--preset`` picks the starting point. Every argument
@@ -39,8 +39,8 @@ EXTRA_MODULES = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The ``pap`` argument parser (predict, eval, demo)."""
-    ap = Parser(prog="pap", description="Panoramic affordance prediction (PAP) on equirectangular panoramas. Data tools: pap dataset qa | stats, pap annotate (each with --help).", epilog=__doc__.split("\n\n", 2)[2], formatter_class=argparse.RawDescriptionHelpFormatter)
+    """The ``pap`` argument parser (predict, eval, demo; dataset and annotate are listed, and dispatched before parsing)."""
+    ap = Parser(prog="pap", description="Panoramic affordance prediction (PAP) on equirectangular panoramas. Every command: pap COMMAND --help.", epilog=__doc__.split("\n\n", 2)[2], formatter_class=argparse.RawDescriptionHelpFormatter)
     from .compile_cache import HELP as CACHE_HELP
 
     ap.add_argument("--compilation-cache", metavar="DIR", help=CACHE_HELP)  # taken off any command line before parsing
@@ -74,6 +74,9 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="run the pipeline on a generated panorama with oracle/stand-in models")
     d.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (default: out/demo)")
     d.add_argument("--preset", choices=sorted(PRESETS), default="paper")
+    # Listed here for --help only: _dispatch hands them to pap_agent.datatools before this parser runs.
+    sub.add_parser("dataset", add_help=False, help="data tools: 'pap dataset qa' (propose questions for a folder of panoramas), 'pap dataset pseudo' (the data engine: pseudo-label every question, resumable, local threads or Ray), 'pap dataset stats' (figure and tables of a dataset)")
+    sub.add_parser("annotate", add_help=False, help="'pap annotate DATASET': the web app that reviews and edits labels")
     return ap
 
 
@@ -96,14 +99,15 @@ def _predict(args) -> int:
     from .methods import get_method
 
     method = preflight.check_method_args(args)
-    needs = get_method(method).needs
+    the_method = get_method(method, getattr(args, "method_input", "resized"))
+    needs = the_method.needs
     preflight.check_model_args(args, need_vlm="vlm" in needs, need_detector="detector" in needs)
     vlm, detector, segmenter = preflight.build_backends(args, need_vlm="vlm" in needs, need_detector="detector" in needs)
 
     from .trace import write_outputs
 
     try:
-        pred = get_method(method).predict(erp, args.task, config, vlm=vlm, detector=detector, segmenter=segmenter)
+        pred = the_method.predict(erp, args.task, config, vlm=vlm, detector=detector, segmenter=segmenter)
     except ValueError as e:  # the image failed to decode at another scale
         raise ArgError(f"IMAGE {e}") from None
     try:

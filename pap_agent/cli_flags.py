@@ -59,6 +59,7 @@ def add_method_flags(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("method")
     g.add_argument("--method", choices=METHOD_NAMES, default="pap", help="pap (default), or a perspective baseline run on the ERP as the paper's appendix runs it (official code step by step; the README's methods table)")
     g.add_argument("--grounder", choices=GROUNDER_NAMES, help="PAP with this method as its grounding stage: its boxes and points on each gaze view, then SAM-2; its model from --detector-base-url/--detector-model or --detector qwen:PATH")
+    g.add_argument("--method-input", choices=["resized", "original"], default="resized", help="vision-reasoner / affordance-r1: resized (default): the method is handed the ERP at 840x840 and SAM-2 segments that; original: the VLM still gets 840x840, SAM-2 the full-resolution ERP with the boxes scaled up")
 
 
 def add_model_flags(p: argparse.ArgumentParser) -> None:
@@ -77,4 +78,6 @@ def add_model_flags(p: argparse.ArgumentParser) -> None:
     m.add_argument("--detector-model", default="IDEA-Research/Rex-Omni", help="model name for rex-omni-http")
     m.add_argument("--segmenter", help="sam2[:PATH] (default), sam[:PATH], or box (fills detector boxes; a stand-in)")
     m.add_argument("--device", help="torch device for in-process models: cpu, cuda, cuda:N, mps (default: cuda, mps, then cpu)")
-    m.add_argument("--dtype", choices=["float32", "bfloat16", "float16"], help="torch dtype for in-process models")
+    m.add_argument("--dtype", choices=["float32", "bfloat16", "float16"], help="torch dtype the in-process models' weights load in (SAM / SAM-2 stay float32 unless given)")
+    m.add_argument("--segmenter-dtype", choices=["auto", "float32", "bfloat16", "float16"], help="precision of the SAM / SAM-2 call: auto (bf16 autocast on CUDA), float32 (no autocast), bfloat16/float16 (autocast on any device); default: the method's own (vision-reasoner float32, affordance-r1 and a4-agent bfloat16, pap auto)")
+    m.add_argument("--vlm-generation-config", type=Path, help="the served VLM checkpoint's generation_config.json (a4-agent's local thinker asks with its sampling values; default: looked up by --vlm-model in a local folder or the Hugging Face cache, else greedy)")

@@ -15,17 +15,42 @@ import threading
 from pathlib import Path
 
 
+def _umask() -> int:
+    """The process's umask: from /proc on Linux, else read by setting it back (under a lock)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    with _UMASK_LOCK:
+        mask = os.umask(0o022)
+        os.umask(mask)
+    return mask
+
+
+_UMASK_LOCK = threading.Lock()
+
+
 def atomic_write(path, data: bytes | str) -> Path:
     """Write ``data`` to ``path`` so that readers see the old file or the whole new one, never a part.
 
     The bytes go to a temporary file in the same folder, are fsynced, and the
     file is renamed over ``path`` (``os.replace`` is atomic on POSIX and Windows).
+    An existing file keeps its permission bits; a new one gets the usual
+    ``0o666`` less the umask (``mkstemp``'s 0600 would hide a shared dataset's
+    files from the rest of its group).
     """
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     raw = data.encode("utf-8") if isinstance(data, str) else data
+    try:
+        mode = p.stat().st_mode & 0o7777
+    except OSError:
+        mode = 0o666 & ~_umask()
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
     try:
+        os.chmod(tmp, mode)
         with os.fdopen(fd, "wb") as f:
             f.write(raw)
             f.flush()

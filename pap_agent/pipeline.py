@@ -268,7 +268,7 @@ def predict(image, task: str, config: PapConfig | None = None, *, vlm: VLM, dete
     if routing.failure is None:
         if plan.cameras is not None:
             source = src.full() if config.gaze_source == "full" else gaze_source(src, plan.cameras)
-            images = np.asarray(pg.gaze(np.asarray(source), plan.cameras, mode="bilinear"))  # numpy: padded on the host, no device copy
+            images = np.array(pg.gaze(np.asarray(source), plan.cameras, mode="bilinear"))  # a writable host copy: torch backends wrap it
             timings["gaze"] = time.perf_counter() - t
             t = time.perf_counter()
             n = plan.cameras.batch_shape[0]

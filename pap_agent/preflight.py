@@ -32,6 +32,19 @@ MODEL_TYPES = {
 _HUB_ID = re.compile(r"^[A-Za-z0-9][\w.-]*(/[\w.-]+)?$")
 
 
+def is_loopback(host: str) -> bool:
+    """True for ``localhost`` and the loopback addresses (127.0.0.0/8, ::1; IPv6 in brackets too)."""
+    import ipaddress
+
+    host = host.strip("[]")
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
 class ArgError(ValueError):
     """A bad argument or input; the message names the argument."""
 
@@ -160,18 +173,42 @@ def check_device(device: str | None) -> None:
 def check_method_args(args) -> str:
     """``--method`` and ``--grounder`` go together (a grounder is PAP's stage); returns the method's name.
 
-    A baseline without ``--segmenter`` gets its official SAM-2 checkpoint (set in ``args``).
+    A baseline without ``--segmenter`` gets its official SAM-2 checkpoint, and every method without
+    ``--segmenter-dtype`` the precision of its official SAM-2 call (both set in ``args``);
+    ``--method-input original`` only for the methods that have it.
     """
-    from .methods import get_method
+    from .methods import METHOD_INPUT_NAMES, get_method
 
     method = getattr(args, "method", None) or "pap"
     grounder = getattr(args, "grounder", None)
     if grounder and method != "pap":
         raise ArgError(f"--grounder {grounder}: is PAP's grounding stage; it does not combine with --method {method}")
+    method_input = getattr(args, "method_input", None) or "resized"
+    if method_input != "resized" and method not in METHOD_INPUT_NAMES:
+        raise ArgError(f"--method-input {method_input}: only --method {' or '.join(METHOD_INPUT_NAMES)} has it (where its SAM-2 runs)")
     official = getattr(get_method(method), "segmenter", None)
     if official and not args.segmenter:
         args.segmenter = official
+    if getattr(args, "segmenter_dtype", None) is None:
+        args.segmenter_dtype = getattr(get_method(method), "segmenter_dtype", "auto")
+    gen = getattr(args, "vlm_generation_config", None)
+    if gen is not None:
+        from .backends.generation import read_generation_config
+
+        try:
+            read_generation_config(gen)
+        except ValueError as e:
+            raise ArgError(f"--vlm-generation-config {e}") from None
     return method
+
+
+def vlm_generation_config(args) -> dict | None:
+    """The served VLM's ``generation_config.json``: ``--vlm-generation-config``, else looked up by ``--vlm-model`` (local folder, HF cache), else None."""
+    from .backends.generation import read_generation_config, served_generation_config
+
+    if getattr(args, "vlm_generation_config", None) is not None:
+        return read_generation_config(args.vlm_generation_config)
+    return served_generation_config(getattr(args, "vlm_model", None)) if getattr(args, "vlm_base_url", None) else None
 
 
 def check_grounder_model(args, grounder: str) -> None:
@@ -279,7 +316,7 @@ def describe_backends(args, need_vlm: bool = True, need_grounding: bool = True, 
         out["detector"] = _detector_entry(args)
     if need_grounding:
         kind, arg = split_spec(segmenter_spec(args))
-        out["segmenter"] = dict(kind=kind) if kind == "box" else dict(kind=kind, model=arg, dtype=args.dtype)
+        out["segmenter"] = dict(kind=kind) if kind == "box" else dict(kind=kind, model=arg, dtype=args.dtype, precision=getattr(args, "segmenter_dtype", None) or "auto")
     return out
 
 
@@ -352,7 +389,7 @@ def build_backends(args, need_vlm: bool = True, need_detector: bool = True) -> t
         elif args.vlm:
             vlm = load("--vlm", args.vlm, lambda: make_vlm(args.vlm, args.device, args.dtype))
         else:
-            vlm = OpenAIVLM(vlm_client, json_schema=ROUTING_JSON_SCHEMA if args.vlm_json_schema else None)
+            vlm = OpenAIVLM(vlm_client, json_schema=ROUTING_JSON_SCHEMA if args.vlm_json_schema else None, generation_config=vlm_generation_config(args))
     det = detector_spec(args)
     if not need_detector:
         detector = None
@@ -365,7 +402,7 @@ def build_backends(args, need_vlm: bool = True, need_detector: bool = True) -> t
     else:
         detector = load("--detector", det, lambda: make_detector(det, args.device, args.dtype, http_client=det_client))
     seg = segmenter_spec(args)
-    segmenter = load("--segmenter", seg, lambda: make_segmenter(seg, args.device, args.dtype))
+    segmenter = load("--segmenter", seg, lambda: make_segmenter(seg, args.device, args.dtype, getattr(args, "segmenter_dtype", None) or "auto"))
     return vlm, detector, segmenter
 
 

@@ -85,7 +85,7 @@ def _questions(args, panos) -> list:
     qa_args = SimpleNamespace(
         vlm_base_url=[args.vlm_base_url] if args.vlm_base_url else [], vlm_model=[args.vlm_model] if args.vlm_model else [], vlm_api_key_env=args.vlm_api_key_env,
         vlm_timeout=max(args.vlm_timeout, 300.0), vlm_retries=args.vlm_retries, max_tokens=4096, vlm=[args.vlm] if args.vlm else [], scripted_vlm=[], device=args.device, dtype=args.dtype,
-        executor=args.executor, workers=args.workers, ray_address=args.ray_address, ray_gpus_per_worker=args.ray_gpus_per_worker, ray_cpus_per_worker=args.ray_cpus_per_worker,
+        executor=args.executor, workers=args.workers, ray_address=args.ray_address, ray_node_ip=args.ray_node_ip, ray_gpus_per_worker=args.ray_gpus_per_worker, ray_cpus_per_worker=args.ray_cpus_per_worker,
     )
     try:  # the QA step runs on the command's executor too: --workers threads, or the Ray actors
         executor, vlms = qa_executor(qa_args)
@@ -126,7 +126,7 @@ def run_pseudo_command(argv: list[str]) -> int:
     except ValueError as e:
         raise ArgError(f"INPUT {e}") from None
     panos = panos[: args.limit] if args.limit else panos
-    method = get_method(preflight.check_method_args(args))
+    method = get_method(preflight.check_method_args(args), getattr(args, "method_input", "resized"))
     needs = dict(need_vlm="vlm" in method.needs, need_detector="detector" in method.needs)
     preflight.check_model_args(args, **needs)
     backends = preflight.describe_backends(args, **needs)

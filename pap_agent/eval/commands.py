@@ -165,10 +165,24 @@ def oracle_factory(mode: str, error: str, real=None, method: str = "pap", ground
 
 
 def method_identity(args, method) -> dict:
-    """The ``method`` part of a run's identity: the method's own, and the grounder's under ``--grounder``."""
+    """The ``method`` part of a run's identity: the method's own, and the grounder's under ``--grounder``.
+
+    A4-Agent's thinker request depends on the VLM's name (``thinker``: interface and settings).
+    """
     from ..methods import get_method
 
-    return method.identity() if not args.grounder else dict(method.identity(), grounder=args.grounder, grounder_method=get_method(args.grounder).identity())
+    if getattr(args, "grounder", None):
+        return dict(method.identity(), grounder=args.grounder, grounder_method=get_method(args.grounder).identity())
+    ident = method.identity()
+    if method.name == "a4-agent" and getattr(args, "oracle", "none") == "none" and not getattr(args, "scripted_vlm", None):
+        from ..methods.a4_agent import thinker_choice
+        from ..preflight import vlm_generation_config
+
+        if args.vlm:
+            ident["thinker"] = thinker_choice(args.vlm, "in-process")
+        else:
+            ident["thinker"] = thinker_choice(args.vlm_model or "", "http", vlm_generation_config(args))
+    return ident
 
 
 def _real_factory(args, build_backends, method_name: str, need_vlm: bool, need_detector: bool):
@@ -216,7 +230,7 @@ def run_command(args, config, build_backends) -> int:
     from ..methods import get_method
     from ..preflight import check_method_args
 
-    method = get_method(check_method_args(args))
+    method = get_method(check_method_args(args), getattr(args, "method_input", "resized"))
     need_vlm, need_detector = "vlm" in method.needs and args.oracle == "none", "detector" in method.needs
     if args.oracle != "all":
         check_model_args(args, need_vlm=need_vlm, need_detector=need_detector)
