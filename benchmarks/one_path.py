@@ -72,11 +72,11 @@ def to_markdown(results: dict) -> str:
              f"1024x1024 views at 90 degrees from a 2000x1000 jax panorama, a new camera every call; warm medians in ms, "
              f"every row of a case interleaved in one process (load average {load:.1f} at the end of the run). "
              "`vs floor`: against `cv2.remap` with the map precomputed into outputs allocated once.", "",
-             "| case | row | warm ms | vs floor | vs eager |", "|---|---|---:|---:|---:|"]
+             "| case | row | warm ms | vs floor | vs eager | page faults |", "|---|---|---:|---:|---:|---:|"]
     for name, res in results.items():
         floor, eager = res["cv2.remap floor"][1], res["gaze (eager)"][1]
-        for row, (_, t, _) in res.items():
-            lines.append(f"| {name} | {row} | {t:.1f} | {t / floor:.2f} | {t / eager:.2f} |")
+        for row, (_, t, faults) in res.items():
+            lines.append(f"| {name} | {row} | {t:.1f} | {t / floor:.2f} | {t / eager:.2f} | {faults:.0f} |")
     return "\n".join(lines) + "\n"
 
 

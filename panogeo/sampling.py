@@ -106,8 +106,15 @@ def pad_erp(erp):
     """
     erp = jnp.asarray(erp)
     h, w = erp.shape[:2]
-    rows = jnp.concatenate([jnp.roll(erp[:1], w // 2, axis=1), erp, jnp.roll(erp[-1:], w // 2, axis=1)], axis=0)
-    return jnp.concatenate([rows[:, -1:], rows, rows[:, :1]], axis=1)
+    if erp.ndim == 2:  # words and masks: concatenations of rolled strips (2-3x faster than the gather)
+        rows = jnp.concatenate([jnp.roll(erp[:1], w // 2, axis=1), erp, jnp.roll(erp[-1:], w // 2, axis=1)], axis=0)
+        return jnp.concatenate([rows[:, -1:], rows, rows[:, :1]], axis=1)
+    # Channels: one gather. The concatenations of (H, W, C) strips made full-size temporaries
+    # (17 against 3.9 ms for a 2000x1000 float32 RGB alone, most of it their page faults).
+    rows = jnp.arange(-1, h + 1)
+    past_pole = (rows < 0) | (rows >= h)
+    cols = (jnp.arange(-1, w + 1)[None, :] + jnp.where(past_pole, w // 2, 0)[:, None]) % w
+    return erp[jnp.clip(rows, 0, h - 1)[:, None], cols]
 
 
 def pad_words(erp):
