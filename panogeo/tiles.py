@@ -90,8 +90,11 @@ def _one_call_ahead(kernel, calls, arrays):
 class RunPlan:
     """How the views' kernel walks a job of ``items`` views of one ``shape``: runs of ``run`` consecutive pixels.
 
-    The views are laid end to end, row-major, so the kernel's outputs in order are the job's pixels
-    (then padding): the result is their first ``pixels`` values, reshaped.
+    The views are laid end to end, row-major, every ``stride`` pixels of the kernel's outputs (then
+    padding): where ``stride`` is a view's pixel count (views of at least ``run`` pixels) the
+    result is the outputs' first ``pixels`` values, reshaped; smaller views start a run each, and the
+    result takes each view's first pixels of its run. Either way a run reaches at most into the next
+    view, which is what the kernel's pixel formula assumes.
 
     Attributes:
       starts: ``(calls, runs_per_call, 3)`` int32 ``(view, row, column)`` of each run's first pixel
@@ -99,12 +102,16 @@ class RunPlan:
       run: pixels per run.
       views: rows of the kernel's view table (at least ``items``; padded with repeats of the first view).
       pixels: the job's pixels, ``items * height * width``.
+      items: the job's views.
+      stride: pixels of the outputs per view (``height * width``, or ``run`` for smaller views).
     """
 
     starts: np.ndarray
     run: int
     views: int
     pixels: int
+    items: int
+    stride: int
 
 
 def _rounded_calls(n: int) -> int:
@@ -124,13 +131,14 @@ def plan_runs(items: int, shape: tuple[int, int], run: int = CHUNK, per_call: in
     h, w = (int(a) for a in shape)
     npix = h * w
     total = items * npix
-    n_runs = max(-(-total // run), items)  # a run per view at least: the view table has a row per run
+    stride = max(npix, run)  # a view smaller than a run starts a run of its own
+    n_runs = -(-items * stride // run)
     calls = _rounded_calls(-(-n_runs // per_call))
     first = np.arange(calls * per_call, dtype=np.int64) * run
-    first = np.where(first < total, first, 0)
-    view, rest = np.divmod(first, npix)
+    first = np.where(first < items * stride, first, 0)
+    view, rest = np.divmod(first, stride)
     starts = np.stack([view, rest // w, rest % w], -1).astype(np.int32).reshape(calls, per_call, 3)
-    return RunPlan(starts=starts, run=run, views=calls * per_call, pixels=total)
+    return RunPlan(starts=starts, run=run, views=calls * per_call, pixels=total, items=items, stride=stride)
 
 
 def plan_rows(items: int, shape: tuple[int, int], max_run: int = RUNS_PER_CALL * CHUNK) -> RunPlan:
@@ -142,26 +150,32 @@ def plan_rows(items: int, shape: tuple[int, int], max_run: int = RUNS_PER_CALL *
     r = max([d for d in range(1, h + 1) if h % d == 0 and d * w <= max_run] or [1])
     view, block = np.divmod(np.arange(items * (h // r)), h // r)
     starts = np.stack([view, block * r, np.zeros_like(view)], -1).astype(np.int32).reshape(-1, 1, 3)
-    return RunPlan(starts=starts, run=r * w, views=items, pixels=items * h * w)
+    return RunPlan(starts=starts, run=r * w, views=items, pixels=items * h * w, items=items, stride=h * w)
 
 
 def exact_result(out, plan: RunPlan, shape: tuple[int, ...]):
     """The job's pixels of a kernel output ``(steps, runs, run, ...)`` (its first ``plan.pixels`` values) as a ``jax.Array`` ``(*shape, ...)``.
 
-    On a CPU a concrete output's first pixels are a contiguous prefix of its buffer: the result is
-    that memory (a zero-copy numpy view given back to jax), not a copy and not a compiled slice.
+    On a CPU a concrete output's first pixels are a contiguous prefix of its buffer (views of at
+    least a run's pixels): the result is that memory (a zero-copy numpy view given back to jax), not
+    a copy and not a compiled slice. Smaller views are copied out of their runs.
     """
     import jax
     import jax.numpy as jnp
 
     tail = tuple(out.shape[3:])
+    items = plan.items
+
+    def job(flat):
+        if flat.shape[0] != items * plan.stride:
+            flat = flat[: items * plan.stride]
+        if plan.stride * items != plan.pixels:  # small views: each view's pixels start its run
+            flat = flat.reshape((items, plan.stride) + tail)[:, : plan.pixels // items]
+        return flat.reshape(tuple(shape) + tail)
+
     if isinstance(out, jax.core.Tracer) or not _on_cpu(out):
-        flat = jnp.reshape(out, (-1,) + tail)
-        if flat.shape[0] != plan.pixels:
-            flat = flat[: plan.pixels]
-        return jnp.reshape(flat, tuple(shape) + tail)
-    host = np.asarray(out).reshape((-1,) + tail)[: plan.pixels].reshape(tuple(shape) + tail)
-    return jax.device_put(host, next(iter(out.devices())))
+        return job(jnp.reshape(out, (-1,) + tail))
+    return jax.device_put(job(np.asarray(out).reshape((-1,) + tail)), next(iter(out.devices())))
 
 
 def _on_cpu(a) -> bool:

@@ -63,41 +63,28 @@ def view_uv(yaw, pitch, roll, fov_x, fov_y, width, height, convention: str, xs, 
     return _ray_uv([k[..., r, i] for r in range(3) for i in range(3)], xs, ys, erp_hw)
 
 
-def _pixel_uv(table: Array, start: Array, width, height, run: int, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
-    """``(u, v)``, each ``(run,)``, of ``run`` consecutive pixels of a job of views laid end to end, row-major.
+def _run_uv(table: Array, start: Array, width, height, run: int, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
+    """``(u, v)``, each ``(run,)``, of ``run`` consecutive pixels (row-major) of views laid end to end.
 
     ``start`` is ``(view, row, column)`` of the run's first pixel and ``table`` ``(T, 3, 3)`` the
-    views' ray coefficients; a run may span any number of views. A pixel's row and view come from
-    float products, exact because the run is short: ``(k + 0.5) / width`` lies at least
+    views' ray coefficients. A run reaches at most into the next view (the planners make sure of
+    it: :func:`~panogeo.tiles.plan_runs`), so each pixel takes its coefficients from one of two rows
+    of the table, shared by the run (selects, not a gather per pixel: 2x faster). A pixel's row comes
+    from a float product, exact because the run is short: ``(k + 0.5) / width`` lies at least
     ``0.5 / width`` from an integer and its relative error is below ``2**-23``, so its floor is
-    exact while ``width + run < 2**22`` (likewise for rows; no vector integer division).
+    exact while ``width + run < 2**22`` (no vector integer division).
     """
     w = jnp.asarray(width).astype(jnp.int32)
     h = jnp.asarray(height).astype(jnp.int32)
     k = start[2] + jnp.arange(run, dtype=jnp.int32)
     q = small_int(jnp.floor((k.astype(jnp.float32) + 0.5) * (1.0 / w.astype(jnp.float32))))
-    r = start[1] + q
-    p = small_int(jnp.floor((r.astype(jnp.float32) + 0.5) * (1.0 / h.astype(jnp.float32))))
-    view = jnp.minimum(start[0] + p, table.shape[0] - 1)  # past the job's last view: any view
-    return _coords_uv(table, view, k - q * w, r - p * h, erp_hw)
-
-
-def _rows_uv(table: Array, start: Array, width: int, run: int, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
-    """:func:`_pixel_uv` of a run of ``run // width`` whole rows of view ``start[0]`` from row ``start[1]`` (static sizes): the same pixels, their columns and rows by broadcasting."""
-    shape = (run // width, width)
-    cols = jnp.broadcast_to(jnp.arange(width, dtype=jnp.int32)[None, :], shape).reshape(-1)
-    rows = jnp.broadcast_to(start[1] + jnp.arange(run // width, dtype=jnp.int32)[:, None], shape).reshape(-1)
-    return _coords_uv(table, jnp.broadcast_to(start[0], cols.shape), cols, rows, erp_hw)
-
-
-def _coords_uv(table: Array, view: Array, col: Array, row: Array, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
-    """The sampling map (:func:`_ray_uv`) at pixels ``(col, row)`` of views ``view``.
-
-    Each coefficient is gathered from its own column of the table (a scalar per pixel, fused into
-    the loop), not as a ``(run, 3, 3)`` array, which XLA writes to memory and reads back.
-    """
+    row = start[1] + q
+    nxt = row >= h  # in the next view
     flat = table.reshape(table.shape[0], 9)
-    return _ray_uv([flat[:, j][view] for j in range(9)], col.astype(table.dtype), row.astype(table.dtype), erp_hw)
+    this, after = flat[start[0]], flat[jnp.minimum(start[0] + 1, table.shape[0] - 1)]
+    coeff = [jnp.where(nxt, after[j], this[j]) for j in range(9)]
+    dt = table.dtype
+    return _ray_uv(coeff, (k - q * w).astype(dt), jnp.where(nxt, row - h, row).astype(dt), erp_hw)
 
 
 def _table(params, width, height, convention: str):
@@ -106,9 +93,8 @@ def _table(params, width, height, convention: str):
     return view_ray_coefficients(*(params[:, i] for i in range(5)), jnp.asarray(width).astype(dt), jnp.asarray(height).astype(dt), convention)
 
 
-@partial(jax.jit, static_argnames=("run", "erp_hw", "convention", "out", "rows"))
-def _view_runs(source, params, starts, width, height, *, run: int, erp_hw: tuple[int, int], convention: str, out: tuple,
-               rows: int = 0):
+@partial(jax.jit, static_argnames=("run", "erp_hw", "convention", "out"))
+def _view_runs(source, params, starts, width, height, *, run: int, erp_hw: tuple[int, int], convention: str, out: tuple):
     """The views' kernel: ``(calls, runs_per_call, run, ...)`` per output, one loop iteration per call.
 
     Args:
@@ -118,7 +104,6 @@ def _view_runs(source, params, starts, width, height, *, run: int, erp_hw: tuple
       starts: ``(calls, runs_per_call, 3)`` int32 ``(view, row, column)`` of each run's first pixel.
       run: pixels per run.
       out: ``("pixels", mode, channels)``, ``("taps", mode, dtype)`` or ``("uv",)``.
-      rows: the views' width when the runs are whole rows (:func:`~panogeo.tiles.plan_rows`), else 0.
 
     The map is packed (one loop computes both coordinates) and materialised before the sampling
     reads it (:func:`_pipelined`). A loop over calls keeps the temporaries one call's size.
@@ -126,9 +111,7 @@ def _view_runs(source, params, starts, width, height, *, run: int, erp_hw: tuple
     table = _table(params, width, height, convention)
 
     def uv_of(s):
-        if rows:
-            return jax.vmap(lambda st: pack_uv(*_rows_uv(table, st, rows, run, erp_hw)))(s)
-        return jax.vmap(lambda st: pack_uv(*_pixel_uv(table, st, width, height, run, erp_hw)))(s)
+        return jax.vmap(lambda st: pack_uv(*_run_uv(table, st, width, height, run, erp_hw)))(s)
 
     if out[0] == "uv":
         second = unpack_uv
@@ -185,7 +168,7 @@ def _run_job(source, camera: Camera, erp_hw: tuple[int, int], out: tuple) -> tup
         plan = plan_rows(n, (h, w))
         if is_concrete(camera):
             params = params.astype(jnp.result_type(float))
-        res = _view_runs(source, params, plan.starts, w, h, run=plan.run, erp_hw=erp_hw, convention=camera.convention, out=out, rows=w)
+        res = _view_runs(source, params, plan.starts, w, h, run=plan.run, erp_hw=erp_hw, convention=camera.convention, out=out)
     return (res if isinstance(res, tuple) else (res,)), plan
 
 

@@ -20,7 +20,7 @@ def smooth_panorama(hw=HW, channels=3) -> np.ndarray:
 
 
 # Views straddling the seam (yaw 180), over both poles, rolled, wide and narrow; two sizes: under one run of
-# pixels (whole rows eagerly too) and over it (runs laid over the job).
+# pixels (eagerly a run per view) and over it (runs laid end to end over the job, a run reaching into the next view).
 CAMERAS = [pg.Camera.from_degrees(np.array([179.0, -175.0, 60.0, 0.0]), np.array([5.0, 87.0, -88.0, 20.0]),
                                   np.array([0.0, 15.0, -30.0, 5.0]), np.array([100.0, 80.0, 120.0, 40.0]), width=w, height=h)
            for w, h in ((90, 70), (150, 120))]
@@ -35,7 +35,7 @@ def _close(a, b, dtype):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-5)
 
 
-@pytest.mark.parametrize("cam", CAMERAS, ids=["rows", "runs"])
+@pytest.mark.parametrize("cam", CAMERAS, ids=["run-per-view", "runs-over-the-job"])
 @pytest.mark.parametrize("dtype", [np.float32, np.uint8])
 def test_gaze_is_the_same_eager_jitted_and_vmapped(cam, dtype):
     erp = smooth_panorama()
@@ -49,7 +49,16 @@ def test_gaze_is_the_same_eager_jitted_and_vmapped(cam, dtype):
     _close(eager, mapped, dtype)
 
 
-@pytest.mark.parametrize("cam", CAMERAS, ids=["rows", "runs"])
+@pytest.mark.parametrize("cam", CAMERAS, ids=["run-per-view", "runs-over-the-job"])
+def test_a_views_pixels_do_not_depend_on_its_place_in_the_job(cam):
+    erp = smooth_panorama()
+    together = np.asarray(pg.gaze(erp, cam))
+    for i in range(cam.batch_shape[0]):
+        alone = pg.gaze(erp, jax.tree_util.tree_map(lambda a: a[i], cam))
+        np.testing.assert_array_equal(np.asarray(alone), together[i])
+
+
+@pytest.mark.parametrize("cam", CAMERAS, ids=["run-per-view", "runs-over-the-job"])
 def test_maps_remap_and_samplers_are_the_same_eager_and_jitted(cam):
     erp = smooth_panorama()
     u, v = pg.gaze_coordinates(cam, HW)

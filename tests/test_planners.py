@@ -114,6 +114,33 @@ def test_eager_run_plans_cover_the_job_once_in_a_few_rounded_call_counts():
     assert len(sizes) <= 5  # 200 view sizes, five kernel shapes
 
 
+def test_eager_run_plans_give_small_views_a_run_each_and_no_run_reaches_past_the_next_view():
+    """The kernel's pixel formula takes a run's coefficients from its first view or the next: the plans keep to that."""
+    for items, shape in ((5, (70, 90)), (3, (1, 1)), (2, (127, 129)), (4, (128, 128)), (3, (601, 1200))):
+        plan = tiles.plan_runs(items, shape)
+        h, w = shape
+        npix = h * w
+        assert plan.stride == max(npix, tiles.CHUNK) and plan.items == items and plan.pixels == items * npix
+        view, row, col = plan.starts.reshape(-1, 3).T
+        first = view * plan.stride + row * w + col
+        real = np.arange(view.size) * plan.run < items * plan.stride
+        np.testing.assert_array_equal(first[real], (np.arange(view.size) * plan.run)[real])
+        last = first[real] + plan.run - 1  # the run's last pixel, in units of the layout
+        assert np.all(last // plan.stride <= view[real] + 1)
+        if npix < tiles.CHUNK:
+            assert np.all(row[real] == 0) and np.all(col[real] == 0) and real.sum() == items
+
+
+def test_small_views_are_copied_out_of_their_runs():
+    cam = pg.Camera.from_degrees(np.array([0.0, 90.0, 180.0]), 0.0, 0.0, 60.0, width=9, height=7)
+    erp = np.random.default_rng(0).random((64, 128, 3)).astype(np.float32)
+    out = pg.gaze(erp, cam)
+    assert out.shape == (3, 7, 9, 3)
+    for i in range(3):
+        alone = pg.gaze(erp, pg.Camera.from_degrees(float(i * 90), 0.0, 0.0, 60.0, width=9, height=7))
+        np.testing.assert_array_equal(np.asarray(out[i]), np.asarray(alone))
+
+
 def test_traced_row_plans_are_exact_whole_rows():
     for items, shape in ((1, (20, 24)), (3, (601, 1200)), (2, (1024, 1024))):
         plan = tiles.plan_rows(items, shape)
