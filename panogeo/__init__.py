@@ -2,28 +2,28 @@
 
 Three layers, as kornia composes its geometry:
 
-- **primitives** (:mod:`panogeo.conventions`, re-exported by
-  :mod:`panogeo.spherical` and :mod:`panogeo.rotation`): every convention
+- **primitives** (`panogeo.conventions`, re-exported by
+  `panogeo.spherical` and `panogeo.rotation`): every convention
   written once as a formula that computes in numpy (float64, host) or in
   ``jax.numpy`` (jit/vmap/grad) depending on its inputs;
-- **planners** (host code on the primitives): :func:`region_cameras`,
-  :func:`view_shape`, :func:`footprint_window`, :func:`region_window`,
-  :func:`region_erp_width`, :func:`view_erp_width` and the tile plans of
-  :mod:`panogeo.tiles`;
-- **kernels** (jitted, on the same primitives): :func:`gaze`,
-  :func:`gaze_coordinates`, :func:`backproject`, :func:`backproject_window`,
-  :func:`c2e`, :func:`e2c`, :func:`rotate_erp`, :func:`remap`,
-  :func:`sample_erp`, :func:`crop_region`.
+- **planners** (host code on the primitives): `region_cameras`,
+  `view_shape`, `footprint_window`, `region_window`,
+  `region_erp_width`, `view_erp_width` and the tile plans of
+  `panogeo.tiles`;
+- **kernels** (jitted, on the same primitives): `gaze`,
+  `gaze_coordinates`, `backproject`, `backproject_window`,
+  `c2e`, `e2c`, `rotate_erp`, `remap`,
+  `sample_erp`, `crop_region`.
 
-Host planners on view masks: :func:`view_mask_region` (the spherical region
-a view mask covers) and :func:`view_border_contact` (where the view's
+Host planners on view masks: `view_mask_region` (the spherical region
+a view mask covers) and `view_border_contact` (where the view's
 border cuts it).
 
 The public API is flat and re-exported here; options of public functions are
-keyword-only. :mod:`panogeo.peers` turns py360convert's, pytorch360convert's
+keyword-only. `panogeo.peers` turns py360convert's, pytorch360convert's
 and equilib's arguments into cameras (``Camera.from_py360convert`` ...),
-:mod:`panogeo.frames` converts to OpenCV's and OpenGL's frames, and
-:mod:`panogeo.torch` (imported only on request) runs the kernels on torch
+`panogeo.frames` converts to OpenCV's and OpenGL's frames, and
+`panogeo.torch` (imported only on request) runs the kernels on torch
 tensors with autograd.
 """
 

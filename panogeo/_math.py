@@ -1,7 +1,7 @@
 """Numerical helpers: the array namespace of inputs, NaN-free gradients and a fast, accurate atan2.
 
 Each helper computes in numpy (float64) for host inputs and in ``jax.numpy``
-for jax arrays and tracers (see :func:`namespace`). XLA's CPU ``atan2`` is
+for jax arrays and tracers (see `namespace`). XLA's CPU ``atan2`` is
 several times slower than a polynomial; the jax path keeps float32 accuracy
 (max error ~3e-7 rad, about 5e-4 px on a 12K panorama) and its gradient is
 finite everywhere, including ``(0, 0)``.

@@ -1,22 +1,22 @@
 """Back-projection of perspective views (images or masks) onto the ERP panorama.
 
 For each ERP pixel centre the direction is projected into the view (the
-:func:`panogeo.conventions.project` primitive) and the view is sampled there;
+`panogeo.conventions.project` primitive) and the view is sampled there;
 pixels whose direction falls outside the view's pixel area are invalid.
 
 Cost follows the views' footprints, not the panorama:
-:func:`~panogeo.footprint_window` (a host planner) finds the ERP window each
+`footprint_window` (a host planner) finds the ERP window each
 view covers (it may wrap the seam or contain a pole) and only that window is
-computed, on fixed-size tiles (:mod:`panogeo.tiles`) so that the kernel
+computed, on fixed-size tiles (`panogeo.tiles`) so that the kernel
 compiles a bounded number of times whatever the windows' sizes.
-:func:`backproject_window` returns this compact form; :func:`backproject`
+`backproject_window` returns this compact form; `backproject`
 pastes it into full ERP-sized arrays, per view or merged. Both take one
 camera or a batch ``(N,)`` with ``N`` views.
 
 Every result is a ``jax.Array``. Under ``jit``/``vmap``/``grad`` (traced
-cameras or views) :func:`backproject` computes every ERP pixel in one jitted
+cameras or views) `backproject` computes every ERP pixel in one jitted
 kernel instead (window sizes depend on the camera's values), with the same
-per-pixel formula (:func:`project_window`), differentiable w.r.t. the view and
+per-pixel formula (`project_window`), differentiable w.r.t. the view and
 the camera (bilinear mode); ``window="full"`` asks for that kernel eagerly too.
 """
 
@@ -53,7 +53,7 @@ MERGES = ("or", "max", "sum")
 
 @dataclasses.dataclass(frozen=True)
 class WindowedValues:
-    """Back-projected values on an :class:`ErpWindow`.
+    """Back-projected values on an `ErpWindow`.
 
     Attributes:
       window: where the values sit in the panorama.
@@ -210,10 +210,10 @@ def backproject_window(view, camera: Camera, erp_hw: tuple[int, int], *, mode: s
       camera: the concrete camera(s) that made the view(s) (``h, w`` must match).
       erp_hw: ``(H, W)`` of the panorama.
       mode: ``"nearest"`` (default, for masks and labels) or ``"bilinear"``.
-      pad: extra ERP pixels around each footprint (see :func:`~panogeo.footprint_window`).
+      pad: extra ERP pixels around each footprint (see `footprint_window`).
 
     Returns:
-      :class:`WindowedValues` (the window, the values in the view dtype, zero
+      `WindowedValues` (the window, the values in the view dtype, zero
       where invalid, and the validity mask, as ``jax.Array``); a list of ``N``
       of them for a batched camera.
     """
@@ -267,10 +267,10 @@ def backproject(view, camera: Camera, erp_hw: tuple[int, int], *, mode: str = "n
         ``"sum"`` (elementwise sum; bool views count the views) merge the N
         views into one panorama. Invalid pixels contribute zero.
       window: ``"auto"`` computes only the views' footprint windows when the
-        inputs are concrete (fast; :func:`backproject_window` + paste) and
+        inputs are concrete (fast; `backproject_window` + paste) and
         every pixel under jit/vmap/grad; ``"full"`` always computes every
         ERP pixel (jax arrays).
-      pad: see :func:`~panogeo.footprint_window`.
+      pad: see `footprint_window`.
 
     Returns:
       ``(values, valid)``: ``([N,] H, W[, C])`` values (zero where invalid)

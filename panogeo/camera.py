@@ -1,4 +1,4 @@
-"""The virtual pinhole camera (conventions in :mod:`panogeo.conventions`)."""
+"""The virtual pinhole camera (conventions in `panogeo.conventions`)."""
 
 from __future__ import annotations
 
@@ -36,14 +36,18 @@ class Camera:
     """A pinhole camera at the sphere centre; a pytree, batched by broadcasting.
 
     Attributes:
-      yaw, pitch, roll: orientation in radians (``R = R_y(yaw) R_x(pitch) R_z(roll)``).
-      fov_x, fov_y: full horizontal / vertical field of view in radians.
-      width, height: view size in pixels (static: not traced by jit).
+      yaw: heading in radians, positive to the right (``R = R_y(yaw) R_x(pitch) R_z(roll)``).
+      pitch: elevation in radians, positive up.
+      roll: rotation about the optical axis in radians, positive turns the camera clockwise.
+      fov_x: full horizontal field of view in radians.
+      fov_y: full vertical field of view in radians.
+      width: view width in pixels (static: not traced by jit).
+      height: view height in pixels (static: not traced by jit).
       convention: ``"edges"`` or ``"centers"``, how the FoV meets the pixels (static).
 
-    The five angle fields broadcast against each other to :attr:`batch_shape`;
+    The five angle fields broadcast against each other to `batch_shape`;
     every batch element shares ``width``, ``height`` and ``convention``.
-    Build with :meth:`from_degrees` or :meth:`from_radians`: they return the
+    Build with `from_degrees` or `from_radians`: they return the
     fields broadcast to one shape (so ``jax.vmap`` maps every field), as
     numpy float64 arrays for host inputs (planning stays on the host) or as
     jax arrays for jax inputs, and they trace under ``jit``, ``vmap`` and
@@ -111,39 +115,39 @@ class Camera:
         height: int | None = None,
         convention: FovConvention = DEFAULT_FOV_CONVENTION,
     ) -> "Camera":
-        """Camera from angles in degrees; see :meth:`from_radians`."""
+        """Camera from angles in degrees; see `from_radians`."""
         xp = namespace(yaw, pitch, roll, fov_x, fov_y)
         rad = lambda a: None if a is None else xp.deg2rad(xp.asarray(a, np.float64 if xp is np else jnp.result_type(float)))  # noqa: E731
         return cls.from_radians(
             rad(yaw), rad(pitch), rad(roll), rad(fov_x), rad(fov_y), width=width, height=height, convention=convention
         )
 
-    # Peer libraries' arguments (conventions in :mod:`panogeo.peers`).
+    # Peer libraries' arguments (conventions in `panogeo.peers`).
     @classmethod
     def from_py360convert(cls, fov_deg, u_deg, v_deg, out_hw: tuple[int, int], in_rot_deg=0.0) -> "Camera":
-        """The camera of ``py360convert.e2p(e_img, fov_deg, u_deg, v_deg, out_hw, in_rot_deg)``; arguments from :func:`panogeo.peers.from_py360convert`."""
+        """The camera of ``py360convert.e2p(e_img, fov_deg, u_deg, v_deg, out_hw, in_rot_deg)``; arguments from `panogeo.peers.from_py360convert`."""
         return cls.from_degrees(**peers.from_py360convert(fov_deg, u_deg, v_deg, out_hw, in_rot_deg))
 
     @classmethod
     def from_pytorch360convert(cls, fov_deg, h_deg=0.0, v_deg=0.0, out_hw: tuple[int, int] = (512, 512), in_rot_deg=0.0) -> "Camera":
-        """The camera of ``pytorch360convert.e2p(e_img, fov_deg, h_deg, v_deg, out_hw, in_rot_deg)``; arguments from :func:`panogeo.peers.from_pytorch360convert`."""
+        """The camera of ``pytorch360convert.e2p(e_img, fov_deg, h_deg, v_deg, out_hw, in_rot_deg)``; arguments from `panogeo.peers.from_pytorch360convert`."""
         return cls.from_degrees(**peers.from_pytorch360convert(fov_deg, h_deg, v_deg, out_hw, in_rot_deg))
 
     @classmethod
     def from_equilib(cls, rots, *, fov_x: float, height: int, width: int, z_down: bool = False) -> "Camera":
-        """The camera of ``equilib.equi2pers(equi, rots, height, width, fov_x, z_down)``; arguments from :func:`panogeo.peers.from_equilib`."""
+        """The camera of ``equilib.equi2pers(equi, rots, height, width, fov_x, z_down)``; arguments from `panogeo.peers.from_equilib`."""
         return cls.from_degrees(**peers.from_equilib(rots, fov_x=fov_x, height=height, width=width, z_down=z_down))
 
     def to_py360convert(self) -> dict:
-        """``py360convert.e2p`` keyword arguments for this camera; see :func:`panogeo.peers.to_py360convert`."""
+        """``py360convert.e2p`` keyword arguments for this camera; see `panogeo.peers.to_py360convert`."""
         return peers.to_py360convert(self)
 
     def to_pytorch360convert(self) -> dict:
-        """``pytorch360convert.e2p`` keyword arguments for this camera; see :func:`panogeo.peers.to_pytorch360convert`."""
+        """``pytorch360convert.e2p`` keyword arguments for this camera; see `panogeo.peers.to_pytorch360convert`."""
         return peers.to_pytorch360convert(self)
 
     def to_equilib(self, *, z_down: bool = False) -> dict:
-        """``equilib.equi2pers`` keyword arguments for this camera; see :func:`panogeo.peers.to_equilib`."""
+        """``equilib.equi2pers`` keyword arguments for this camera; see `panogeo.peers.to_equilib`."""
         return peers.to_equilib(self, z_down=z_down)
 
     @staticmethod
@@ -165,7 +169,7 @@ class Camera:
         return np.broadcast_shapes(*(np.shape(a) for a in (self.yaw, self.pitch, self.roll, self.fov_x, self.fov_y)))
 
     def broadcast(self) -> "Camera":
-        """The same camera with every angle field broadcast to :attr:`batch_shape` (constructors already do this)."""
+        """The same camera with every angle field broadcast to `batch_shape` (constructors already do this)."""
         shape = self.batch_shape
         return jax.tree.map(lambda a: namespace(a).broadcast_to(a, shape), self)
 
@@ -276,7 +280,7 @@ def tile_params(camera: Camera) -> np.ndarray:
 
     Columns: yaw, pitch, roll, fov_x, fov_y, width, height. Kernels that
     take cameras as data (not as static shapes) rebuild the geometry from
-    these with the same primitives as :class:`Camera`.
+    these with the same primitives as `Camera`.
     """
     c = camera.broadcast()
     fields = [np.asarray(a, np.float64).reshape(-1) for a in (c.yaw, c.pitch, c.roll, c.fov_x, c.fov_y)]

@@ -22,7 +22,7 @@ OFF_VALUES = ("off", "0", "false", "no", "none")
 
 
 def default_cache_dir() -> Path | None:
-    """The cache folder from :data:`ENV_VAR`, else ``$XDG_CACHE_HOME/panogeo/jax`` (``~/.cache/panogeo/jax``); None when the variable says off."""
+    """The cache folder from `ENV_VAR`, else ``$XDG_CACHE_HOME/panogeo/jax`` (``~/.cache/panogeo/jax``); None when the variable says off."""
     env = os.environ.get(ENV_VAR, "").strip()
     if env.lower() in OFF_VALUES:
         return None
@@ -33,12 +33,12 @@ def default_cache_dir() -> Path | None:
 
 
 def enable_compilation_cache(path: str | os.PathLike | None = None) -> Path | None:
-    """Turn on JAX's persistent compilation cache in ``path`` (default :func:`default_cache_dir`).
+    """Turn on JAX's persistent compilation cache in ``path`` (default `default_cache_dir`).
 
     Every compiled kernel is written, however short its compile (JAX's default skips compiles under
     one second, which on CPU is most of panogeo's kernels), so a second process with the same
     shapes compiles nothing. Call it before the first kernel runs; called later it still applies
-    to kernels compiled from then on. Returns the folder, or None when :data:`ENV_VAR` is ``off``
+    to kernels compiled from then on. Returns the folder, or None when `ENV_VAR` is ``off``
     and no ``path`` is given (nothing is changed then).
 
     Raises:

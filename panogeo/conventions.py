@@ -4,28 +4,28 @@ Every other module builds on the functions here; nothing restates a
 convention. Each primitive is array-namespace generic: called with numpy
 arrays or Python numbers it computes in numpy (float64, on the host, for the
 planners); called with jax arrays or tracers it computes in ``jax.numpy``
-(jit/vmap/grad-safe, for the kernels). See :func:`namespace`.
+(jit/vmap/grad-safe, for the kernels). See `namespace`.
 
 World frame
     Coordinates as seen by a viewer at the sphere centre (a left-handed frame
-    when drawn; OpenCV and OpenGL frames in :mod:`panogeo.frames`):
+    when drawn; OpenCV and OpenGL frames in `panogeo.frames`):
     ``x`` points right (lon = +90 deg), ``y`` points up (north pole),
     ``z`` points forward (lon = 0, lat = 0).
 
 Spherical coordinates
     Longitude ``lon`` in radians, positive to the right (towards +x), in
     ``[-pi, pi)``; latitude ``lat`` in radians, positive up, in
-    ``[-pi/2, pi/2]`` (:func:`lonlat_to_vec`, :func:`vec_to_lonlat`)::
+    ``[-pi/2, pi/2]`` (`lonlat_to_vec`, `vec_to_lonlat`)::
 
         x = cos(lat) sin(lon),  y = sin(lat),  z = cos(lat) cos(lon)
 
 ERP (equirectangular) pixels
     An ERP image has shape ``(H, W)`` or ``(H, W, C)`` with ``W == 2 H``, so
     rows and columns share one angular resolution, ``W / (2 pi)`` pixels per
-    radian (:func:`erp_pixels_per_radian`). Continuous pixel coordinates
+    radian (`erp_pixels_per_radian`). Continuous pixel coordinates
     ``(u, v)`` = (column, row) place pixel centres on integers: pixel
     ``(row 0, col 0)`` has its centre at ``lon = -pi + pi / W`` and
-    ``lat = pi/2 - pi / (2 H)`` (:func:`lon_to_u`, :func:`lat_to_v`)::
+    ``lat = pi/2 - pi / (2 H)`` (`lon_to_u`, `lat_to_v`)::
 
         u = (lon + pi) / (2 pi) * W - 0.5
         v = (pi/2 - lat) / pi * H - 0.5
@@ -36,7 +36,7 @@ ERP (equirectangular) pixels
 
 Camera orientation
     A camera's rotation maps camera coordinates to world coordinates
-    (:func:`rotation_from_ypr`, :func:`camera_to_world`)::
+    (`rotation_from_ypr`, `camera_to_world`)::
 
         R = R_y(yaw) @ R_x(pitch) @ R_z(roll),   d_world = R @ d_camera
 
@@ -50,17 +50,17 @@ Pinhole (gnomonic) views
     Camera coordinates: ``x`` right, ``y`` up, ``z`` along the optical axis.
     View pixels ``(x, y)`` = (column, row) have integer centres, the
     principal point is the image centre ``((w - 1) / 2, (h - 1) / 2)``
-    (:func:`axis_center`) and rows grow downwards (:func:`unproject`,
-    :func:`project`)::
+    (`axis_center`) and rows grow downwards (`unproject`,
+    `project`)::
 
         X_c = (x - c_x) / f_x,   Y_c = -(y - c_y) / f_y,   Z_c = 1
 
     A view's pixel area is ``[-0.5, w - 0.5) x [-0.5, h - 0.5)``: a direction
     is in the view when it is in front (``Z_c > 0``) and projects inside it
-    (:func:`in_pixel_area`).
+    (`in_pixel_area`).
 
     The field of view (FoV) is a full angle in radians. Two definitions are
-    supported, chosen by a :data:`FovConvention` string:
+    supported, chosen by a `FovConvention` string:
 
     ``"edges"`` (default, the paper's appendix and the usual pinhole model)
         the FoV spans the outer pixel *edges*: ``f = w / (2 tan(fov / 2))``.
@@ -69,7 +69,7 @@ Pinhole (gnomonic) views
         ``f = (w - 1) / (2 tan(fov / 2))``. Use it to reproduce
         py360convert's sampling maps exactly.
 
-    Pixels are square when ``f_x == f_y`` (:func:`matching_fov`).
+    Pixels are square when ``f_x == f_y`` (`matching_fov`).
 """
 
 from __future__ import annotations
@@ -91,7 +91,7 @@ DEFAULT_FOV_CONVENTION: FovConvention = "edges"
 """The FoV convention of every constructor and kernel unless told otherwise: the FoV spans pixel edges."""
 
 FOV_CONVENTIONS: tuple[str, ...] = ("edges", "centers")
-"""Every accepted :data:`FovConvention` value."""
+"""Every accepted `FovConvention` value."""
 
 
 def _asarray(x: Any, xp: ModuleType):
@@ -112,12 +112,12 @@ def erp_pixels_per_radian(width):
 
 
 def erp_radians_per_pixel(width):
-    """Angular size of one ERP pixel, ``2 pi / W`` radians (the inverse of :func:`erp_pixels_per_radian`)."""
+    """Angular size of one ERP pixel, ``2 pi / W`` radians (the inverse of `erp_pixels_per_radian`)."""
     return (2.0 * math.pi) / width
 
 
 def erp_width_for_pixels_per_radian(pixels_per_radian):
-    """The ERP width with a given angular resolution; inverse of :func:`erp_pixels_per_radian`."""
+    """The ERP width with a given angular resolution; inverse of `erp_pixels_per_radian`."""
     return pixels_per_radian * (2.0 * math.pi)
 
 
@@ -132,12 +132,12 @@ def lat_to_v(lat, height: int):
 
 
 def u_to_lon(u, width: int):
-    """Longitude of an ERP column coordinate (inverse of :func:`lon_to_u`)."""
+    """Longitude of an ERP column coordinate (inverse of `lon_to_u`)."""
     return (u + 0.5) * erp_radians_per_pixel(width) - math.pi
 
 
 def v_to_lat(v, height: int):
-    """Latitude of an ERP row coordinate (inverse of :func:`lat_to_v`)."""
+    """Latitude of an ERP row coordinate (inverse of `lat_to_v`)."""
     return math.pi / 2.0 - (v + 0.5) * erp_radians_per_pixel(2 * height)
 
 
@@ -179,7 +179,7 @@ def vec_to_lonlat(vec):
 
 
 def xyz_to_lonlat(x, y, z):
-    """:func:`vec_to_lonlat` of vectors given as three arrays (what per-pixel kernels keep)."""
+    """`vec_to_lonlat` of vectors given as three arrays (what per-pixel kernels keep)."""
     return _math.atan2(x, z), _math.atan2(y, _math.safe_sqrt(x * x + z * z))
 
 
@@ -270,7 +270,7 @@ def focal_from_fov(fov, size, *, convention: FovConvention = DEFAULT_FOV_CONVENT
 
 
 def fov_from_focal(focal, size, *, convention: FovConvention = DEFAULT_FOV_CONVENTION):
-    """Inverse of :func:`focal_from_fov`: ``2 atan(span / (2 f))`` in radians."""
+    """Inverse of `focal_from_fov`: ``2 atan(span / (2 f))`` in radians."""
     xp = namespace(focal, size)
     return 2.0 * xp.arctan(fov_span(size, convention) / (2.0 * _asarray(focal, xp)))
 
@@ -351,7 +351,7 @@ def project(cam, fx, fy, cx, cy):
 
 
 def project_xyz(x_c, y_c, z_c, fx, fy, cx, cy):
-    """:func:`project` of camera-frame coordinates given as three arrays (what per-pixel kernels keep)."""
+    """`project` of camera-frame coordinates given as three arrays (what per-pixel kernels keep)."""
     xp = namespace(x_c, y_c, z_c, fx, fy)
     in_front = z_c > 0
     inv_z = 1.0 / xp.where(in_front, z_c, 1.0)

@@ -85,7 +85,7 @@ def faces_to_format(faces, *, cube_format: str = "dice"):
 
 
 def faces_from_format(cubemap, *, cube_format: str = "dice") -> Array:
-    """Inverse of :func:`faces_to_format`: returns ``(6, w, w[, C])``."""
+    """Inverse of `faces_to_format`: returns ``(6, w, w[, C])``."""
     if cube_format == "list":
         if not isinstance(cubemap, (list, tuple)) or len(cubemap) != 6:
             raise ValueError("cubemap must be a list of 6 faces for cube_format='list'")
@@ -114,7 +114,7 @@ def faces_from_format(cubemap, *, cube_format: str = "dice") -> Array:
 
 
 def e2c(erp, face_w: int = 256, *, mode: str = "bilinear", cube_format: str = "dice", convention: FovConvention = "centers"):
-    """ERP panorama to cubemap (py360convert's ``e2c``): :func:`panogeo.gaze` of :func:`face_cameras`.
+    """ERP panorama to cubemap (py360convert's ``e2c``): `panogeo.gaze` of `face_cameras`.
 
     Args:
       erp: ``(H, W)`` or ``(H, W, C)``, ``W == 2 H``.
@@ -154,7 +154,7 @@ def _face_lookup(d: Array, face_w: int, convention: str):
 
 
 def _c2e_taps(face_w: int, erp_hw, mode: str, convention: str):
-    """Where :func:`c2e` reads the stacked faces (flat ``(6 * w * w, ...)``): ``(indices, weights)`` per ERP pixel, as :func:`~panogeo.sampling.erp_taps`."""
+    """Where `c2e` reads the stacked faces (flat ``(6 * w * w, ...)``): ``(indices, weights)`` per ERP pixel, as `erp_taps`."""
     fw = face_w
     lon, lat = erp_grid_lonlat(erp_hw)
     d = lonlat_to_vec(lon, lat)
@@ -190,13 +190,13 @@ _c2e_map = jax.jit(_c2e_taps, static_argnums=(0, 1, 2, 3))
 
 
 def _blend_layout_of(src: Array, index: Array, weights, odd, lead: int) -> Array:
-    """The kernel of :class:`CubemapSampler`: the ERP pixels of a cubemap in its layout, from a sampler of :func:`_layout_c2e_map`.
+    """The kernel of `CubemapSampler`: the ERP pixels of a cubemap in its layout, from a sampler of `_layout_c2e_map`.
 
     The cubemap is read as rows of its layout, ``(rows, row length[, C])`` (the ``lead`` pixel axes
     flattened inside the kernel: free there, a copy outside), by
-    :func:`~panogeo.sampling.blend_padded` at each pixel's top-left tap ``index``; then the ``odd``
+    `blend_padded` at each pixel's top-left tap ``index``; then the ``odd``
     pixels, whose taps are not a 2x2 block of the layout (a face's edge), are blended from their own
-    four taps and written over. The same arithmetic as :func:`~panogeo.sampling.blend_taps` of the
+    four taps and written over. The same arithmetic as `blend_taps` of the
     four taps everywhere, reading one index per pixel instead of four.
     """
     rows = src.reshape((-1, src.shape[lead - 1]) + src.shape[lead:])
@@ -228,7 +228,7 @@ def c2e(cubemap, erp_hw: tuple[int, int], *, mode: str = "bilinear", cube_format
     Returns:
       ``jax.Array`` ``(H, W[, C])`` of the cubemap's dtype, one jitted kernel that computes the
       map and blends, the same eagerly and under jit/vmap/grad. To convert many cubemaps of one
-      size, keep the map: :class:`CubemapSampler` gives the same pixels to the last bit.
+      size, keep the map: `CubemapSampler` gives the same pixels to the last bit.
     """
     hw = V.check_erp_hw("erp_hw", erp_hw)
     V.check_mode(mode)
@@ -239,7 +239,7 @@ def c2e(cubemap, erp_hw: tuple[int, int], *, mode: str = "bilinear", cube_format
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class CubemapSampler:
-    """:func:`c2e` with its map kept by its owner: a call reads the cubemap in its own layout and blends (one kernel).
+    """`c2e` with its map kept by its owner: a call reads the cubemap in its own layout and blends (one kernel).
 
     The map (each ERP pixel's top-left tap in the layout, its weights, and the face-edge pixels
     whose taps are not a 2x2 block) is computed once, when the object is made, and freed with it.
@@ -275,7 +275,7 @@ class CubemapSampler:
         return sum(int(a.nbytes) for a in jax.tree.leaves(self._map))
 
     def __call__(self, cubemap) -> Array:
-        """The panorama ``(H, W[, C])`` (``jax.Array``) of ``cubemap`` in :attr:`cube_format`."""
+        """The panorama ``(H, W[, C])`` (``jax.Array``) of ``cubemap`` in `cube_format`."""
         if self.cube_format in ("dice", "horizon"):
             if _layout_face_w(cubemap, self.cube_format) != self.face_w:
                 raise ValueError(f"cubemap has faces of {_layout_face_w(cubemap, self.cube_format)} px, this sampler reads {self.face_w}")
@@ -314,7 +314,7 @@ def _layout_index(texel: np.ndarray, face_w: int, layout: str) -> np.ndarray:
 
 
 def _layout_c2e_map(face_w: int, erp_hw, mode: str, convention: str, layout: str):
-    """:func:`_c2e_taps` with the indices into the cubemap as laid out (``"dice"``, ``"horizon"`` or stacked ``"faces"``): the map of :class:`CubemapSampler`.
+    """`_c2e_taps` with the indices into the cubemap as laid out (``"dice"``, ``"horizon"`` or stacked ``"faces"``): the map of `CubemapSampler`.
 
     Returns ``(index, weights, odd)`` on the device: ``index`` ``(H, W)`` uint32, each pixel's
     top-left tap (bilinear: its taps are ``index``, ``+ 1``, ``+ L`` and ``+ L + 1`` for the

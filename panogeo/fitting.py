@@ -1,7 +1,7 @@
-"""Placing a photo in its panorama: :func:`fit_camera` finds the camera (yaw, pitch, roll, FoV) that sees it.
+"""Placing a photo in its panorama: `fit_camera` finds the camera (yaw, pitch, roll, FoV) that sees it.
 
 The fit is photometric registration on the sphere, differentiable end to end through
-:func:`panogeo.gaze`: the photo and the panorama are turned grey, blurred and resized into a pyramid
+`panogeo.gaze`: the photo and the panorama are turned grey, blurred and resized into a pyramid
 of levels (coarse to fine), and at each level optimistix's Levenberg-Marquardt solver minimises
 ``|| zn(gaze(erp, camera)) - zn(photo) ||^2`` over ``(yaw, pitch, roll, log tan(fov_x / 2))``,
 where ``zn`` makes an image zero-mean and unit-norm. That sum is ``2 - 2 ZNCC`` (zero-mean
@@ -12,7 +12,7 @@ best.
 
 ``1 - ZNCC`` of the final, finest level is the loss; near 0 when the photo was found (0.001 to 0.009
 on the benchmark's photos), and far above when it was not (a photo from another panorama, a wrong
-FoV), so :attr:`CameraFit.confidence` (the ZNCC) tells a fit from a failure.
+FoV), so `CameraFit.confidence` (the ZNCC) tells a fit from a failure.
 
 Needs the ``fit`` extra (``pip install 'panogeo[fit]'``: optimistix, OpenCV); ``import panogeo``
 does not import them.
@@ -55,10 +55,10 @@ def _require_fit_extra():
 
 @dataclasses.dataclass(frozen=True)
 class CameraFit:
-    """What :func:`fit_camera` found.
+    """What `fit_camera` found.
 
     Attributes:
-      camera: the photo's camera, a :class:`Camera` of the photo's size (host float64 fields;
+      camera: the photo's camera, a `Camera` of the photo's size (host float64 fields;
         ``fov_y`` is the FoV that gives square pixels for ``fov_x``).
       loss: ``1 - ZNCC`` between the photo and ``gaze(erp, camera)`` at the finest level (grey,
         lightly blurred): 0 is a perfect match, 1 no correlation.
@@ -111,7 +111,7 @@ def _erp_width_for(view_width: int, erp_width: int) -> int:
     """ERP width of a pyramid level: the power of two at or above ``2 pi f`` for a 75-degree view ``view_width`` wide, capped at the input's.
 
     Fixed per level (not per FoV) so that each level compiles once whatever the photo's FoV; the
-    ERP is blurred to the view's scale instead (:class:`_ErpLevels`).
+    ERP is blurred to the view's scale instead (`_ErpLevels`).
     """
     f = view_width / (2.0 * math.tan(math.radians(75.0) / 2.0))
     w = 2 ** int(math.ceil(math.log2(max(2 * math.pi * f, 64.0))))
@@ -186,16 +186,16 @@ def _level_loss(theta: jax.Array, photo_n: jax.Array, erp: jax.Array) -> jax.Arr
 
 
 def photo_loss(photo, erp, camera: Camera) -> jax.Array:
-    """``1 - ZNCC`` between a grey photo and the view of ``camera``: the loss :func:`fit_camera` minimises.
+    """``1 - ZNCC`` between a grey photo and the view of ``camera``: the loss `fit_camera` minimises.
 
     Differentiable in the camera's angles and FoV (and in both images): ``jax.grad`` of it through
-    :func:`panogeo.gaze` gives the gradients the fit uses. Nothing is resized or blurred here;
+    `panogeo.gaze` gives the gradients the fit uses. Nothing is resized or blurred here;
     pass images at matching resolutions.
 
     Args:
       photo: ``(h, w)`` float grey image; ``camera.width`` and ``camera.height`` must be ``w`` and ``h``.
       erp: ``(H, W)`` float grey panorama, ``W == 2 H``.
-      camera: an unbatched :class:`Camera`.
+      camera: an unbatched `Camera`.
 
     Returns:
       Scalar float32: 0 for views equal up to gain and offset, 1 for uncorrelated ones, 2 for inverted ones.
@@ -326,8 +326,8 @@ def fit_camera(
 ) -> CameraFit:
     """Find the camera of a photo taken from the panorama's viewpoint.
 
-    Coarse to fine (:data:`LEVEL_WIDTHS`), each level a Levenberg-Marquardt solve (optimistix) of
-    the ZNCC loss of :func:`photo_loss` through :func:`panogeo.gaze`, jitted, over yaw, pitch, roll
+    Coarse to fine (`LEVEL_WIDTHS`), each level a Levenberg-Marquardt solve (optimistix) of
+    the ZNCC loss of `photo_loss` through `panogeo.gaze`, jitted, over yaw, pitch, roll
     and ``log tan(fov_x / 2)``. With ``init`` the fit refines it (a compass reading, a guess: it
     converges from about 10 degrees off). With ``init=None`` it first scores every camera of a grid
     (yaw every 7.5 degrees, pitch every 8 degrees over ``pitch_range``, 8 FoVs log-spaced over
@@ -343,7 +343,7 @@ def fit_camera(
     Args:
       photo: ``(h, w)`` or ``(h, w, C)`` image (uint8, uint16 or float in [0, 1]), at least 8x8.
       erp: ``(H, W)`` or ``(H, W, C)`` panorama, ``W == 2 H``, same value range as the photo.
-      init: an unbatched :class:`Camera` to start from (its angles; its size is ignored), or None
+      init: an unbatched `Camera` to start from (its angles; its size is ignored), or None
         to search the sphere.
       fov_range: ``(min, max)`` horizontal FoV in degrees searched when ``init`` is None, strictly
         inside (0, 180).
@@ -353,7 +353,7 @@ def fit_camera(
       candidates: search candidates refined when ``init`` is None.
 
     Returns:
-      A :class:`CameraFit`: the camera (of the photo's size), its loss and confidence, the solver
+      A `CameraFit`: the camera (of the photo's size), its loss and confidence, the solver
       steps, the searched candidates and the wall time.
 
     Raises:

@@ -6,7 +6,7 @@ other axis, so each conversion is its own inverse up to the name:
 =========  ========  ========  =========  ======================================
 frame      x         y         z          the camera looks along
 =========  ========  ========  =========  ======================================
-panogeo    right     up        forward    ``+z`` (:mod:`panogeo.conventions`)
+panogeo    right     up        forward    ``+z`` (`panogeo.conventions`)
 OpenCV     right     down      forward    ``+z`` (image rows grow with ``+y``)
 OpenGL     right     up        backward   ``-z``
 =========  ========  ========  =========  ======================================
@@ -14,8 +14,8 @@ OpenGL     right     up        backward   ``-z``
 A world frame is written with the same axes as its camera frame at
 ``yaw = pitch = roll = 0`` (world ``y`` is up for panogeo and OpenGL, down
 for OpenCV). A rotation here is camera-to-world (``d_world = R @ d_camera``,
-as :meth:`panogeo.Camera.rotation`); OpenCV's extrinsic ``R`` in
-``x_cam = R x_world + t`` is its transpose (:func:`opencv_camera`).
+as `panogeo.Camera.rotation`); OpenCV's extrinsic ``R`` in
+``x_cam = R x_world + t`` is its transpose (`opencv_camera`).
 Drawn with physical axes panogeo's frame is left-handed (``x`` cross ``y``
 points backward), OpenCV's and OpenGL's are right-handed; every rotation
 matrix stays proper (determinant +1) through the conversions.
@@ -53,7 +53,7 @@ def rays_to_opencv(v):
 
 
 def rays_from_opencv(v):
-    """OpenCV-frame vectors ``(..., 3)`` written in panogeo's frame (inverse of :func:`rays_to_opencv`)."""
+    """OpenCV-frame vectors ``(..., 3)`` written in panogeo's frame (inverse of `rays_to_opencv`)."""
     return _flip_vec(v, OPENCV_AXIS_SIGNS)
 
 
@@ -63,7 +63,7 @@ def rays_to_opengl(v):
 
 
 def rays_from_opengl(v):
-    """OpenGL-frame vectors ``(..., 3)`` written in panogeo's frame (inverse of :func:`rays_to_opengl`)."""
+    """OpenGL-frame vectors ``(..., 3)`` written in panogeo's frame (inverse of `rays_to_opengl`)."""
     return _flip_vec(v, OPENGL_AXIS_SIGNS)
 
 
@@ -73,7 +73,7 @@ def rotation_to_opencv(rotation):
 
 
 def rotation_from_opencv(rotation):
-    """An OpenCV camera-to-world rotation ``(..., 3, 3)`` written in panogeo's frames (inverse of :func:`rotation_to_opencv`)."""
+    """An OpenCV camera-to-world rotation ``(..., 3, 3)`` written in panogeo's frames (inverse of `rotation_to_opencv`)."""
     return _flip_rot(rotation, OPENCV_AXIS_SIGNS)
 
 
@@ -83,15 +83,15 @@ def rotation_to_opengl(rotation):
 
 
 def rotation_from_opengl(rotation):
-    """An OpenGL camera-to-world rotation ``(..., 3, 3)`` written in panogeo's frames (inverse of :func:`rotation_to_opengl`)."""
+    """An OpenGL camera-to-world rotation ``(..., 3, 3)`` written in panogeo's frames (inverse of `rotation_to_opengl`)."""
     return _flip_rot(rotation, OPENGL_AXIS_SIGNS)
 
 
 def opencv_camera(camera):
-    """OpenCV's ``(K, R)`` of a :class:`~panogeo.Camera`: ``x_pixel ~ K (R x_world)`` with ``x_world`` in OpenCV's world frame.
+    """OpenCV's ``(K, R)`` of a `Camera`: ``x_pixel ~ K (R x_world)`` with ``x_world`` in OpenCV's world frame.
 
     Returns:
-      ``K`` ``(*B, 3, 3)`` (:meth:`~panogeo.Camera.intrinsics`, rows down) and the world-to-camera rotation ``R``
+      ``K`` ``(*B, 3, 3)`` (`intrinsics`, rows down) and the world-to-camera rotation ``R``
       ``(*B, 3, 3)`` (``cv2.Rodrigues(R)`` gives ``rvec`` for ``cv2.projectPoints`` with ``tvec = 0``).
     """
     xp = namespace(camera.yaw, camera.pitch, camera.roll)

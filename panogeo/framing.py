@@ -12,7 +12,7 @@ When that needs more than ``max_views`` views, the region is instead cut
 into a grid of pieces that each fit one view: with a piece straddling every
 cut if that stays within ``max_views``, else the fewest plain pieces.
 Everything runs in numpy float64 on the primitives of
-:mod:`panogeo.conventions`.
+`panogeo.conventions`.
 """
 
 from __future__ import annotations
@@ -116,7 +116,7 @@ def _grid_pieces(region: SphericalRegion, cols: int, rows: int, cap: float | Non
     With ``cap``, a full turn's polar caps (within ``cap`` radians of a pole
     it holds) are one piece each and the bands share the rest. With
     ``straddle``, every cut between two pieces of a band also gets a piece
-    of the same size centred on it (as :func:`_split` does), so an object
+    of the same size centred on it (as `_split` does), so an object
     lying across a cut is seen whole in one view.
     """
     a, b = region.lat_min, region.lat_max
@@ -172,7 +172,7 @@ def region_cameras(
       region: the spherical region to look at.
       margin: angle (radians) added to each FoV, half on every side.
       size: pixels along the view's longer side; the other side keeps pixels
-        square (:func:`view_shape`).
+        square (`view_shape`).
       max_fov: widest FoV of one view (radians, < pi); wider regions are split.
       min_fov: narrowest FoV (radians).
       max_views: the most views for one region (None: no limit). When the
@@ -182,7 +182,7 @@ def region_cameras(
       convention: FoV convention of the returned cameras.
 
     Returns:
-      A :class:`Camera` of batch shape ``(N,)``: ``N == 1`` unless the region
+      A `Camera` of batch shape ``(N,)``: ``N == 1`` unless the region
       needed splitting. All views share one size (the largest FoV over the
       pieces, so every piece is still enclosed).
     """

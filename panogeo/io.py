@@ -52,7 +52,7 @@ def _to_8bit(im, path: Path):
 
 @dataclasses.dataclass(frozen=True)
 class ImageInfo:
-    """What an image file's header says: size as :func:`read_image` returns it, format, mode, EXIF rotation."""
+    """What an image file's header says: size as `read_image` returns it, format, mode, EXIF rotation."""
 
     width: int
     height: int

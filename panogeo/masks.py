@@ -1,7 +1,7 @@
 """Statistics of ERP masks: area, solid angle, seam contact, extent, Hard criteria.
 
 Masks are ``(H, W)`` arrays (bool, or numbers where ``> 0`` is inside; use
-:func:`binarize` for 0/255 PNGs). Functions return host (numpy/Python) values.
+`binarize` for 0/255 PNGs). Functions return host (numpy/Python) values.
 """
 
 from __future__ import annotations

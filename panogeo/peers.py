@@ -2,8 +2,8 @@
 
 Each peer names the same pinhole view of an ERP panorama with its own
 arguments. The functions here turn those arguments into the
-:class:`~panogeo.Camera` whose view is the peer's, through the formulas of
-:mod:`panogeo.conventions`, and back (also reachable as
+`Camera` whose view is the peer's, through the formulas of
+`panogeo.conventions`, and back (also reachable as
 ``Camera.from_py360convert`` ... and ``camera.to_py360convert()`` ...).
 
 py360convert 1.0.4, ``e2p(e_img, fov_deg, u_deg, v_deg, out_hw, in_rot_deg)``
@@ -17,7 +17,7 @@ pytorch360convert 0.2.3, ``e2p(e_img, fov_deg, h_deg, v_deg, out_hw, in_rot_deg)
     py360convert's geometry (``h_deg`` is ``u_deg``), so the same camera. Its
     ``grid_sample`` clamps instead of wrapping: samples between the last
     column and the seam, and above the first / below the last row, read the
-    border pixel (:data:`PYTORCH360CONVERT_DEFECTS`).
+    border pixel (`PYTORCH360CONVERT_DEFECTS`).
 equilib (pyequilib 0.6.0), ``equi2pers(equi, rots, height, width, fov_x, z_down)``
     ``rots`` is ``{"roll", "pitch", "yaw"}`` in radians (or a list of them);
     with ``z_down=False`` (the default) ``+yaw`` looks *left* and ``+pitch``
@@ -26,8 +26,8 @@ equilib (pyequilib 0.6.0), ``equi2pers(equi, rots, height, width, fov_x, z_down)
     in degrees over pixel *edges* (convention ``"edges"``), pixels are
     square. No camera reproduces equilib exactly: it puts the principal
     point at ``(w / 2, h / 2)`` instead of the image centre
-    (:data:`EQUILIB_VIEW_OFFSET`) and samples the ERP one pixel right of and
-    below the pixel centres (:data:`EQUILIB_ERP_OFFSET`).
+    (`EQUILIB_VIEW_OFFSET`) and samples the ERP one pixel right of and
+    below the pixel centres (`EQUILIB_ERP_OFFSET`).
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ import numpy as np
 from .conventions import fov_from_focal, rotation_from_ypr
 
 class CameraLike(Protocol):
-    """What the ``to_*`` converters read of a :class:`panogeo.Camera` (this module never imports :mod:`panogeo.camera`, which calls into it)."""
+    """What the ``to_*`` converters read of a `panogeo.Camera` (this module never imports `panogeo.camera`, which calls into it)."""
 
     yaw: Any
     pitch: Any
@@ -96,8 +96,8 @@ def _value(a):
 def from_py360convert(fov_deg, u_deg, v_deg, out_hw: tuple[int, int], in_rot_deg=0.0) -> dict:
     """``Camera.from_degrees`` arguments for ``py360convert.e2p(e_img, fov_deg, u_deg, v_deg, out_hw, in_rot_deg)``.
 
-    :meth:`panogeo.Camera.from_py360convert` builds the camera from them (this
-    module never imports :mod:`panogeo.camera`, which calls into it).
+    `panogeo.Camera.from_py360convert` builds the camera from them (this
+    module never imports `panogeo.camera`, which calls into it).
 
     Args:
       fov_deg: a FoV in degrees for both axes, or ``(h_fov_deg, v_fov_deg)``.
@@ -139,7 +139,7 @@ def from_pytorch360convert(fov_deg, h_deg=0.0, v_deg=0.0, out_hw: tuple[int, int
     """``Camera.from_degrees`` arguments for ``pytorch360convert.e2p(e_img, fov_deg, h_deg, v_deg, out_hw, in_rot_deg)`` (its defaults too).
 
     pytorch360convert shares py360convert's geometry (``h_deg`` is ``u_deg``);
-    see :func:`from_py360convert`.
+    see `from_py360convert`.
     """
     return from_py360convert(fov_deg, h_deg, v_deg, out_hw, in_rot_deg)
 
@@ -176,9 +176,9 @@ def from_equilib(rots: Mapping[str, float] | Sequence[Mapping[str, float]], *, f
 
     Returns:
       ``dict(yaw, pitch, roll, fov_x, width, height, convention="edges")``
-      (degrees), for :meth:`panogeo.Camera.from_equilib`. Its view differs from equilib's
+      (degrees), for `panogeo.Camera.from_equilib`. Its view differs from equilib's
       by equilib's half-pixel principal point and one-pixel ERP offsets
-      (:data:`EQUILIB_VIEW_OFFSET`, :data:`EQUILIB_ERP_OFFSET`).
+      (`EQUILIB_VIEW_OFFSET`, `EQUILIB_ERP_OFFSET`).
     """
     many = not isinstance(rots, Mapping)
     items = list(rots) if many else [rots]

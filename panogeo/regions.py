@@ -1,6 +1,6 @@
 """Spherical rectangles, grids of cells over them, their unions and ERP crops.
 
-A :class:`SphericalRegion` is a longitude arc times a latitude band. The arc
+A `SphericalRegion` is a longitude arc times a latitude band. The arc
 starts at ``lon_min`` (in ``[-pi, pi)``) and runs ``lon_width`` radians to the
 right (``0 < lon_width <= 2 pi``), so it may cross the seam at lon = +-pi.
 Regions are host-side values (Python floats): they describe where to look,
@@ -172,7 +172,7 @@ class Grid:
         return r * self.cols + c + 1
 
     def union(self, indices: Sequence[int]) -> SphericalRegion:
-        """The smallest region holding the given cells (see :func:`union_regions`)."""
+        """The smallest region holding the given cells (see `union_regions`)."""
         return union_regions(self.cells(indices))
 
     def neighbours(self, index: int) -> list[int]:

@@ -2,7 +2,7 @@
 
 A panorama is often decoded or resampled at a fraction of its size (JPEG DCT
 scaling, thumbnails); these give the ERP width that serves a purpose, from
-the ERP's angular resolution (:func:`panogeo.conventions.erp_pixels_per_radian`).
+the ERP's angular resolution (`panogeo.conventions.erp_pixels_per_radian`).
 """
 
 from __future__ import annotations

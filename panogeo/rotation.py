@@ -1,4 +1,4 @@
-"""Rotations between camera and world frames (conventions in :mod:`panogeo.conventions`).
+"""Rotations between camera and world frames (conventions in `panogeo.conventions`).
 
 ``R = R_y(yaw) @ R_x(pitch) @ R_z(roll)`` maps camera to world coordinates.
 All functions broadcast over leading axes, compute in numpy for host inputs
@@ -32,7 +32,7 @@ def rotation_look_at(direction, *, roll=0.0):
 
 
 def ypr_from_rotation(rotation):
-    """Inverse of :func:`rotation_from_ypr`: ``(yaw, pitch, roll)`` of ``(..., 3, 3)``.
+    """Inverse of `rotation_from_ypr`: ``(yaw, pitch, roll)`` of ``(..., 3, 3)``.
 
     At the poles (pitch = +-90 deg) yaw and roll are not separable; yaw is
     then returned as 0 and the whole turn about the optical axis goes to roll.

@@ -1,21 +1,21 @@
 """Sampling images at continuous pixel coordinates.
 
 ERP sampling is exact at the seam and the poles (see
-:mod:`panogeo.conventions`): bilinear taps left of column 0 read column
+`panogeo.conventions`): bilinear taps left of column 0 read column
 ``W - 1``, and taps above row 0 (below row ``H - 1``) read the row itself at
 ``lon + 180 deg``, which is where a path over the pole continues.
 
 Two samplers read the same pixels with the same weights:
 
-- :func:`sample_erp_uv` wraps in the index arithmetic and never copies the
+- `sample_erp_uv` wraps in the index arithmetic and never copies the
   image (the path under jit/vmap/grad);
-- :func:`sample_padded` reads :func:`pad_erp`'s copy with one more pixel on
+- `sample_padded` reads `pad_erp`'s copy with one more pixel on
   every side, so a sample needs one tap index instead of four and its seam and
-  pole tests vanish (the views, :func:`remap` and :func:`panogeo.e2c`;
-  :func:`pad_for_sampling` pads uint8 colour as one 32-bit word per pixel).
+  pole tests vanish (the views, `remap` and `panogeo.e2c`;
+  `pad_for_sampling` pads uint8 colour as one 32-bit word per pixel).
 
 The views' map kernel returns its two coordinates packed as one complex array
-(:func:`pack_uv`), so that XLA computes both in one loop.
+(`pack_uv`), so that XLA computes both in one loop.
 """
 
 from __future__ import annotations
@@ -78,7 +78,7 @@ def _gather(flat: Array, index: Array) -> Array:
 def _erp_bilinear_taps(v0: Array, u0: Array, height: int, width: int) -> tuple[Array, Array, Array, Array]:
     """Flat indices of the four bilinear taps of cells with top-left pixel (``v0``, ``u0``), ``v0`` in ``[-1, H - 1]`` and ``u0`` in ``[-1, W - 1]``.
 
-    The same pixels as :func:`_erp_flat_index` of each tap, with the seam and pole tests shared by
+    The same pixels as `_erp_flat_index` of each tap, with the seam and pole tests shared by
     the taps: this runs once per output pixel and is a large part of a view's cost.
     """
     c0 = jnp.where(u0 < 0, u0 + width, u0)
@@ -101,7 +101,7 @@ def pad_erp(erp):
 
     Column ``-1`` is column ``W - 1`` and column ``W`` is column ``0`` (the seam); row ``-1`` is row
     ``0`` and row ``H`` is row ``H - 1`` half a turn away (past the poles; corners included), the
-    pixels :func:`_erp_bilinear_taps` reads. Padded pixel ``(r + 1, c + 1)`` is ERP pixel ``(r, c)``.
+    pixels `_erp_bilinear_taps` reads. Padded pixel ``(r + 1, c + 1)`` is ERP pixel ``(r, c)``.
     A jax array (traceable and differentiable).
     """
     erp = jnp.asarray(erp)
@@ -111,12 +111,12 @@ def pad_erp(erp):
 
 
 def pad_words(erp):
-    """:func:`pad_erp` of a uint8 RGB or RGBA panorama as 32-bit words, ``(H + 2, W + 2)`` uint32.
+    """`pad_erp` of a uint8 RGB or RGBA panorama as 32-bit words, ``(H + 2, W + 2)`` uint32.
 
     A word holds a pixel's channels in its bytes (channel ``c`` in bits ``8c .. 8c + 7``; the fourth
     byte of RGB is zero), so a bilinear row of two pixels is one 8-byte read instead of two of 3
     bytes (a 1024x1024 view blends in about 0.75x the time). Samplers read words when given the
-    image's channel count with a 2-D panorama (:func:`blend_padded`). The words are assembled with
+    image's channel count with a 2-D panorama (`blend_padded`). The words are assembled with
     shifts, one pass (a pad to four channels and a bitcast took 2-3x as long). A jax array.
     """
     if not takes_words(erp):
@@ -129,25 +129,25 @@ def pad_words(erp):
 
 
 def image_channels(erp) -> int | None:
-    """``C`` of an ``(H, W, C)`` image, ``None`` for ``(H, W)``: what a sampler returns of :func:`pad_for_sampling`'s panorama."""
+    """``C`` of an ``(H, W, C)`` image, ``None`` for ``(H, W)``: what a sampler returns of `pad_for_sampling`'s panorama."""
     return erp.shape[2] if len(erp.shape) == 3 else None
 
 
 def reads_words(padded, channels: int | None) -> bool:
-    """Whether the samplers read ``padded`` (from :func:`pad_for_sampling`, ``channels`` from :func:`image_channels`) as :func:`pad_words`' words."""
+    """Whether the samplers read ``padded`` (from `pad_for_sampling`, ``channels`` from `image_channels`) as `pad_words`' words."""
     return len(padded.shape) == 2 and channels is not None
 
 
 def takes_words(erp) -> bool:
-    """Whether :func:`pad_for_sampling` pads ``erp`` as :func:`pad_words` (a uint8 image of 3 or 4 channels, a little-endian host)."""
+    """Whether `pad_for_sampling` pads ``erp`` as `pad_words` (a uint8 image of 3 or 4 channels, a little-endian host)."""
     return np.dtype(erp.dtype) == np.uint8 and len(erp.shape) == 3 and erp.shape[2] in (3, 4) and sys.byteorder == "little"
 
 
 def padded_taps(u: Array, v: Array, erp_hw: tuple[int, int], mode: str = "bilinear", dtype=jnp.float32) -> tuple[Array, tuple[Array, ...]]:
-    """Where :func:`sample_padded` reads in :func:`pad_erp`'s panorama: the flat index of each sample's top-left tap and its ``(fu, fv)`` weights.
+    """Where `sample_padded` reads in `pad_erp`'s panorama: the flat index of each sample's top-left tap and its ``(fu, fv)`` weights.
 
     The bilinear taps are ``index``, ``index + 1``, ``index + W + 2`` and ``index + W + 3``: the
-    same pixels as :func:`erp_taps`, one index instead of four. ``index`` is uint32 (in bounds for
+    same pixels as `erp_taps`, one index instead of four. ``index`` is uint32 (in bounds for
     coordinates in the ERP's range; others read some pixel of the image); ``weights`` are
     empty for ``"nearest"``.
     """
@@ -164,13 +164,14 @@ def padded_taps(u: Array, v: Array, erp_hw: tuple[int, int], mode: str = "biline
 
 
 def sample_padded(padded: Array, u: Array, v: Array, mode: str = "bilinear", channels: int | None = None) -> Array:
-    """:func:`sample_erp_uv` of the panorama given as :func:`pad_erp` of it: identical pixels, a quarter of the tap arithmetic.
+    """`sample_erp_uv` of the panorama given as `pad_erp` of it: identical pixels, a quarter of the tap arithmetic.
 
     Args:
       padded: ``(H + 2, W + 2)`` or ``(H + 2, W + 2, C)``.
-      u, v: ERP coordinates, any common shape ``S``.
+      u: ERP column coordinates, any shape ``S`` shared with ``v``.
+      v: ERP row coordinates, the shape ``S`` of ``u``.
       mode: ``"bilinear"`` or ``"nearest"``.
-      channels: the image's channel count when ``padded`` has more (see :func:`blend_padded`).
+      channels: the image's channel count when ``padded`` has more (see `blend_padded`).
 
     Returns:
       ``(*S)`` or ``(*S, C)`` array of ``padded.dtype``.
@@ -180,10 +181,10 @@ def sample_padded(padded: Array, u: Array, v: Array, mode: str = "bilinear", cha
 
 
 def blend_padded(padded: Array, index: Array, weights: tuple[Array, ...], channels: int | None = None) -> Array:
-    """Read :func:`pad_erp`'s panorama at taps from :func:`padded_taps` and blend them: the second half of :func:`sample_padded`.
+    """Read `pad_erp`'s panorama at taps from `padded_taps` and blend them: the second half of `sample_padded`.
 
-    Kept, ``(index, weights)`` are a precomputed sampler (:class:`panogeo.ViewSampler`).
-    A 2-D ``padded`` given ``channels`` is :func:`pad_words`' words: its first ``channels`` byte
+    Kept, ``(index, weights)`` are a precomputed sampler (`panogeo.ViewSampler`).
+    A 2-D ``padded`` given ``channels`` is `pad_words`' words: its first ``channels`` byte
     channels are returned (same pixels and weights, the same arithmetic).
     Returns ``(*S)`` or ``(*S, C)`` of ``padded.dtype`` (uint8 for words) for taps of shape ``S``.
     """
@@ -206,7 +207,7 @@ def blend_padded(padded: Array, index: Array, weights: tuple[Array, ...], channe
 
 
 def _blend_words(padded: Array, index: Array, weights: tuple[Array, ...], channels: int) -> Array:
-    """:func:`blend_padded` of :func:`pad_words`' ``(H + 2, W + 2)`` words: each row's two taps are one two-word window."""
+    """`blend_padded` of `pad_words`' ``(H + 2, W + 2)`` words: each row's two taps are one two-word window."""
     hp, wp = padded.shape
     # Reshaped, not bitcast from bytes here: XLA's CPU bitcast-convert of a (.., 4) array copies it
     # (a 5952x2976 panorama's 71 MB in every call), so the words are made once, when padding.
@@ -251,19 +252,19 @@ def pack_uv(u: Array, v: Array) -> Array:
 
 
 def unpack_uv(uv):
-    """``(u, v)`` of :func:`pack_uv` (numpy views for a numpy array)."""
+    """``(u, v)`` of `pack_uv` (numpy views for a numpy array)."""
     return uv.real, uv.imag
 
 
 def sample_packed(padded: Array, uv: Array, mode: str = "bilinear", channels: int | None = None) -> Array:
-    """:func:`sample_padded` at a map packed by :func:`pack_uv`."""
+    """`sample_padded` at a map packed by `pack_uv`."""
     return sample_padded(padded, *unpack_uv(uv), mode, channels)
 
 
 def pad_for_sampling(erp: Array) -> Array:
-    """The padded panorama the samplers read (jax, traceable): :func:`pad_words` for uint8 colour, :func:`pad_erp` otherwise.
+    """The padded panorama the samplers read (jax, traceable): `pad_words` for uint8 colour, `pad_erp` otherwise.
 
-    Pass :func:`image_channels` of ``erp`` to the samplers with it. Padding copies the panorama
+    Pass `image_channels` of ``erp`` to the samplers with it. Padding copies the panorama
     once per call (a 2000x1000 RGB in about a millisecond); the copy is what lets every sample read
     one tap index instead of four.
     """
@@ -271,12 +272,12 @@ def pad_for_sampling(erp: Array) -> Array:
 
 
 def erp_taps(u: Array, v: Array, erp_hw: tuple[int, int], mode: str = "bilinear", dtype=jnp.float32) -> tuple[tuple[Array, ...], tuple[Array, ...]]:
-    """Where :func:`sample_erp_uv` reads: ``(indices, weights)`` of the taps at ``(u, v)``.
+    """Where `sample_erp_uv` reads: ``(indices, weights)`` of the taps at ``(u, v)``.
 
     ``indices`` are flat pixel indices (one array for ``"nearest"``, four for ``"bilinear"``: top
     left, top right, bottom left, bottom right) and ``weights`` the column and row fractions
     ``(fu, fv)`` in ``dtype`` (none for ``"nearest"``). Kept, they are a precomputed sampler
-    (:func:`blend_taps`), which is how :func:`panogeo.e2c` and :func:`panogeo.c2e` reuse a map.
+    (`blend_taps`), which is how `panogeo.e2c` and `panogeo.c2e` reuse a map.
     """
     h, w = erp_hw
     if mode == "nearest":
@@ -289,7 +290,7 @@ def erp_taps(u: Array, v: Array, erp_hw: tuple[int, int], mode: str = "bilinear"
 
 
 def blend_taps(flat: Array, indices: tuple[Array, ...], weights: tuple[Array, ...]) -> Array:
-    """Read ``flat`` (``(L,)`` or ``(L, C)``) at taps from :func:`erp_taps` and blend them; the result has ``flat``'s dtype."""
+    """Read ``flat`` (``(L,)`` or ``(L, C)``) at taps from `erp_taps` and blend them; the result has ``flat``'s dtype."""
     if not weights:
         return _gather(flat, indices[0])
     cdt = compute_dtype(flat.dtype)
@@ -353,11 +354,11 @@ def _remap(erp: Array, u: Array, v: Array, mode: str) -> Array:
 
 
 def remap(erp, u, v, *, mode: str = "bilinear") -> Array:
-    """Sample an ERP image with a precomputed map, e.g. from :func:`panogeo.gaze_coordinates`.
+    """Sample an ERP image with a precomputed map, e.g. from `panogeo.gaze_coordinates`.
 
     ``remap(erp, *gaze_coordinates(camera, erp.shape[:2]))`` equals ``gaze(erp, camera)``: the
     same sampler at the same coordinates. To sample many panoramas with one fixed map, a
-    :class:`panogeo.ViewSampler` also keeps the taps.
+    `panogeo.ViewSampler` also keeps the taps.
 
     Args:
       erp: ``(H, W)`` or ``(H, W, C)`` panorama, ``W == 2 H``.
@@ -382,7 +383,8 @@ def sample_planar(img: Array, x: Array, y: Array, mode: str = "bilinear") -> Arr
 
     Args:
       img: ``(h, w)`` or ``(h, w, C)``.
-      x, y: coordinates of any common shape ``S`` (pixel centres on integers).
+      x: column coordinates, any shape ``S`` shared with ``y`` (pixel centres on integers).
+      y: row coordinates, the shape ``S`` of ``x``.
       mode: ``"bilinear"`` or ``"nearest"``.
 
     Returns:
@@ -394,7 +396,7 @@ def sample_planar(img: Array, x: Array, y: Array, mode: str = "bilinear") -> Arr
 
 
 def sample_planar_flat(flat: Array, offset, h, w, x: Array, y: Array, mode: str = "bilinear") -> Array:
-    """:func:`sample_planar` of an ``h x w`` image stored row-major in ``flat[offset : offset + h * w]``.
+    """`sample_planar` of an ``h x w`` image stored row-major in ``flat[offset : offset + h * w]``.
 
     ``offset``, ``h`` and ``w`` may be traced (several images of any size in
     one padded buffer share one compiled kernel); ``flat`` is ``(L,)`` or

@@ -1,6 +1,6 @@
 """ERP pixels, spherical coordinates (lon, lat) and unit vectors.
 
-The formulas are the primitives of :mod:`panogeo.conventions`. Every function
+The formulas are the primitives of `panogeo.conventions`. Every function
 broadcasts over leading axes; with numpy arrays or Python numbers it computes
 in numpy float64 (host), with jax arrays or tracers in ``jax.numpy``
 (jit/vmap/grad-safe).

@@ -5,16 +5,16 @@ windows come in continuous sizes, so compiling per size would grow the jit
 caches without bound. Instead a planner covers each rectangle of pixels with
 ``TILE x TILE`` tiles, row-major, starting at its first pixel; the kernel
 computes a batch of tiles (each tile carries its own camera and origin) and
-the host assembles the tiles and crops the padding (:func:`run_tiles`). Tiles are batched in
-calls of :data:`TILES_PER_CALL` tiles (the last call of a job is padded with
+the host assembles the tiles and crops the padding (`run_tiles`). Tiles are batched in
+calls of `TILES_PER_CALL` tiles (the last call of a job is padded with
 repeats of its first tile), so a kernel compiles at most
 ``len(TILES_PER_CALL)`` times per image size, dtype and mode, whatever the
 window sizes. Every pixel is computed exactly as at full size: the output after
 cropping is identical.
 
-The views' kernel walks its job in runs of consecutive pixels instead (:class:`RunPlan`):
-:func:`plan_runs` when called eagerly (the view size is data, the number of runs rounded),
-:func:`plan_rows` under a caller's trace (whole rows, no padding).
+The views' kernel walks its job in runs of consecutive pixels instead (`RunPlan`):
+`plan_runs` when called eagerly (the view size is data, the number of runs rounded),
+`plan_rows` under a caller's trace (whole rows, no padding).
 """
 
 from __future__ import annotations
@@ -28,16 +28,16 @@ TILE = 128
 """Tile side in pixels."""
 
 TILES_PER_CALL = (64, 8)
-"""Tiles computed per kernel call of :func:`run_tiles`: full calls of the largest size, then the rest in calls of the next sizes.
+"""Tiles computed per kernel call of `run_tiles`: full calls of the largest size, then the rest in calls of the next sizes.
 
 Two sizes mean at most two compiles per kernel, panorama size, dtype and mode, and at most 7 tiles of
 padding per job."""
 
 CHUNK = TILE * TILE
-"""Pixels per run of the views' kernel called eagerly (:func:`plan_runs`)."""
+"""Pixels per run of the views' kernel called eagerly (`plan_runs`)."""
 
 RUNS_PER_CALL = 8
-"""Runs of :data:`CHUNK` pixels per loop iteration of the views' kernel called eagerly: the temporaries of one iteration."""
+"""Runs of `CHUNK` pixels per loop iteration of the views' kernel called eagerly: the temporaries of one iteration."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,7 +65,7 @@ class TilePlan:
         return len(self.item)
 
     def calls(self) -> list[tuple[np.ndarray, int]]:
-        """``(tile indices, real count)`` of each kernel call; see :func:`split_calls`."""
+        """``(tile indices, real count)`` of each kernel call; see `split_calls`."""
         return split_calls(self.size)
 
 
@@ -187,7 +187,7 @@ def plan_tiles(shapes, tile: int = TILE) -> TilePlan:
 
 
 def split_calls(n: int) -> list[tuple[np.ndarray, int]]:
-    """Indices ``0..n-1`` split into calls of the sizes in :data:`TILES_PER_CALL`.
+    """Indices ``0..n-1`` split into calls of the sizes in `TILES_PER_CALL`.
 
     Returns ``(indices, count)`` per call: ``indices`` has one of those sizes,
     its first ``count`` entries are real and the rest repeat the first one.

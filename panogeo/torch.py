@@ -1,11 +1,11 @@
-"""panogeo for PyTorch: :func:`gaze`, :func:`backproject`, :func:`e2c` and :func:`c2e` on ``torch.Tensor``.
+"""panogeo for PyTorch: `gaze`, `backproject`, `e2c` and `c2e` on ``torch.Tensor``.
 
 Each function takes the arguments of its panogeo namesake with tensors in
-place of arrays (the image, and any angle field of a :class:`~panogeo.Camera`,
-see :func:`camera_from_degrees`) and returns tensors on the device of its
+place of arrays (the image, and any angle field of a `Camera`,
+see `camera_from_degrees`) and returns tensors on the device of its
 inputs. Gradients flow through PyTorch's autograd to the image and to the
 camera's yaw, pitch, roll and FoV: each call is a ``torch.autograd.Function``
-whose forward runs the JAX kernel under :func:`jax.vjp` and whose backward is
+whose forward runs the JAX kernel under `jax.vjp` and whose backward is
 JAX's vector-Jacobian product. Without gradients (``torch.no_grad()`` or no
 input requiring them) the panogeo function runs as it is (tiled kernels,
 bounded compiles).
@@ -140,9 +140,9 @@ def apply(fn: Callable[..., Any], *args: Any) -> Any:
 
 def camera_from_radians(yaw, pitch, roll=0.0, fov_x=math.pi / 2, fov_y=None, *, width: int = 1024, height: int | None = None,
                         convention: FovConvention = DEFAULT_FOV_CONVENTION) -> Camera:
-    """A :class:`~panogeo.Camera` whose angle fields are tensors (gradients reach them through this module).
+    """A `Camera` whose angle fields are tensors (gradients reach them through this module).
 
-    Arguments as :meth:`panogeo.Camera.from_radians` (validated by it);
+    Arguments as `panogeo.Camera.from_radians` (validated by it);
     numbers become tensors of the default dtype. ``fov_y`` defaults to the
     square-pixel FoV of ``fov_x``, computed by panogeo (differentiable).
     """
@@ -161,7 +161,7 @@ def camera_from_radians(yaw, pitch, roll=0.0, fov_x=math.pi / 2, fov_y=None, *, 
 
 def camera_from_degrees(yaw, pitch, roll=0.0, fov_x=90.0, fov_y=None, *, width: int = 1024, height: int | None = None,
                         convention: FovConvention = DEFAULT_FOV_CONVENTION) -> Camera:
-    """:func:`camera_from_radians` with angles in degrees (the conversion is differentiable)."""
+    """`camera_from_radians` with angles in degrees (the conversion is differentiable)."""
     rad = lambda a: None if a is None else torch.deg2rad(a if isinstance(a, torch.Tensor) else torch.as_tensor(a, dtype=torch.get_default_dtype()))  # noqa: E731
     return camera_from_radians(rad(yaw), rad(pitch), rad(roll), rad(fov_x), rad(fov_y), width=width, height=height, convention=convention)
 
@@ -172,7 +172,7 @@ def camera_from_degrees(yaw, pitch, roll=0.0, fov_x=90.0, fov_y=None, *, width: 
 
 
 def gaze(erp: torch.Tensor, camera: Camera, *, mode: str = "bilinear") -> torch.Tensor:
-    """:func:`panogeo.gaze` on tensors: ``(*B, height, width[, C])`` views of an ``(H, W[, C])`` panorama.
+    """`panogeo.gaze` on tensors: ``(*B, height, width[, C])`` views of an ``(H, W[, C])`` panorama.
 
     Differentiable w.r.t. a floating ``erp`` and the camera's tensor fields
     (bilinear mode).
@@ -182,7 +182,7 @@ def gaze(erp: torch.Tensor, camera: Camera, *, mode: str = "bilinear") -> torch.
 
 def backproject(view: torch.Tensor, camera: Camera, erp_hw: tuple[int, int], *, mode: str = "nearest", merge: str | None = None,
                 window: str = "auto", pad: int = 2) -> tuple[torch.Tensor, torch.Tensor]:
-    """:func:`panogeo.backproject` on tensors: ``(values, valid)`` on the panorama grid.
+    """`panogeo.backproject` on tensors: ``(values, valid)`` on the panorama grid.
 
     Differentiable w.r.t. a floating ``view`` and the camera (bilinear
     mode); ``valid`` is a bool tensor.
@@ -192,13 +192,13 @@ def backproject(view: torch.Tensor, camera: Camera, erp_hw: tuple[int, int], *, 
 
 def e2c(erp: torch.Tensor, face_w: int = 256, *, mode: str = "bilinear", cube_format: str = "dice",
         convention: FovConvention = "centers"):
-    """:func:`panogeo.e2c` on tensors; ``"list"`` and ``"dict"`` formats give lists / dicts of tensors."""
+    """`panogeo.e2c` on tensors; ``"list"`` and ``"dict"`` formats give lists / dicts of tensors."""
     return apply(lambda e: _cube.e2c(e, face_w, mode=mode, cube_format=cube_format, convention=convention), erp)
 
 
 def c2e(cubemap, erp_hw: tuple[int, int], *, mode: str = "bilinear", cube_format: str = "dice",
         convention: FovConvention = "centers") -> torch.Tensor:
-    """:func:`panogeo.c2e` on tensors (a tensor, or a list / dict of face tensors)."""
+    """`panogeo.c2e` on tensors (a tensor, or a list / dict of face tensors)."""
     return apply(lambda c: _cube.c2e(c, erp_hw, mode=mode, cube_format=cube_format, convention=convention), cubemap)
 
 

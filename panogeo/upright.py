@@ -1,7 +1,7 @@
-"""Setting a tilted panorama upright: :func:`upright` finds the rotation that makes vertical lines vertical.
+"""Setting a tilted panorama upright: `upright` finds the rotation that makes vertical lines vertical.
 
 The classical method (as HorizonNet's ``misc/pano_lsd_align.py`` does it in numpy): OpenCV's line
-segment detector runs on perspective views around the horizon (:func:`panogeo.gaze`); each segment
+segment detector runs on perspective views around the horizon (`panogeo.gaze`); each segment
 is the arc of a great circle on the sphere, given by its unit normal ``n``. Segments of vertical
 structures (walls' corners, doors, poles, trunks) are arcs of great circles through the vertical
 vanishing point ``v``, so ``n . v = 0`` for them. A batched vote over directions within
@@ -32,7 +32,7 @@ from .views import gaze
 
 @dataclasses.dataclass(frozen=True)
 class UprightFit:
-    """What :func:`upright` found.
+    """What `upright` found.
 
     Attributes:
       rotation: ``(3, 3)`` float64: ``panogeo.rotate_erp(erp, rotation=rotation)`` is upright, with
@@ -66,7 +66,7 @@ def _require_cv2():
 
 
 def upright_rotation(up) -> np.ndarray:
-    """The rotation ``(3, 3)`` that :func:`upright` returns for a true vertical ``up`` (``(3,)``, the input's frame).
+    """The rotation ``(3, 3)`` that `upright` returns for a true vertical ``up`` (``(3,)``, the input's frame).
 
     Its columns are ``up x f``, ``up`` and ``f``, where ``f`` is the input's forward direction
     ``(0, 0, 1)`` made perpendicular to ``up``: the output's up shows ``up`` and its forward
@@ -170,7 +170,7 @@ def upright(
       min_length: degrees: shorter segments are dropped.
 
     Returns:
-      An :class:`UprightFit` (rotation, the true up, tilt, confidence, segment counts, time).
+      An `UprightFit` (rotation, the true up, tilt, confidence, segment counts, time).
 
     Raises:
       ValueError: a non-2:1 or non-image ``erp``, NaN pixels, arguments out of range.

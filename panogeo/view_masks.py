@@ -1,13 +1,13 @@
 """Masks in a gaze view: where on the sphere they lie, and where the view's border cuts them (host planners).
 
 A view mask is ``(height, width)`` (bool, or numbers where ``> 0`` is inside)
-in the pixels of one :class:`~panogeo.Camera`. :func:`view_border_contact`
+in the pixels of one `Camera`. `view_border_contact`
 says which sides of the view a mask reaches (and the rays of the pixels it
-has there); :func:`view_mask_region` gives the smallest
-:class:`~panogeo.SphericalRegion` holding the mask's pixels, across the seam
+has there); `view_mask_region` gives the smallest
+`SphericalRegion` holding the mask's pixels, across the seam
 and over a pole, optionally pushed out past the sides where the view cut it.
 Both run on the host in float64 with the primitives of
-:mod:`panogeo.conventions` (what the view's pixels are is the camera's
+`panogeo.conventions` (what the view's pixels are is the camera's
 business, not the ERP's, so no ERP raster is involved).
 """
 
@@ -22,7 +22,7 @@ from .conventions import NORTH, axis_center, camera_to_world, focal_from_fov, pr
 from .regions import SphericalRegion
 
 SIDES = ("left", "right", "top", "bottom")
-"""View sides in the order :func:`view_border_contact` reports them (left = column 0, top = row 0)."""
+"""View sides in the order `view_border_contact` reports them (left = column 0, top = row 0)."""
 
 _EXTRUDE_STEPS = 16  # samples along a pushed-out side (straight view lines are great circles: latitude can peak inside)
 _MAX_CUT_SAMPLES = 64  # cut pixels kept per side for the push-out (evenly spread, both ends kept)
@@ -78,12 +78,12 @@ def view_border_contact(mask, camera, *, tolerance: int = 0) -> dict[str, np.nda
 
     Args:
       mask: ``(height, width)`` view mask of ``camera``.
-      camera: a single, concrete :class:`~panogeo.Camera`.
+      camera: a single, concrete `Camera`.
       tolerance: a side counts only when more than this many mask pixels lie
         on its outermost row or column (a stray pixel is not a cut object).
 
     Returns:
-      ``{side: (n, 3) float64}`` for the touched sides, in :data:`SIDES`
+      ``{side: (n, 3) float64}`` for the touched sides, in `SIDES`
       order: the world unit rays of the mask's pixel centres on that side
       (project them into other views to see whether they cover the cut).
       Empty when the mask stays inside the view.
@@ -145,7 +145,7 @@ def _covering_arc(lon: np.ndarray) -> tuple[float, float]:
 def view_mask_region(mask, camera, *, extend: float = 0.0, tolerance: int = 0) -> SphericalRegion | None:
     """The smallest spherical region holding a view mask's pixels (pixel edges included); None if the mask is empty.
 
-    The view analogue of :func:`~panogeo.mask_region`, computed from the
+    The view analogue of `mask_region`, computed from the
     camera's rays rather than from ERP pixels: the longitude arc is the
     shortest one holding the rays of the mask's boundary pixels (so a mask
     across the seam gets one arc over it), and a mask that holds a pole's
@@ -153,17 +153,17 @@ def view_mask_region(mask, camera, *, extend: float = 0.0, tolerance: int = 0) -
 
     Args:
       mask: ``(height, width)`` view mask of ``camera``.
-      camera: a single, concrete :class:`~panogeo.Camera`.
+      camera: a single, concrete `Camera`.
       extend: where the view's border cuts the mask (sides found by
-        :func:`view_border_contact` with ``tolerance``), the mask is pushed
+        `view_border_contact` with ``tolerance``), the mask is pushed
         out past that side on the image plane by ``extend`` times its own
         extent along that axis (0: no push-out; 1: as far again as the view
         saw of it): the region an object cut by the view goes on into. Pushed
         strips that reach over a pole take the pole in.
-      tolerance: see :func:`view_border_contact`.
+      tolerance: see `view_border_contact`.
 
     Returns:
-      A :class:`~panogeo.SphericalRegion`, or None for an empty mask.
+      A `SphericalRegion`, or None for an empty mask.
     """
     _check_tolerance(tolerance)
     if not (isinstance(extend, (int, float, np.floating)) and math.isfinite(extend) and extend >= 0):

@@ -4,17 +4,17 @@ For every view pixel the ray ``R @ (X_c, Y_c, 1)`` is turned into ``(lon, lat)``
 ERP pixel coordinates, where the panorama is sampled (inverse mapping, as in the paper's
 appendix). One image serves any number of cameras: the image is shared, never copied per view.
 
-One implementation serves every caller. :func:`gaze` pads the panorama by one pixel
-(:func:`panogeo.sampling.pad_for_sampling`: a sample then reads one tap index, uint8 colour as one
+One implementation serves every caller. `gaze` pads the panorama by one pixel
+(`panogeo.sampling.pad_for_sampling`: a sample then reads one tap index, uint8 colour as one
 32-bit word per pixel) and runs one jitted kernel that walks the job's pixels in runs
-(:mod:`panogeo.tiles`): each run computes its pixels' map (packed as complex numbers, one loop) and
-samples it. Eagerly the runs are :data:`~panogeo.tiles.CHUNK` pixels laid end to end over all the
+(`panogeo.tiles`): each run computes its pixels' map (packed as complex numbers, one loop) and
+samples it. Eagerly the runs are `CHUNK` pixels laid end to end over all the
 views, the view size is data and the number of runs is rounded up to a few sizes, so the kernel
 compiles a bounded number of times whatever the view sizes; under a caller's ``jit`` / ``vmap`` /
 ``grad`` the same kernel runs over whole rows of each view. Both return ``jax.Array``; their pixels
-are the same computation (:func:`_ray_uv`), so they agree to float rounding.
+are the same computation (`_ray_uv`), so they agree to float rounding.
 
-Nothing is kept between calls. To reuse a map (a fixed rig, video), hold a :class:`ViewSampler`.
+Nothing is kept between calls. To reuse a map (a fixed rig, video), hold a `ViewSampler`.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ from .tiles import RunPlan, exact_result, plan_rows, plan_runs
 
 
 def view_ray_coefficients(yaw, pitch, roll, fov_x, fov_y, width, height, convention: str) -> Array:
-    """``(..., 3, 3)`` rows ``a, b, c`` of a view's pixel rays ``x a + y b + c`` (see :func:`~panogeo.conventions.pixel_ray_coefficients`).
+    """``(..., 3, 3)`` rows ``a, b, c`` of a view's pixel rays ``x a + y b + c`` (see `pixel_ray_coefficients`).
 
     ``width``/``height`` may be static ints or traced values. Per view, not per pixel: the kernels
     compute it once and share it with every pixel of the view.
@@ -58,7 +58,7 @@ def _ray_uv(k, xs, ys, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
 
 
 def view_uv(yaw, pitch, roll, fov_x, fov_y, width, height, convention: str, xs, ys, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
-    """ERP coordinates ``(u, v)`` of view pixels at columns ``xs`` and rows ``ys`` of one view (see :func:`_ray_uv`)."""
+    """ERP coordinates ``(u, v)`` of view pixels at columns ``xs`` and rows ``ys`` of one view (see `_ray_uv`)."""
     k = view_ray_coefficients(yaw, pitch, roll, fov_x, fov_y, width, height, convention)
     return _ray_uv([k[..., r, i] for r in range(3) for i in range(3)], xs, ys, erp_hw)
 
@@ -83,7 +83,7 @@ def _pixel_uv(table: Array, start: Array, width, height, run: int, erp_hw: tuple
 
 
 def _rows_uv(table: Array, start: Array, width: int, run: int, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
-    """:func:`_pixel_uv` of a run of ``run // width`` whole rows of view ``start[0]`` from row ``start[1]`` (static sizes): the same pixels, their columns and rows by broadcasting."""
+    """`_pixel_uv` of a run of ``run // width`` whole rows of view ``start[0]`` from row ``start[1]`` (static sizes): the same pixels, their columns and rows by broadcasting."""
     shape = (run // width, width)
     cols = jnp.broadcast_to(jnp.arange(width, dtype=jnp.int32)[None, :], shape).reshape(-1)
     rows = jnp.broadcast_to(start[1] + jnp.arange(run // width, dtype=jnp.int32)[:, None], shape).reshape(-1)
@@ -91,7 +91,7 @@ def _rows_uv(table: Array, start: Array, width: int, run: int, erp_hw: tuple[int
 
 
 def _coords_uv(table: Array, view: Array, col: Array, row: Array, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
-    """The sampling map (:func:`_ray_uv`) at pixels ``(col, row)`` of views ``view``.
+    """The sampling map (`_ray_uv`) at pixels ``(col, row)`` of views ``view``.
 
     Each coefficient is gathered from its own column of the table (a scalar per pixel, fused into
     the loop), not as a ``(run, 3, 3)`` array, which XLA writes to memory and reads back.
@@ -112,16 +112,16 @@ def _view_runs(source, params, starts, width, height, *, run: int, erp_hw: tuple
     """The views' kernel: ``(calls, runs_per_call, run, ...)`` per output, one loop iteration per call.
 
     Args:
-      source: the panorama (padded here, :func:`~panogeo.sampling.pad_for_sampling`), or ``None`` for maps.
-      params: ``(T, 5)`` view angles (:func:`_params`); ``width``/``height``: the views' size
+      source: the panorama (padded here, `pad_for_sampling`), or ``None`` for maps.
+      params: ``(T, 5)`` view angles (`_params`); ``width``/``height``: the views' size
         (traced or static).
       starts: ``(calls, runs_per_call, 3)`` int32 ``(view, row, column)`` of each run's first pixel.
       run: pixels per run.
       out: ``("pixels", mode, channels)``, ``("taps", mode, dtype)`` or ``("uv",)``.
-      rows: the views' width when the runs are whole rows (:func:`~panogeo.tiles.plan_rows`), else 0.
+      rows: the views' width when the runs are whole rows (`plan_rows`), else 0.
 
     The map is packed (one loop computes both coordinates) and materialised before the sampling
-    reads it (:func:`_pipelined`). A loop over calls keeps the temporaries one call's size.
+    reads it (`_pipelined`). A loop over calls keeps the temporaries one call's size.
     """
     table = _table(params, width, height, convention)
 
@@ -170,7 +170,7 @@ def _params(camera: Camera):
 
 
 def _run_job(source, camera: Camera, erp_hw: tuple[int, int], out: tuple) -> tuple[tuple[Array, ...], RunPlan]:
-    """Run :func:`_view_runs` over every pixel of ``camera``'s views: its raw outputs ``(calls, runs, run, ...)`` and the plan."""
+    """Run `_view_runs` over every pixel of ``camera``'s views: its raw outputs ``(calls, runs, run, ...)`` and the plan."""
     params = _params(camera)
     n = params.shape[0]
     h, w = camera.height, camera.width
@@ -190,7 +190,7 @@ def _run_job(source, camera: Camera, erp_hw: tuple[int, int], out: tuple) -> tup
 
 
 def _views_of(res: tuple, plan: RunPlan, camera: Camera):
-    """Each raw output as ``(*B, h, w, ...)`` (:func:`~panogeo.tiles.exact_result`); one array or a tuple."""
+    """Each raw output as ``(*B, h, w, ...)`` (`exact_result`); one array or a tuple."""
     outs = tuple(exact_result(r, plan, camera.batch_shape + (camera.height, camera.width)) for r in res)
     return outs if len(outs) > 1 else outs[0]
 
@@ -199,7 +199,7 @@ def gaze_coordinates(camera: Camera, erp_hw: tuple[int, int]) -> tuple[Array, Ar
     """The sampling map of a view: ERP pixel coordinates of every view pixel.
 
     Args:
-      camera: a :class:`Camera` with batch shape ``B``.
+      camera: a `Camera` with batch shape ``B``.
       erp_hw: ``(H, W)`` of the panorama, ``W == 2 H``.
 
     Returns:
@@ -219,7 +219,7 @@ def gaze(erp, camera: Camera, *, mode: str = "bilinear") -> Array:
     Args:
       erp: ``(H, W)`` or ``(H, W, C)`` panorama with ``W == 2 H``, any dtype (uint8 photos, float
         images, integer label maps with ``"nearest"``); numpy or jax.
-      camera: a :class:`Camera` with batch shape ``B`` (e.g. ``(N,)`` for N views of the same
+      camera: a `Camera` with batch shape ``B`` (e.g. ``(N,)`` for N views of the same
         image; the image is not copied per view).
       mode: ``"bilinear"`` (default) or ``"nearest"``.
 
@@ -245,7 +245,7 @@ def gaze(erp, camera: Camera, *, mode: str = "bilinear") -> Array:
 
 @partial(jax.jit, static_argnames=("channels",))
 def _blend_runs(erp, taps, *, channels):
-    """A :class:`ViewSampler`'s kernel: pad ``erp`` and blend kept taps ``(calls, runs, run)``, one loop iteration per call."""
+    """A `ViewSampler`'s kernel: pad ``erp`` and blend kept taps ``(calls, runs, run)``, one loop iteration per call."""
     padded = pad_for_sampling(erp)
     return lax.map(lambda t: blend_padded(padded, t[0], tuple(t[1:]), channels=channels), taps)
 

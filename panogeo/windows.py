@@ -1,8 +1,8 @@
 """Rectangles of ERP pixels that may wrap around the seam, and the planners that size them.
 
-:func:`region_window` gives the pixels of a spherical region and
-:func:`footprint_window` the pixels a view can see; both run on the host in
-float64 with the primitives of :mod:`panogeo.conventions`.
+`region_window` gives the pixels of a spherical region and
+`footprint_window` the pixels a view can see; both run on the host in
+float64 with the primitives of `panogeo.conventions`.
 """
 
 from __future__ import annotations
@@ -107,7 +107,7 @@ class ErpWindow:
 
 
 def region_window(region, erp_hw: tuple[int, int]) -> ErpWindow:
-    """The ERP pixels whose centres lie in a :class:`~panogeo.SphericalRegion` (at least one pixel)."""
+    """The ERP pixels whose centres lie in a `SphericalRegion` (at least one pixel)."""
     h, w = erp_hw
     u0, u1, v0, v1 = region.pixel_bounds(erp_hw)
     c0 = math.floor(u0 + 0.5 - 1e-9)
@@ -137,7 +137,7 @@ def footprint_window(camera, erp_hw: tuple[int, int], *, pad: int = 2) -> ErpWin
     containing a pole gets full-width rows up to that pole.
 
     Args:
-      camera: a single, concrete :class:`~panogeo.Camera`.
+      camera: a single, concrete `Camera`.
       erp_hw: ``(H, W)`` of the panorama.
       pad: extra ERP pixels on every side.
     """

@@ -1,8 +1,8 @@
 """The ``pap`` command line: ``pap predict``, ``pap eval`` (and merge / score / report / synth), ``pap demo``, and the data tools ``pap dataset qa | pseudo | stats`` and ``pap annotate``.
 
-Every :class:`~pap_agent.config.PapConfig` option has a flag of the same name
+Every `PapConfig` option has a flag of the same name
 (``--grid-cols 5``); ``--preset`` picks the starting point. Every argument
-and input is checked before any model loads (:mod:`pap_agent.preflight`); a
+and input is checked before any model loads (`pap_agent.preflight`); a
 bad one ends the command with the single line ``pap: error: ...``.
 
 Exit status: 0 done; 1 ``pap predict`` ran but found nothing (a failure of

@@ -1,6 +1,6 @@
 """The flags shared by ``pap predict``, ``pap eval`` and ``pap dataset pseudo``: pipeline options, method, models.
 
-Below :mod:`pap_agent.cli` so the data tools' commands use them without importing the ``pap`` command.
+Below `pap_agent.cli` so the data tools' commands use them without importing the ``pap`` command.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from .preflight import nonnegative_int, positive_float
 
 
 def add_config_flags(p: argparse.ArgumentParser) -> None:
-    """One flag per :class:`PapConfig` option (``--grid-cols 5``), default None (the preset's value)."""
+    """One flag per `PapConfig` option (``--grid-cols 5``), default None (the preset's value)."""
     g = p.add_argument_group("pipeline options (default: the preset's value)")
     hints = typing.get_type_hints(PapConfig)
     for f in dataclasses.fields(PapConfig):

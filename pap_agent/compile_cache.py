@@ -1,4 +1,4 @@
-"""The ``pap`` commands' use of JAX's persistent compilation cache (:mod:`panogeo.compile_cache`).
+"""The ``pap`` commands' use of JAX's persistent compilation cache (`panogeo.compile_cache`).
 
 Every ``pap`` command turns the cache on before its first kernel, in ``$PANOGEO_COMPILATION_CACHE``
 or else ``$XDG_CACHE_HOME/panogeo/jax`` (``~/.cache/panogeo/jax``), so a second command on panoramas

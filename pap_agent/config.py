@@ -1,6 +1,6 @@
 """One configuration object for the whole pipeline, with presets.
 
-Every option is a field of :class:`PapConfig` with its help text, and a
+Every option is a field of `PapConfig` with its help text, and a
 ``pap`` CLI flag of the same name (``--grid-cols 5``). Presets:
 
 ``paper`` (default)
@@ -20,7 +20,7 @@ Every option is a field of :class:`PapConfig` with its help text, and a
 ``best``
     The paper with every improvement this project makes beyond it switched
     on: ``follow_mask`` (a view whose mask its border cuts is re-gazed on the
-    mask's extent, up to :data:`BEST_FOLLOW_ROUNDS` rounds).
+    mask's extent, up to `BEST_FOLLOW_ROUNDS` rounds).
 """
 
 from __future__ import annotations

@@ -11,8 +11,8 @@
   through another path, so both executors write the same files and a crashed
   job resumes from its log like any other.
 
-:class:`ExecutorSpec` says which executor and how many workers;
-:func:`run_tasks` runs them. The Ray executor feeds the work list to Ray Data
+`ExecutorSpec` says which executor and how many workers;
+`run_tasks` runs them. The Ray executor feeds the work list to Ray Data
 (``ray.data.from_items`` with one task per block, so tasks are spread over the
 actors and each result reaches the driver as soon as it is done) and maps it
 with ``map_batches`` over a callable class in an actor pool of ``workers``
@@ -96,7 +96,7 @@ class ExecutorSpec:
 
 
 def has_in_process_model(backends: dict) -> bool:
-    """True when a backend of the run's record (:func:`~pap_agent.preflight.describe_backends`) loads a model in process."""
+    """True when a backend of the run's record (`describe_backends`) loads a model in process."""
     return any((b or {}).get("kind") in IN_PROCESS_KINDS for b in backends.values())
 
 
@@ -149,7 +149,7 @@ def add_executor_flags(p) -> None:
 
 
 def executor_from_args(args, backends: dict) -> ExecutorSpec:
-    """The :class:`ExecutorSpec` of parsed executor flags; ``backends`` decides the default GPUs per actor.
+    """The `ExecutorSpec` of parsed executor flags; ``backends`` decides the default GPUs per actor.
 
     Raises:
       ArgError: a Ray flag without ``--executor ray``, a negative GPU count, or Ray not installed.
@@ -457,7 +457,7 @@ def _connect(spec: ExecutorSpec) -> bool:
 def ray_session(spec: ExecutorSpec):
     """Ray joined (or a local instance started) for the whole ``with`` block when ``spec.kind`` is ``"ray"``; nothing for ``"local"``.
 
-    Every :func:`run_tasks` inside the block uses that connection, so a command with several steps
+    Every `run_tasks` inside the block uses that connection, so a command with several steps
     on Ray (``pap dataset pseudo``'s QA step, then the pipeline) starts one instance, not one per
     step. An instance started here is shut down when the block ends; one already running is left.
     """

@@ -41,7 +41,7 @@ class Failure:
 
     @property
     def is_error(self) -> bool:
-        """See :attr:`FailureKind.is_error`."""
+        """See `FailureKind.is_error`."""
         return self.kind.is_error
 
     def __str__(self) -> str:
@@ -53,7 +53,7 @@ class Failure:
 
     @classmethod
     def from_dict(cls, d: dict) -> "Failure":
-        """Inverse of :meth:`to_dict`."""
+        """Inverse of `to_dict`."""
         return cls(FailureKind(d["kind"]), d["stage"], d["message"])
 
 

@@ -4,9 +4,9 @@ All views of one query are detected together (one ``detect_batch`` call per
 query text when the backend has it) and segmented together (one
 ``segment_batch`` call). Which detections are kept, how points pair with
 boxes, what image the segmenter sees and how it picks a mask follow the
-config (:class:`~pap_agent.config.PapConfig`); the ``official`` preset
+config (`PapConfig`); the ``official`` preset
 reproduces the authors' code (EnVision-Research/PAP ``run.py:397-577``).
-Coordinates are image coordinates (:mod:`pap_agent.backends.base`).
+Coordinates are image coordinates (`pap_agent.backends.base`).
 """
 
 from __future__ import annotations
@@ -182,8 +182,10 @@ def ground_views(
 
     Args:
       images: ``(h_i, w_i, 3)`` uint8 views (or ERP crops).
-      object_name, object_part: what the VLM named.
-      detector, segmenter: backends.
+      object_name: the object the VLM named.
+      object_part: the part of it the VLM named.
+      detector: the detector backend.
+      segmenter: the segmenter backend.
       config: the grounding options.
       query: detect this text only, instead of the name and its fallbacks.
       announce: when given, images are processed one at a time and
@@ -191,7 +193,7 @@ def ground_views(
         ``i`` (``crop`` is the segmenter's crop box or None).
 
     Returns:
-      One :class:`Grounding` per image; failures are recorded, never raised.
+      One `Grounding` per image; failures are recorded, never raised.
     """
     t0 = time.perf_counter()
     n = len(images)

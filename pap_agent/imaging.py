@@ -14,7 +14,7 @@ __all__ = ["MASK_COLORS", "PanoramaSource", "as_source", "contrast_color", "draw
 def load_panorama(image) -> np.ndarray:
     """An RGB uint8 ``(H, W, 3)`` panorama from a path or an array; ValueError when unusable.
 
-    Files decode by :mod:`panogeo.io`'s rules (16-bit scaled, palette expanded,
+    Files decode by `panogeo.io`'s rules (16-bit scaled, palette expanded,
     alpha dropped). Arrays: grey ``(H, W)`` / ``(H, W, 1)`` is repeated, alpha
     dropped; uint16 scales to 8 bits like a 16-bit file, floats up to 1.0 are
     intensities in [0, 1]; other values outside 0..255 are refused.
@@ -138,7 +138,7 @@ def _decode_jpeg(path: Path, width: int, height: int) -> np.ndarray:
 
 
 def as_source(image) -> PanoramaSource:
-    """``image`` as a :class:`PanoramaSource` (paths, arrays and sources are accepted)."""
+    """``image`` as a `PanoramaSource` (paths, arrays and sources are accepted)."""
     return image if isinstance(image, PanoramaSource) else PanoramaSource(image)
 
 

@@ -13,8 +13,8 @@ Strict (``parser="strict"``, EnVision-Research/PAP ``utils/agent_utils.py:13-42`
     ``json.loads``; ``small`` by truthiness (``"false"`` is true), cells as
     listed (order and duplicates kept), the object name defaulting to the task.
 
-:func:`parse_routing_answer` returns a :class:`RoutingDecision` or a
-:class:`ParseFailure`; it never raises.
+`parse_routing_answer` returns a `RoutingDecision` or a
+`ParseFailure`; it never raises.
 """
 
 from __future__ import annotations
@@ -60,7 +60,7 @@ class ParseFailure:
     Attributes:
       reason: human-readable.
       raw: the answer.
-      kind: a :class:`~pap_agent.failures.FailureKind`.
+      kind: a `FailureKind`.
       object_name: the object the answer named, if it named one.
       recoverable: False where the authors' code raises (strict parser on
         invalid JSON, or an unreadable single cell); True where it carries on

@@ -38,7 +38,9 @@ class Prediction:
     Attributes:
       mask: ``(H, W)`` bool mask on the full-resolution panorama.
       task: the question.
-      routing, gaze, views: every stage's output.
+      routing: the routing stage's output.
+      gaze: the gaze stage's output (the views' plan).
+      views: the grounding stage's output, one per view.
       timings: seconds per stage.
       failure: why the mask is empty (a backend error first, else the first
         stage failure); None whenever the mask is not empty.
@@ -46,7 +48,7 @@ class Prediction:
         evaluation treats such a prediction as errored, not as a result).
       follow: the rounds of ``follow_mask`` (the first is the gaze views
         above; each later one holds the re-framed views, their
-        :class:`ViewResult` in ``groundings``); empty when it did not run.
+        `ViewResult` in ``groundings``); empty when it did not run.
     """
 
     mask: np.ndarray
@@ -125,7 +127,7 @@ def _round_dict(r: FollowRound, k: int) -> dict:
 
 
 def _announcer(detector, segmenter, sources: list[tuple], erp_hw: tuple[int, int]):
-    """An ``announce(i, crop)`` for :func:`ground_views` when a backend is view-aware (oracles), else None.
+    """An ``announce(i, crop)`` for `ground_views` when a backend is view-aware (oracles), else None.
 
     ``sources[i]`` is ``(camera, window, image_hw)`` of image ``i``.
     """
@@ -168,9 +170,9 @@ VIEW_CAP = pg.framing.DEFAULT_MAX_VIEWS
 
 
 def _follow(src: PanoramaSource, views: list[ViewResult], mask: np.ndarray, plan: GazePlan, routing: RoutingResult, detector, segmenter, config: PapConfig) -> tuple[np.ndarray, list[FollowRound]]:
-    """``follow_mask``: re-gaze the views whose mask their border cuts (:func:`~pap_agent.sphere_segmentation.follow_object`).
+    """``follow_mask``: re-gaze the views whose mask their border cuts (`follow_object`).
 
-    The gaze's view cap (:data:`panogeo.framing.DEFAULT_MAX_VIEWS`) bounds the
+    The gaze's view cap (`panogeo.framing.DEFAULT_MAX_VIEWS`) bounds the
     views grounded per query in all: the follow rounds share what the gaze
     views left, and stop when it is spent.
     """
@@ -235,13 +237,15 @@ def predict(image, task: str, config: PapConfig | None = None, *, vlm: VLM, dete
     """Predict the affordance mask of ``task`` in an ERP panorama.
 
     Args:
-      image: path, ``(H, W, 3)`` uint8 RGB panorama (2:1) or a :class:`PanoramaSource`.
+      image: path, ``(H, W, 3)`` uint8 RGB panorama (2:1) or a `PanoramaSource`.
       task: the question, e.g. "I want to sit down".
-      config: a :class:`PapConfig` (default: the ``paper`` preset).
-      vlm, detector, segmenter: backends (see :mod:`pap_agent.backends`).
+      config: a `PapConfig` (default: the ``paper`` preset).
+      vlm: the VLM backend (see `pap_agent.backends`).
+      detector: the detector backend.
+      segmenter: the segmenter backend.
 
     Returns:
-      A :class:`Prediction`; stage failures and backend errors are recorded in
+      A `Prediction`; stage failures and backend errors are recorded in
       it, not raised. ``failure`` is set only when the final mask is empty.
 
     Raises:

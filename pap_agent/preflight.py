@@ -1,6 +1,6 @@
 """Checks of the ``pap`` command's arguments and inputs, run before any model loads or any work starts.
 
-Each check raises :class:`ArgError` with a message that starts with the
+Each check raises `ArgError` with a message that starts with the
 argument it is about (``--device banana: ...``); the CLI prints it as the
 one line ``pap: error: ...`` and exits with status 2. Nothing here imports
 torch or transformers unless ``--device`` asks for it.
@@ -50,7 +50,7 @@ class ArgError(ValueError):
 
 
 class Parser(argparse.ArgumentParser):
-    """An argument parser whose errors are one line naming the argument (raised as :class:`ArgError`)."""
+    """An argument parser whose errors are one line naming the argument (raised as `ArgError`)."""
 
     def error(self, message: str) -> typing.NoReturn:
         raise ArgError(f"{message} (see '{self.prog} --help')")
@@ -324,7 +324,7 @@ def http_client(args, url: str, model: str):
     """The OpenAI-compatible client of the model flags (``--vlm-api-key-env``, ``--vlm-timeout``, ``--vlm-retries``).
 
     It lets as many requests be in flight as the command has ``--workers`` threads sharing it
-    (and at least :data:`~pap_agent.backends.openai_chat.DEFAULT_MAX_CONCURRENCY`): with the
+    (and at least `DEFAULT_MAX_CONCURRENCY`): with the
     client's default bound, ``--workers 8`` asked 4 panoramas at a time.
     """
     from .backends.openai_chat import DEFAULT_MAX_CONCURRENCY, OpenAIChatClient
@@ -349,7 +349,7 @@ def build_backends(args, need_vlm: bool = True, need_detector: bool = True) -> t
     """``(vlm, detector, segmenter)`` from checked model flags: servers probed first, then models loaded.
 
     ``need_detector=False``: no detector (None); with ``--grounder`` the detector is
-    that method answering on each view (:class:`~pap_agent.methods.grounder.GrounderDetector`).
+    that method answering on each view (`GrounderDetector`).
 
     Images travel losslessly (PNG): the pipeline itself applies the config's
     ``vlm_image_encoding`` before the VLM sees an image, so every backend gets

@@ -1,6 +1,6 @@
 """The routing prompts: the paper's appendix prompt (with the CoT and text-grid ablations) and the authors' released ones.
 
-:func:`routing_messages` is the one entry point: it returns what goes to the
+`routing_messages` is the one entry point: it returns what goes to the
 VLM for a routing round (system text or None, user text), following the
 config's ``routing_prompt``, ``chain_of_thought``, ``grid_style``,
 ``message_layout`` and ``sub_route_prompt``.
@@ -49,7 +49,8 @@ def routing_prompt(task: str, cols: int = 4, rows: int = 3, *, chain_of_thought:
 
     Args:
       task: the task instruction, quoted in the prompt.
-      cols, rows: the grid.
+      cols: the grid's columns.
+      rows: the grid's rows.
       chain_of_thought: ask for step-by-step reasoning (``### Thinking``) before
         the JSON; ``False`` keeps the rules and asks for the JSON only (the
         paper's CoT ablation).

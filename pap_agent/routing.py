@@ -62,7 +62,8 @@ class RoutingResult:
       rounds: every round, adopted or not.
       grid: the grid of the adopted round (None when routing failed).
       cells: the chosen cells of that grid.
-      object_name, object_part: what the VLM named.
+      object_name: the object the VLM named.
+      object_part: the part of it the VLM named.
       depth: how many rounds the adopted decision is deep (1 = the whole panorama).
       erp_query: set when the answer was unusable but the config grounds anyway
         (``on_routing_failure="erp"``): the detector runs on the first routing

@@ -1,16 +1,16 @@
 """The write side of a resumable run: one fsynced log line per task, its mask written before it.
 
-``pap eval`` (:func:`pap_agent.eval.runner.run_eval`) and ``pap dataset
-pseudo`` (:func:`pap_agent.datatools.pseudo.run_pseudo`) both compute a
+``pap eval`` (`pap_agent.eval.runner.run_eval`) and ``pap dataset
+pseudo`` (`pap_agent.datatools.pseudo.run_pseudo`) both compute a
 ``(record, mask PNG bytes or None)`` per task, on any executor
-(:mod:`pap_agent.executors`), and write it here, in the calling process:
+(`pap_agent.executors`), and write it here, in the calling process:
 
 1. the mask, atomically, at ``run_dir / record["mask_file"]``;
 2. then the record, as one flushed and fsynced line of ``run_dir/results.jsonl``.
 
 So after any kill, SIGKILL included, a line means its mask is on disk, and a
 rerun skips exactly the tasks whose latest line is not errored
-(:func:`todo_of`). A record is *errored* (``"errored": true``, with a
+(`todo_of`). A record is *errored* (``"errored": true``, with a
 ``"failure"`` dict) when an infrastructure or input error kept it from being
 a result.
 """
@@ -46,7 +46,7 @@ def _is_backend_error(rec: dict) -> bool:
 
 @dataclasses.dataclass
 class LoggedRun:
-    """What :func:`run_logged` did."""
+    """What `run_logged` did."""
 
     written: int  # records written by this call
     stopped: str | None  # why it stopped early (too many backend errors in a row), else None
@@ -69,7 +69,7 @@ def run_logged(
       run_dir: the run folder; the log is ``run_dir/results.jsonl``.
       setup: ``() -> compute``, ``compute(task) -> (record, mask PNG bytes or
         None)``, where the record names its mask in ``mask_file`` (relative to
-        ``run_dir``); see :func:`~pap_agent.executors.run_tasks`.
+        ``run_dir``); see `run_tasks`.
       spec: the executor.
       max_errors: stop after this many backend errors in a row (0: never).
       on_record: called with every written record, one at a time (progress, counts).

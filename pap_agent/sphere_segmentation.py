@@ -5,26 +5,26 @@ prompts each view gets, the segmenter's view masks and their merged
 back-projection onto the ERP. When a view mask reaches its view's border (by
 more than a small tolerance, where no other view of the round sees on) the
 object goes on outside the view: the spherical extent of the cut masks
-(:func:`panogeo.view_mask_region`, pushed out past the cut sides) is framed
-again with :func:`panogeo.region_cameras`, the
+(`panogeo.view_mask_region`, pushed out past the cut sides) is framed
+again with `panogeo.region_cameras`, the
 previous mask is carried into the new views as prompts (its box and an
 interior point, the box opened on the sides the old view cut), the object is
 segmented again and merged, up to a number of rounds.
 
-The view budget (``max_views`` of :func:`follow_object`) counts every view
+The view budget (``max_views`` of `follow_object`) counts every view
 grounded for the object, the first round's included: each follow round may
 only use what the rounds before it left (its views framed with that many at
 most), and the following stops when the budget is spent or the new framing
 needs more views than are left. The cut views are not given back: they were
 grounded (the models ran on them) and their masks stay in the merge.
 
-Two callers: the pipeline (``follow_mask``, :func:`follow_object` after
+Two callers: the pipeline (``follow_mask``, `follow_object` after
 grounding; the new views are re-gazed and segmented with the carried prompts
-or detected again) and the annotator (:func:`segment_on_sphere`: clicks on
+or detected again) and the annotator (`segment_on_sphere`: clicks on
 the ERP; every round re-frames the whole grown region).
 
 Coordinates: prompts are image coordinates (pixel corners on integers, as in
-:mod:`pap_agent.backends.base`); ERP prompts' ``x`` may run past ``W`` for a
+`pap_agent.backends.base`); ERP prompts' ``x`` may run past ``W`` for a
 box dragged across the seam.
 """
 
@@ -56,7 +56,7 @@ def gaze_source(src: PanoramaSource, cameras: pg.Camera) -> np.ndarray:
 
 
 def border_tolerance(camera: pg.Camera) -> int:
-    """Mask pixels a side of ``camera``'s view may hold before it counts as a cut (:data:`BORDER_TOLERANCE`)."""
+    """Mask pixels a side of ``camera``'s view may hold before it counts as a cut (`BORDER_TOLERANCE`)."""
     return max(1, int(BORDER_TOLERANCE * max(camera.width, camera.height)))
 
 
@@ -72,8 +72,9 @@ class FollowRound:
       masks: ``(h, w)`` bool view masks.
       groundings: what the pipeline's grounding recorded per view (None for the annotator).
       touched: view index -> the sides whose cut the next round follows (filled when the round is checked).
-      mask_before, mask_after: the merged ERP mask before and after this round, at most
-        :data:`PREVIOUS_WIDTH` wide (for the trace figure).
+      mask_before: the merged ERP mask before this round, at most
+        `PREVIOUS_WIDTH` wide (for the trace figure).
+      mask_after: the merged ERP mask after this round, as ``mask_before``.
       stop: why no round followed this one ("" while following goes on).
     """
 
@@ -229,8 +230,8 @@ def merge_views(masks: Sequence[np.ndarray], cameras: Sequence[pg.Camera], erp_h
 def cut_sides(rnd: FollowRound, *, tolerance: int | None = None) -> dict[int, dict[str, np.ndarray]]:
     """The view sides that cut the object: view index -> {side: rays of the mask's pixels there}.
 
-    A side counts when more than ``tolerance`` (default :func:`border_tolerance`)
-    of its mask pixels are not seen at least :data:`COVER_MARGIN_PX` inside
+    A side counts when more than ``tolerance`` (default `border_tolerance`)
+    of its mask pixels are not seen at least `COVER_MARGIN_PX` inside
     another view of the round (there the other view decides whether the
     object goes on).
     """
@@ -285,17 +286,17 @@ def follow_object(
       first: the round already segmented (its ``region`` may be None).
       first_mask: ``(H, W)`` bool, its merged ERP mask.
       frame: ``frame(region, budget)``: cameras for a region, at most ``budget``
-        where it can (e.g. :func:`panogeo.region_cameras` with ``max_views=budget``;
+        where it can (e.g. `panogeo.region_cameras` with ``max_views=budget``;
         ``budget`` is None without ``max_views``).
-      prompts_for: the prompts of a new view (:data:`PromptsFor`; e.g. :func:`carried_prompts`).
-      segment: segments one round's views (:data:`SegmentViews`).
+      prompts_for: the prompts of a new view (`PromptsFor`; e.g. `carried_prompts`).
+      segment: segments one round's views (`SegmentViews`).
       max_rounds: rounds in all, ``first`` included.
       regaze: ``"touched"``: only the views that cut the object are framed
         again (pushed out past their cut sides by ``extend``; the others keep
         their masks); ``"all"``: the whole region grows to the masks' extent
         and every view is made again (the annotator).
-      extend: see :func:`panogeo.view_mask_region` (``regaze="touched"``).
-      tolerance: see :func:`cut_sides`.
+      extend: see `panogeo.view_mask_region` (``regaze="touched"``).
+      tolerance: see `cut_sides`.
       erp_mode: interpolation of the back-projection.
       min_growth: stop when a round adds less than this fraction of the mask.
       max_views: views grounded in all, ``first``'s included (None: no
@@ -366,14 +367,14 @@ def follow_object(
 
 @dataclasses.dataclass
 class SphereSegmentation:
-    """The result of :func:`segment_on_sphere`.
+    """The result of `segment_on_sphere`.
 
     Attributes:
       mask: ``(H, W)`` bool on the full-resolution panorama.
       cameras: the views of the last round (single cameras).
       view_prompts: the prompt each view got (None for a view left out), view image coordinates.
       rounds: how many times the views were made.
-      history: every round (:class:`FollowRound`).
+      history: every round (`FollowRound`).
     """
 
     mask: np.ndarray
@@ -477,18 +478,18 @@ def segment_on_sphere(
 ) -> SphereSegmentation:
     """Segment the object annotator prompts mark, in gaze views, back onto the full-resolution ERP.
 
-    The prompts span a spherical region; :func:`square_cameras` frames it
+    The prompts span a spherical region; `square_cameras` frames it
     with a margin (at least ``context_deg`` wide, so one click sees its
     surroundings); the segmenter runs in each view with the prompts projected
     into it. When a mask reaches a view's border, the region grows to the
-    masks' extent and the views are made again (:func:`follow_object` with
+    masks' extent and the views are made again (`follow_object` with
     ``regaze="all"``); views that hold none of the prompts get an interior
     point of the previous mask.
 
     Args:
       source: the panorama (decoded as finely as the views need).
       prompt: points (label 1 inside, 0 outside) and an optional box, in ERP image coordinates.
-      segmenter: a SAM-like :class:`~pap_agent.backends.base.Segmenter`.
+      segmenter: a SAM-like `Segmenter`.
       view_size: side of the square views (px).
       context_deg: the narrowest view (degrees): a click sees this much around it.
       margin_deg: added around the prompts' region (degrees).
@@ -497,7 +498,7 @@ def segment_on_sphere(
       multimask: the segmenter's multimask policy.
 
     Returns:
-      A :class:`SphereSegmentation`; an empty mask when the prompt has no box and no positive point.
+      A `SphereSegmentation`; an empty mask when the prompt has no box and no positive point.
     """
     h, w = source.shape
     region = prompt_region(prompt, (h, w))

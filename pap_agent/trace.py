@@ -8,7 +8,7 @@ then each ``follow_mask`` round: which views cut the mask (and on which
 sides), the region framed again, the mask before (grey) and after with the
 new views' footprints, and the new views with the prompts they were given.
 The mask colour is picked per figure to stand out on the object it covers
-and is always drawn with a dark halo (:func:`~pap_agent.imaging.draw_mask`).
+and is always drawn with a dark halo (`draw_mask`).
 """
 
 from __future__ import annotations
@@ -312,8 +312,8 @@ def trace_figure(pred, erp: np.ndarray) -> np.ndarray:
 def write_outputs(pred, image, out_dir: Path) -> dict[str, Path]:
     """Write ``mask.png`` (ERP size, 0/255), ``overlay.png`` (at most 4096 px wide), ``trace.json`` and ``trace.png``.
 
-    ``image`` is the panorama (array, path or :class:`PanoramaSource`). A
-    baseline method's prediction (:class:`~pap_agent.methods.MethodPrediction`)
+    ``image`` is the panorama (array, path or `PanoramaSource`). A
+    baseline method's prediction (`MethodPrediction`)
     has no routing or views: no ``trace.png``.
     """
     src = as_source(image)

@@ -1,4 +1,4 @@
-"""Model backends behind three small protocols (:mod:`pap_agent.backends.base`)."""
+"""Model backends behind three small protocols (`pap_agent.backends.base`)."""
 
 from .base import BackendError, Detections, Detector, Segmenter, ViewAware, VLM
 from .oracle import GroundTruthView, OracleVLM

@@ -8,7 +8,7 @@ Image coordinates
     and the whole image spans ``[0, W] x [0, H]``. This is the convention of
     SAM / SAM-2, OWLv2, Grounding DINO and Rex-Omni, so model outputs pass
     through unchanged. panogeo places pixel centres on integers
-    (:mod:`panogeo.conventions`): :func:`to_pixel_centers` converts.
+    (`panogeo.conventions`): `to_pixel_centers` converts.
 """
 
 from __future__ import annotations
@@ -53,13 +53,15 @@ class Detections:
       scores: ``(n,)`` float32 (1 where the model gives none).
       points: ``(m, 2)`` float32 ``x, y`` (Rex-Omni's pointing answers; may be empty).
       query: the text query that produced them.
-      box_names, point_names: the category the model named for each box /
-        point (Rex-Omni answers with a name per group; other detectors repeat
-        the query).
-      box_categories, point_categories: the categories the box / point answer named, in the
-        order they first appear, those given no box or point included (Rex-Omni's
-        ``<|box_start|>None<|box_end|>``; the keys of the official parser's dict, in order).
-        Default: the distinct names of the boxes / points, in order.
+      box_names: the category the model named for each box (Rex-Omni answers
+        with a name per group; other detectors repeat the query).
+      point_names: the category the model named for each point, as ``box_names``.
+      box_categories: the categories the box answer named, in the order they first
+        appear, those given no box included (Rex-Omni's ``<|box_start|>None<|box_end|>``;
+        the keys of the official parser's dict, in order). Default: the distinct
+        names of the boxes, in order.
+      point_categories: the categories the point answer named, as ``box_categories``
+        (default: the distinct names of the points, in order).
     """
 
     boxes: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 4), np.float32))
@@ -173,7 +175,7 @@ class ChatRequest:
       temperature: 0 for greedy decoding; None leaves sampling to the server's or
         checkpoint's defaults (``generation_config.json``); > 0 samples.
       text_first: the text before the image in the user turn (default: image first).
-      image_encoding: how the image travels (:mod:`.encoding`).
+      image_encoding: how the image travels (`encoding`).
       sampling: further sampling parameters sent as they are, ``(("top_p", 0.001), ("top_k", 1), ...)``
         (a checkpoint's ``generation_config.json`` values asked for over HTTP; empty: none).
     """
@@ -213,7 +215,7 @@ class Segmenter(Protocol):
 
     It may also define ``segment_batch(images, prompts, *, multimask)`` (several images in one
     call) and ``segment_batch_scored(images, prompts, *, multimask)`` (the same, with its own
-    score of every mask: ``(masks, scores)`` per image; see :func:`segment_views_scored`).
+    score of every mask: ``(masks, scores)`` per image; see `segment_views_scored`).
     """
 
     def segment(self, image: np.ndarray, prompts: Sequence[Prompt], *, multimask: MultimaskPolicy = "auto") -> np.ndarray:
@@ -262,7 +264,7 @@ def segment_views(segmenter: Segmenter, images: Sequence[np.ndarray], prompts: S
 
 
 def segment_views_scored(segmenter: Segmenter, images: Sequence[np.ndarray], prompts: Sequence[Sequence[Prompt]], multimask: MultimaskPolicy = "auto") -> list[tuple[np.ndarray, np.ndarray | None]]:
-    """:func:`segment_views` with the segmenter's own score of every mask: ``(masks, scores)`` per image.
+    """`segment_views` with the segmenter's own score of every mask: ``(masks, scores)`` per image.
 
     ``scores`` is ``(len(prompts),)`` float (SAM/SAM-2: the decoder's predicted IoU) from a
     segmenter with ``segment_batch_scored(images, prompts, *, multimask)``, else None.

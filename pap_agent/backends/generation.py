@@ -4,8 +4,8 @@
 some official inference servers call, e.g. A4-Agent's ``qwen_2_5vl_server.py:82``)
 decodes as the checkpoint's ``generation_config.json`` says. An OpenAI-compatible
 server may or may not apply that file, so a method reproducing such a call sends
-the values themselves (:func:`generate_defaults`), read from the checkpoint when it
-is known here (:func:`served_generation_config`); when it is not, greedy decoding.
+the values themselves (`generate_defaults`), read from the checkpoint when it
+is known here (`served_generation_config`); when it is not, greedy decoding.
 """
 
 from __future__ import annotations
@@ -55,7 +55,7 @@ def generate_defaults(config: dict | None) -> tuple[float, tuple[tuple[str, floa
 
     ``do_sample`` true: the file's ``temperature``, ``top_p``, ``top_k`` and
     ``repetition_penalty``, transformers' defaults for the ones it leaves out
-    (:data:`HF_SAMPLING_DEFAULTS`). ``do_sample`` false or absent: greedy
+    (`HF_SAMPLING_DEFAULTS`). ``do_sample`` false or absent: greedy
     (temperature 0), with the file's ``repetition_penalty`` when it sets one
     (``generate`` applies it to greedy decoding too). ``config`` None (unknown): greedy.
     """

@@ -4,12 +4,12 @@ Every backend feeds its model what the model's reference processor would:
 transformers' PIL-backed image processors (``*ImageProcessorPil``, no
 torchvision needed) configured from the checkpoint's own
 ``preprocessor_config.json``, so a hub checkpoint brings its own settings.
-Only SAM-2's processor needs torchvision; :mod:`.hf_sam` reproduces it.
+Only SAM-2's processor needs torchvision; `hf_sam` reproduces it.
 
 Precision: ``dtype=None`` loads the weights in what the model card recommends on a
 CUDA GPU (``gpu_dtype``) and float32 elsewhere; pass ``"float32"`` to load them in
 full precision. SAM and SAM-2 load in float32 either way; the precision their call
-computes in is an autocast of its own (:data:`.hf_sam.SEGMENTER_DTYPES`). ``device="auto"`` spreads a model that does not fit one device over
+computes in is an autocast of its own (`hf_sam.SEGMENTER_DTYPES`). ``device="auto"`` spreads a model that does not fit one device over
 all of them (``device_map="auto"``, needs ``accelerate``).
 """
 

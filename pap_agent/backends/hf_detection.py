@@ -21,7 +21,7 @@ class ProcessorDetector:
     """A detector whose ``processor`` (a transformers Processor) builds the inputs and post-processes the outputs.
 
     Subclasses set ``model``, ``processor`` and ``max_detections`` and define
-    :meth:`post_process`. ``detect_batch`` runs all images in one forward.
+    `post_process`. ``detect_batch`` runs all images in one forward.
     """
 
     model = processor = None
@@ -36,7 +36,7 @@ class ProcessorDetector:
         return self.detect_batch([image], query)[0]
 
     def detect_batch(self, images: Sequence[np.ndarray], query: str) -> list[Detections]:
-        """:meth:`detect` on several images in one forward."""
+        """`detect` on several images in one forward."""
         images = rgb_images(images)
         inputs = self.processor(images=images, text=[[query]] * len(images), return_tensors="pt")
         with inference(self.model):

@@ -23,7 +23,8 @@ class GroundingDinoDetector(ProcessorDetector):
     batched results equal single-image ones only for images of one size.
 
     Args:
-      threshold, text_threshold: those of ``post_process_grounded_object_detection`` (its defaults).
+      threshold: the box threshold of ``post_process_grounded_object_detection`` (its default).
+      text_threshold: the text threshold of ``post_process_grounded_object_detection`` (its default).
       max_detections: keep at most this many boxes, best first (None: all, as the post-processor returns).
     """
 

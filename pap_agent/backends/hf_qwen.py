@@ -1,6 +1,6 @@
 """In-process Qwen-VL models via transformers: Qwen3-VL / Qwen2.5-VL as the VLM, Rex-Omni as the detector.
 
-:class:`QwenInputs` does for images + text what ``Qwen3VLProcessor`` /
+`QwenInputs` does for images + text what ``Qwen3VLProcessor`` /
 ``Qwen2_5_VLProcessor`` do (those processors cannot be built without
 torchvision, which their video processor needs): the checkpoint's chat
 template, ``Qwen2VLImageProcessorPil`` configured from the checkpoint's
@@ -44,7 +44,8 @@ class QwenInputs:
 
     Args:
       name_or_path: checkpoint folder or hub id (tokenizer, chat template, preprocessor config).
-      min_pixels, max_pixels: override the checkpoint's pixel budget (Rex-Omni's official code does).
+      min_pixels: override the checkpoint's lower pixel budget (Rex-Omni's official code does).
+      max_pixels: override the checkpoint's upper pixel budget (Rex-Omni's official code does).
     """
 
     def __init__(self, name_or_path: str, *, min_pixels: int | None = None, max_pixels: int | None = None, tokenizer=None):
@@ -99,9 +100,11 @@ class QwenVL:
 
     Args:
       name_or_path: checkpoint folder or hub id.
-      device, dtype: see :mod:`.hf_common` (bf16 on a CUDA GPU by default, as the model cards load it).
+      device: see `hf_common`.
+      dtype: see `hf_common` (bf16 on a CUDA GPU by default, as the model cards load it).
       max_new_tokens: generation budget.
-      min_pixels, max_pixels: pixel budget per image; None keeps the checkpoint's.
+      min_pixels: lower pixel budget per image; None keeps the checkpoint's.
+      max_pixels: upper pixel budget per image; None keeps the checkpoint's.
       image_encoding: the round trip every image takes first (``"png"`` = none, ``"jpeg:75"``
         = what an HTTP client sending JPEG q75 would deliver), so in-process and served models see the same pixels.
       skip_special_tokens: drop special tokens from the decoded answer.
@@ -161,7 +164,7 @@ class RexOmniDetector:
 
     System message, pixel budget (16·28² .. 2560·28²), 4096 new tokens,
     repetition penalty 1.05, greedy decoding, special tokens kept for the
-    parser (:mod:`.rex_omni`). ``detect_batch`` is a loop: batching
+    parser (`rex_omni`). ``detect_batch`` is a loop: batching
     ``generate`` pads the prompts, which changes the numerics of the answers.
     """
 
@@ -178,5 +181,5 @@ class RexOmniDetector:
         return rex_omni.detect_with(self._ask, image, query, self.points)
 
     def detect_batch(self, images: Sequence[np.ndarray], query: str) -> list[Detections]:
-        """:meth:`detect` on each image (a loop; see the class docstring)."""
+        """`detect` on each image (a loop; see the class docstring)."""
         return [self.detect(im, query) for im in images]

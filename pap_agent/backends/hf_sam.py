@@ -3,9 +3,9 @@
 Inputs are what the reference processors build. SAM: ``SamImageProcessorPil``
 from the checkpoint (longest side to 1024, PIL bilinear, normalised, zero
 padded to 1024²) and its ``post_process_masks``. SAM-2: ``Sam2ImageProcessor``
-needs torchvision, so :class:`Sam2ImageInputs` reproduces it (square resize
+needs torchvision, so `Sam2ImageInputs` reproduces it (square resize
 with torchvision's antialiased bilinear filter on the uint8 image, then
-normalised) and :func:`sam2_masks` its ``post_process_masks``.
+normalised) and `sam2_masks` its ``post_process_masks``.
 Prompt coordinates are scaled to the resized image as ``SamProcessor`` /
 ``Sam2Processor`` scale them; prompts of one image with different numbers of
 points are padded with points labelled -10 (the processors' pad value, which
@@ -42,7 +42,7 @@ POINT_PAD = -10
 
 
 def wants_multimask(prompt: Prompt, policy: str) -> bool:
-    """Whether to ask for three candidate masks (see :data:`~pap_agent.backends.base.MultimaskPolicy`)."""
+    """Whether to ask for three candidate masks (see `MultimaskPolicy`)."""
     return policy == "best" or (policy == "auto" and prompt.lone_point())
 
 
@@ -63,7 +63,7 @@ def prompt_arrays(prompts: Sequence[Prompt], sx: float, sy: float) -> dict[str, 
 
     Returns ``input_boxes`` ``(1, n, 4)`` float32 and/or ``input_points``
     ``(1, n, k, 2)`` float32 with ``input_labels`` ``(1, n, k)`` int64, padded
-    to the longest prompt with :data:`POINT_PAD`.
+    to the longest prompt with `POINT_PAD`.
     """
     out = {}
     if prompts[0].box is not None:
@@ -103,7 +103,7 @@ class _SamBase:
         self.model = load_model(getattr(transformers, self.model_class), name_or_path, device, dtype)
 
     def autocast_args(self) -> tuple[str | None, tuple[str, ...]]:
-        """``(autocast dtype, device types it applies on)`` of :attr:`precision` (see :data:`SEGMENTER_DTYPES`)."""
+        """``(autocast dtype, device types it applies on)`` of `precision` (see `SEGMENTER_DTYPES`)."""
         if self.precision == "auto":
             return self.autocast, ("cuda",)
         if self.precision == "float32":
@@ -111,15 +111,15 @@ class _SamBase:
         return self.precision, ("cuda", "cpu", "mps")
 
     def segment(self, image: np.ndarray, prompts: Sequence[Prompt], *, multimask: str = "auto") -> np.ndarray:
-        """Masks ``(len(prompts), h, w)`` bool, one per prompt (see :mod:`pap_agent.backends.base`)."""
+        """Masks ``(len(prompts), h, w)`` bool, one per prompt (see `pap_agent.backends.base`)."""
         return self.segment_batch([image], [prompts], multimask=multimask)[0]
 
     def segment_batch(self, images: Sequence[np.ndarray], prompts: Sequence[Sequence[Prompt]], *, multimask: str = "auto") -> list[np.ndarray]:
-        """:meth:`segment` for several images; one image-encoder forward for all of them."""
+        """`segment` for several images; one image-encoder forward for all of them."""
         return [m for m, _ in self.segment_batch_scored(images, prompts, multimask=multimask)]
 
     def segment_batch_scored(self, images: Sequence[np.ndarray], prompts: Sequence[Sequence[Prompt]], *, multimask: str = "auto") -> list[tuple[np.ndarray, np.ndarray]]:
-        """:meth:`segment_batch` with the mask decoder's predicted IoU of each mask: ``(masks, scores)`` per image, scores ``(len(prompts),)`` float32.
+        """`segment_batch` with the mask decoder's predicted IoU of each mask: ``(masks, scores)`` per image, scores ``(len(prompts),)`` float32.
 
         The score is the decoder's ``iou_scores`` entry of the mask returned (the best of three
         candidates under multimask output, as the mask itself).
@@ -192,7 +192,7 @@ def torchvision_resize_uint8(image, size: tuple[int, int]):
 class Sam2ImageInputs:
     """``Sam2ImageProcessor``'s image path without torchvision, configured from ``preprocessor_config.json``.
 
-    uint8 image -> :func:`torchvision_resize_uint8` to ``size`` (bilinear,
+    uint8 image -> `torchvision_resize_uint8` to ``size`` (bilinear,
     antialiased, on CPU as the processor runs by default) -> ``*
     rescale_factor`` -> ``(x - mean) / std``; ``(B, 3, H, W)`` float32.
     """
@@ -229,7 +229,7 @@ def sam2_masks(low_res, original_size: tuple[int, int]) -> np.ndarray:
 class Sam2Segmenter(_SamBase):
     """SAM-2 (``Sam2Model``); ``precision="auto"``: bf16 autocast on CUDA like the official predictor's README and the PAP authors.
 
-    ``precision`` (:data:`SEGMENTER_DTYPES`) is each method's own: float32 for VisionReasoner,
+    ``precision`` (`SEGMENTER_DTYPES`) is each method's own: float32 for VisionReasoner,
     bf16 autocast for Affordance-R1 and A4-Agent (``--segmenter-dtype``).
     """
 

@@ -16,7 +16,7 @@ from .encoding import image_data_url, parse_image_encoding
 
 
 DEFAULT_MAX_CONCURRENCY = 4
-"""Requests one :class:`OpenAIChatClient` has in flight at once unless told otherwise."""
+"""Requests one `OpenAIChatClient` has in flight at once unless told otherwise."""
 
 
 class OpenAIChatClient:
@@ -85,7 +85,7 @@ class OpenAIChatClient:
 
 
 def image_part(image: np.ndarray, encoding: str) -> dict:
-    """One image of a chat message: a base64 data URL in the given encoding (:mod:`.encoding`)."""
+    """One image of a chat message: a base64 data URL in the given encoding (`encoding`)."""
     return {"type": "image_url", "image_url": {"url": image_data_url(image, encoding)}}
 
 
@@ -104,7 +104,7 @@ class OpenAIVLM:
       json_schema: constrain the answer (vLLM / SGLang ``response_format``).
       sampling: further request parameters (``top_p``, ``top_k``, ``repetition_penalty``; vLLM takes them).
       generation_config: the served checkpoint's ``generation_config.json`` when known
-        (:func:`~pap_agent.backends.generation.served_generation_config`); a method that asks
+        (`served_generation_config`); a method that asks
         with the checkpoint's own sampling reads it (A4-Agent's local thinker).
     """
 
@@ -140,7 +140,7 @@ class OpenAIVLM:
 
 
 class RexOmniHTTPDetector:
-    """Rex-Omni served by vLLM over the OpenAI API, with the official settings (:mod:`.rex_omni`).
+    """Rex-Omni served by vLLM over the OpenAI API, with the official settings (`rex_omni`).
 
     Each request carries the official system message, greedy decoding
     (temperature 0, top-k 1), ``repetition_penalty`` 1.05, ``max_tokens``
@@ -173,5 +173,5 @@ class RexOmniHTTPDetector:
         return rex_omni.detect_with(self._ask, image, query, self.points)
 
     def detect_batch(self, images: Sequence[np.ndarray], query: str) -> list[Detections]:
-        """:meth:`detect` on each image (one request pair per image)."""
+        """`detect` on each image (one request pair per image)."""
         return [self.detect(im, query) for im in images]

@@ -17,13 +17,15 @@ class OracleVLM:
     Args:
       gt_mask: ``(H, W)`` bool GT mask on the ERP.
       object_name: the name it answers with.
-      cols, rows: the grid; must be the pipeline's ``grid_cols`` x
-        ``grid_rows`` (:meth:`for_config` takes them from a config).
+      cols: the grid's columns; must be the pipeline's ``grid_cols``
+        (`for_config` takes it from a config).
+      rows: the grid's rows; must be the pipeline's ``grid_rows``.
       small_fraction: a one-cell target covering less than this fraction of
         its cell is "small".
-      drop_fraction, drop_rate: the paper's error model: a cell holding less
+      drop_fraction: the paper's error model: a cell holding less
         than ``drop_fraction`` of the object's pixels is left out with
         probability ``drop_rate`` (seeded).
+      drop_rate: the probability of leaving such a cell out.
     """
 
     def __init__(self, gt_mask: np.ndarray, object_name: str, cols: int = 4, rows: int = 3, small_fraction: float = 0.1, drop_fraction: float = 0.0, drop_rate: float = 0.0, seed: int = 0):
@@ -37,7 +39,7 @@ class OracleVLM:
 
     @classmethod
     def for_config(cls, gt_mask: np.ndarray, object_name: str, config, **kwargs) -> "OracleVLM":
-        """An oracle on the grid of ``config`` (a :class:`~pap_agent.config.PapConfig`): ``grid_cols`` x ``grid_rows``."""
+        """An oracle on the grid of ``config`` (a `PapConfig`): ``grid_cols`` x ``grid_rows``."""
         return cls(gt_mask, object_name, cols=config.grid_cols, rows=config.grid_rows, **kwargs)
 
     def chat(self, image: np.ndarray, prompt: str, *, system: str | None = None) -> str:
@@ -69,7 +71,7 @@ class OracleVLM:
 class GroundTruthView:
     """Detector and segmenter in one: the GT mask as the current view sees it (geometry ceilings).
 
-    The pipeline calls :meth:`on_view` before grounding each image; the
+    The pipeline calls `on_view` before grounding each image; the
     detector answer is the box (and an inner point) of the visible GT, the
     segmenter answer is the visible GT itself, so any IoU lost is the
     pipeline's geometry (routing cells, gaze coverage, resampling).
@@ -116,7 +118,7 @@ class AnswerOracle:
     A4-Agent's thinker JSON (``object_part``, a normalised ``part_bbox`` and
     ``key_points``). The box is the visible GT's tight box, the point the
     centre of one of its pixels. View-aware: told which view or ERP resize the
-    next image is (:class:`~pap_agent.backends.base.ViewAware`), it reads the GT
+    next image is (`ViewAware`), it reads the GT
     as that image sees it, resized to the image's size; untold, the image is
     taken for the whole ERP.
     """

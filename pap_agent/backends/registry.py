@@ -1,7 +1,7 @@
 """Build backends from short spec strings (used by the CLI and the evaluation runner).
 
 Specs: ``KIND`` or ``KIND:ARG``, where ARG is a local folder or hub id for the
-transformers models. ``device`` / ``dtype`` follow :mod:`.hf_common` (``device="auto"``
+transformers models. ``device`` / ``dtype`` follow `hf_common` (``device="auto"``
 spreads a model over several GPUs; ``dtype=None`` is the model card's GPU precision).
 
 - VLM: ``qwen:PATH`` (Qwen3-VL or Qwen2.5-VL in process); HTTP servers are built from URL flags.

@@ -4,7 +4,7 @@ Everything here follows IDEA-Research/Rex-Omni (``rex_omni/wrapper.py``,
 ``tasks.py``, ``parser.py``): the task prompts, the system message, the pixel
 budget, the token budget, the repetition penalty, and the parser
 ``parse_standard_prediction``, reproduced rule for rule (see
-:func:`parse_rex_omni`).
+`parse_rex_omni`).
 """
 
 from __future__ import annotations
@@ -76,7 +76,7 @@ def parse_rex_omni(text: str, width: int, height: int) -> Detections:
 
 
 def combine(query: str, boxes: Detections, points: Detections) -> Detections:
-    """The box answer and the point answer of one query as one :class:`Detections`."""
+    """The box answer and the point answer of one query as one `Detections`."""
     return Detections(boxes=boxes.boxes, scores=boxes.scores, points=points.points, query=query, box_names=boxes.box_names, point_names=points.point_names,
                       box_categories=boxes.box_categories, point_categories=points.point_categories)
 

@@ -1,6 +1,6 @@
 """Stand-in backends for tests and demos: canned VLM answers, a colour "detector", a box "segmenter".
 
-Ground-truth oracles live in :mod:`pap_agent.backends.oracle`.
+Ground-truth oracles live in `pap_agent.backends.oracle`.
 """
 
 from __future__ import annotations

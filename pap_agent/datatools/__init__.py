@@ -2,11 +2,11 @@
 
 Three steps, three commands (``pap dataset qa``, ``pap annotate``, ``pap dataset stats``):
 
-- :mod:`.qa`: the question-generation agent (appendix, Phase 1). A VLM sees the
+- `qa`: the question-generation agent (appendix, Phase 1). A VLM sees the
   panorama and its six cube faces and proposes objects with 2-4 affordance
   questions each; several models' proposals are merged into a review queue.
-- :mod:`.annotate`: the annotation web app (Phase 2 and the review rounds).
+- `annotate`: the annotation web app (Phase 2 and the review rounds).
   Clicks on the panorama are segmented in an undistorted gaze view and
   back-projected onto the ERP; saves write the PAP-12K released layout.
-- :mod:`.stats`: the dataset statistics figure and table.
+- `stats`: the dataset statistics figure and table.
 """

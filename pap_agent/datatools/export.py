@@ -8,7 +8,7 @@ exact bytes of its ``mask.png``. Columns:
   relative to the dataset folder), ``mask`` (PNG bytes, 0/255);
 - ``pseudo`` (the mask is still the data engine's: nobody saved over it),
   ``status`` (the annotation store's: annotated, approved, flagged...);
-- the pseudo-label's quality signals (:mod:`.quality`; null for a label made
+- the pseudo-label's quality signals (`quality`; null for a label made
   by people): ``detector_score``, ``segmenter_score``, ``view_agreement``, ``border_free``,
   ``border_touching_views``, ``views``, ``mask_fraction``, ``sphere_fraction``;
 - the mask's spherical box, to train a 360 detector on the labels
@@ -57,7 +57,7 @@ def mask_boxes(mask_path) -> dict:
 
 
 def export_rows(dataset_dir):
-    """The rows of :func:`export_parquet`, one dict per question, in ``pap eval``'s sample order."""
+    """The rows of `export_parquet`, one dict per question, in ``pap eval``'s sample order."""
     from .annotate.store import Store
     from .pseudo import touched_by_people
 

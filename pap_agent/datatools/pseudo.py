@@ -16,10 +16,10 @@ eval`` and ``pap annotate`` open::
 
 One question is one object folder (its own mask): the pipeline answers each
 question on its own. The log is written exactly as ``pap eval``'s
-(:mod:`pap_agent.runlog`): a rerun redoes only the missing and errored lines,
+(`pap_agent.runlog`): a rerun redoes only the missing and errored lines,
 and a folder made with another preset, other backends or other code is
-refused (:func:`pap_agent.eval.runner.prepare_run_dir`). The layout is
-rebuilt from the log at the end of every run (:func:`materialize`), so a
+refused (`pap_agent.eval.runner.prepare_run_dir`). The layout is
+rebuilt from the log at the end of every run (`materialize`), so a
 killed run's labels appear with the next run, and a label people saved,
 reviewed or rejected in ``pap annotate`` is never overwritten or removed.
 """
@@ -166,12 +166,12 @@ class PseudoCompute:
 
 @dataclasses.dataclass
 class PseudoOutcome:
-    """What :func:`run_pseudo` did: the tasks' latest records and the layout it left."""
+    """What `run_pseudo` did: the tasks' latest records and the layout it left."""
 
     records: list[dict]
     evaluated: int
     stopped: str | None
-    layout: dict  # :func:`materialize`'s summary
+    layout: dict  # `materialize`'s summary
 
     @property
     def errored(self) -> list[dict]:
@@ -202,7 +202,7 @@ def run_pseudo(
     """Pseudo-label ``tasks`` into ``dataset_dir`` (skipping what the log already holds), then lay the labels out.
 
     Args:
-      tasks: from :func:`tasks_of`.
+      tasks: from `tasks_of`.
       dataset_dir: the dataset folder (created).
       config: the pipeline options.
       make_backends: builds ``(vlm, detector, segmenter)``; once here for the
@@ -211,8 +211,8 @@ def run_pseudo(
         holding labels of another identity is refused).
       invocation: recorded in run.json (executor, thresholds, selection).
       executor: where the pipeline runs (default: one local thread).
-      rules: ``--min-quality`` (:func:`~pap_agent.datatools.quality.parse_min_quality`).
-      method: a :class:`~pap_agent.methods.Method` (default: the PAP pipeline).
+      rules: ``--min-quality`` (`parse_min_quality`).
+      method: a `Method` (default: the PAP pipeline).
       allow_mismatch: continue a folder of another identity (recorded).
       max_errors: stop after this many backend errors in a row (0: never).
       progress: a progress bar.

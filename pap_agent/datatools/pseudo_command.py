@@ -1,4 +1,4 @@
-"""``pap dataset pseudo INPUT --out DATASET``: the data engine's command line (:mod:`.pseudo`).
+"""``pap dataset pseudo INPUT --out DATASET``: the data engine's command line (`pseudo`).
 
 Every argument and input is checked before any model loads or any question
 is asked (bad ones end in one line, exit 2). Exit status: 0 every question

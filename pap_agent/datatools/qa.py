@@ -2,7 +2,7 @@
 
 For each panorama a VLM sees seven images in one user turn: the ERP panorama
 and its six cube faces in the order Front, Right, Back, Left, Top, Bottom
-(:func:`panogeo.e2c`), with the appendix's system prompt. It answers in JSON
+(`panogeo.e2c`), with the appendix's system prompt. It answers in JSON
 Lines, one ``{"object": ..., "affordance_question": ...}`` per line, 2 to 4
 questions per object. Several models can run over the same panoramas (the
 paper merged Gemini-3-Pro and GPT-5); their proposals are merged per object
@@ -16,12 +16,12 @@ A run folder holds:
   that asked. A rerun skips every pair with a line except backend errors
   (server down, timeout), which are retried;
 - ``queue.jsonl``: the merged candidates, one per line, rewritten atomically
-  after every run (see :class:`Candidate`).
+  after every run (see `Candidate`).
 
 VLM backends need ``chat_many(images, prompt, *, system=None) -> str`` (several
 images in one user turn). Panoramas are the tasks of an executor
-(:mod:`pap_agent.executors`): ``--workers`` threads here, or a Ray actor pool
-whose actors build their own models (:class:`QAModels`).
+(`pap_agent.executors`): ``--workers`` threads here, or a Ray actor pool
+whose actors build their own models (`QAModels`).
 """
 
 from __future__ import annotations
@@ -156,7 +156,7 @@ def is_safe_name(name: str) -> bool:
 
 
 def safe_name(name: str) -> str:
-    """``name`` if :func:`is_safe_name`, else a slug of it (scene types and ids come from file names)."""
+    """``name`` if `is_safe_name`, else a slug of it (scene types and ids come from file names)."""
     return name if is_safe_name(name) else slug(name, 64)
 
 
@@ -208,7 +208,7 @@ def find_panoramas(folder, scene_type: str | None = None) -> list[Panorama]:
 def qa_images(image, *, erp_width: int = 2000, face_size: int = 1024) -> list[np.ndarray]:
     """The seven images the VLM sees: the ERP at ``erp_width x erp_width/2``, then the six cube faces.
 
-    Faces are ``face_size`` squares in the order of :data:`FACE_NAMES`, sampled
+    Faces are ``face_size`` squares in the order of `FACE_NAMES`, sampled
     from a decode at least ``4 * face_size`` wide (a 90-degree face spans a
     quarter of the panorama's width). All ``(h, w, 3)`` uint8 RGB.
     """
@@ -332,7 +332,7 @@ class Candidate:
     """One object of one panorama with its proposed questions: a line of the review queue.
 
     Attributes:
-      id: :func:`candidate_id`.
+      id: `candidate_id`.
       panorama: path of the source panorama.
       object: the object description (the answer), as the first model wrote it.
       questions: ``{"text", "models", "raw"}`` per distinct question, in proposal order.
@@ -369,8 +369,8 @@ def _same_question(a: str, b: str, threshold: float) -> bool:
 def merge_candidates(answers: Sequence[Mapping], *, similarity: float = 0.9) -> list[Candidate]:
     """Merge the pairs of every (panorama, model) answer into one candidate per object.
 
-    Objects merge when their :func:`object_key` is equal; within an object a
-    question is dropped when its :func:`question_key` matches an earlier one
+    Objects merge when their `object_key` is equal; within an object a
+    question is dropped when its `question_key` matches an earlier one
     exactly or with ``difflib`` similarity ``>= similarity`` (the proposing
     models are added to the kept question). Order: scene, then first proposal.
     """
@@ -483,14 +483,15 @@ def run_qa(
     whichever worker ran it, so a crash loses only the panoramas in flight.
 
     Args:
-      panoramas: from :func:`find_panoramas`.
-      vlms: model label -> VLM with ``chat_many`` (built here), or :class:`QAModels` (built in
+      panoramas: from `find_panoramas`.
+      vlms: model label -> VLM with ``chat_many`` (built here), or `QAModels` (built in
         each worker process: what a Ray run of in-process models needs); labels are stored with
         every proposal.
       out_dir: the run folder (created; rerun to resume or to add models).
-      erp_width, face_size: sizes of the seven images (:func:`qa_images`).
+      erp_width: width of the ERP image sent (`qa_images`).
+      face_size: side of the six cube faces sent (`qa_images`).
       progress: show a progress bar.
-      executor: a :class:`~pap_agent.executors.ExecutorSpec` (default: one worker, here).
+      executor: a `ExecutorSpec` (default: one worker, here).
 
     Returns:
       The merged candidates (also written to ``queue.jsonl``).
@@ -557,10 +558,10 @@ def write_queue(run_dir) -> list[Candidate]:
 
 
 class ReplayMany:
-    """Gives a one-image VLM (e.g. :class:`~pap_agent.backends.ScriptedVLM`) the ``chat_many`` call: replays its answers.
+    """Gives a one-image VLM (e.g. `ScriptedVLM`) the ``chat_many`` call: replays its answers.
 
     The wrapped VLM sees the first image; the sizes of all images are recorded
-    in :attr:`calls`. For dry runs of ``pap dataset qa --scripted-vlm``.
+    in `calls`. For dry runs of ``pap dataset qa --scripted-vlm``.
     """
 
     def __init__(self, vlm):
@@ -635,7 +636,7 @@ def qa_models(args) -> dict:
 
 
 def qa_model_set(args) -> QAModels:
-    """The models of the flags as a :class:`QAModels` that each worker process builds for itself (for Ray)."""
+    """The models of the flags as a `QAModels` that each worker process builds for itself (for Ray)."""
     builders = _model_builders(args)
     return QAModels(tuple(builders), functools.partial(_build_all, builders))
 
@@ -652,7 +653,7 @@ def qa_executor(args) -> tuple[ExecutorSpec, QAModels]:
     """``(ExecutorSpec, QAModels)``: the executor of the QA step and its models: built here for threads, in every actor for Ray (servers probed here first).
 
     Raises:
-      ValueError: bad model flags; :class:`~pap_agent.preflight.ArgError` (a ValueError) for bad
+      ValueError: bad model flags; `ArgError` (a ValueError) for bad
         executor flags or an unreachable server.
     """
     from ..executors import executor_from_args, has_in_process_model

@@ -1,6 +1,6 @@
 """Quality signals of a pseudo-label, and the ``--min-quality`` rules that keep or drop it.
 
-Every signal comes from the prediction itself (:func:`quality_signals`); none
+Every signal comes from the prediction itself (`quality_signals`); none
 needs ground truth. Higher is better for the five that rules can test:
 
 - ``detector_score``: the best score among the detections grounding kept, over all views;
@@ -11,7 +11,7 @@ needs ground truth. Higher is better for the five that rules can test:
   their masks inside the overlap (the worst pair); None when no two views
   overlap with a mask in the overlap;
 - ``border_free``: the share of the gaze views holding a mask whose mask does
-  not touch the view's border (:func:`panogeo.view_border_contact`; 1: the
+  not touch the view's border (`panogeo.view_border_contact`; 1: the
   object is seen whole in every view; less: it may go on outside a view);
 - ``mask_fraction``: the share of the panorama's pixels the mask covers
   (``sphere_fraction`` is the share of the sphere, recorded beside it).
@@ -28,9 +28,9 @@ AGREEMENT_HEIGHT = 256
 
 
 def quality_signals(pred, *, agreement_height: int = AGREEMENT_HEIGHT) -> dict:
-    """The quality signals of a :class:`~pap_agent.pipeline.Prediction`, computed from its views (module docstring).
+    """The quality signals of a `Prediction`, computed from its views (module docstring).
 
-    A prediction without views (a baseline :class:`~pap_agent.methods.MethodPrediction`) gets only the mask area.
+    A prediction without views (a baseline `MethodPrediction`) gets only the mask area.
 
     Returns:
       ``{"views", "views_with_mask", "border_touching_views", "border_free",

@@ -1,7 +1,7 @@
 """Dataset statistics (the paper's statistics figure) for any dataset in a PAP-12K layout.
 
 Per scene type: images, objects and questions; per object: mask area (pixel
-fraction and solid angle), the Hard criteria of :func:`panogeo.hard_criteria`
+fraction and solid angle), the Hard criteria of `panogeo.hard_criteria`
 (> 30% or < 0.1% of the pixels, or touching both side borders), and whether
 the object is *polar*: part of its mask lies at ``|latitude| >= polar_deg``
 (60 degrees by default, where ERP rows are stretched at least twice).
@@ -111,7 +111,7 @@ def dataset_stats(root, *, polar_deg: float = POLAR_DEG, workers: int = 2) -> Da
     """Read every object's mask of a dataset (released layout or ``metadata.jsonl``) and collect its statistics.
 
     Raises:
-      ValueError: no dataset or no sample there (see :func:`~pap_agent.eval.dataset.load_dataset`).
+      ValueError: no dataset or no sample there (see `load_dataset`).
     """
     samples = load_dataset(root)
     groups: dict[tuple[str, str, str], list] = defaultdict(list)

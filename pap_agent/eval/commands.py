@@ -142,7 +142,7 @@ def oracle_factory(mode: str, error: str, real=None, method: str = "pap", ground
     """Backends per sample: oracles built from the GT, the object name and the config's grid, or the shared real ones.
 
     A baseline ``method`` gets an oracle VLM answering in its own format
-    (:class:`~pap_agent.backends.oracle.AnswerOracle`); with ``grounder`` and
+    (`AnswerOracle`); with ``grounder`` and
     ``mode="all"`` the grounding stage is that method answering from the GT in each view.
     """
     from ..backends import GroundTruthView, OracleVLM

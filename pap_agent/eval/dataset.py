@@ -103,11 +103,14 @@ def _metadata(root: Path, meta: Path) -> list[Sample]:
 
 
 def load_dataset(root, *, scene_types: Iterable[str] | None = None, limit: int | None = None, fraction: float | None = None, seed: int = 0) -> list[Sample]:
-    """All samples of a dataset, in a deterministic order, optionally filtered (:func:`select_samples`).
+    """All samples of a dataset, in a deterministic order, optionally filtered (`select_samples`).
 
     Args:
       root: dataset folder (released layout, or holding ``metadata.jsonl``).
-      scene_types, limit, fraction, seed: see :func:`select_samples`.
+      scene_types: see `select_samples`.
+      limit: see `select_samples`.
+      fraction: see `select_samples`.
+      seed: see `select_samples`.
 
     Raises:
       ValueError: missing folder, malformed metadata, no samples, or a bad filter.
@@ -126,7 +129,7 @@ def select_samples(samples: list[Sample], *, scene_types: Iterable[str] | None =
     """A subset of a dataset's samples, order preserved.
 
     Args:
-      samples: all samples (:func:`load_dataset`).
+      samples: all samples (`load_dataset`).
       scene_types: keep only these scene types (each must occur in ``samples``).
       fraction: keep a seeded random fraction in (0, 1] (the paper's 10% ablation subset).
       seed: seed of the fraction.

@@ -2,17 +2,17 @@
 
 A run's *identity* is everything that decides its results:
 
-- ``method``: the method (``pap``, or a baseline and its official constants: :mod:`pap_agent.methods`);
-- ``config``: every pipeline option (:class:`~pap_agent.config.PapConfig`);
+- ``method``: the method (``pap``, or a baseline and its official constants: `pap_agent.methods`);
+- ``config``: every pipeline option (`PapConfig`);
 - ``backends``: the VLM, detector and segmenter as specs, model ids, server
   URLs (without credentials) and dtypes; never an API key;
 - ``oracle``: the oracle mode and its error model;
-- ``dataset``: a fingerprint of the dataset (:func:`dataset_fingerprint`);
+- ``dataset``: a fingerprint of the dataset (`dataset_fingerprint`);
 - ``versions``: the versions of the packages that compute the results;
 - ``git``: the commit of the code, when it runs from a git checkout.
 
 Two runs may share a folder (resume) or be joined (merge) only when their
-identities are equal; :func:`identity_differences` names every difference.
+identities are equal; `identity_differences` names every difference.
 What does not change results (workers, progress bars, the device, timeouts,
 which samples were selected) is recorded per invocation, not compared.
 """

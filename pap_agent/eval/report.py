@@ -1,7 +1,7 @@
 """What a run is and how it scored: the header every table carries, report.md, and report.html with a gallery.
 
 Every score a person reads (``pap eval``, ``pap eval score``, the reports)
-comes with :func:`run_header`: the preset and its overrides, the backends,
+comes with `run_header`: the preset and its overrides, the backends,
 the failure and empty-GT policies (and where each came from), the sample
 counts (results, failed, errored), the dataset and the code, and in large
 letters when oracles answered (a ceiling, not a result) or when the run
@@ -71,7 +71,7 @@ def _method_text(identity: dict) -> str:
 
 
 def header_facts(run_dir: Path, info: dict, records: list[dict], fp: str, egp: str, fp_src: str, egp_src: str) -> dict:
-    """The facts of :func:`run_header` as data: banners and ``(label, text)`` rows."""
+    """The facts of `run_header` as data: banners and ``(label, text)`` rows."""
     identity = info.get("identity") or {}
     config = identity.get("config", {})
     oracle = identity.get("oracle", {"mode": "unrecorded"})

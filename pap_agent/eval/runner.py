@@ -1,6 +1,6 @@
 """The resumable, shardable evaluation runner.
 
-A run folder holds ``run.json`` (what produced the run: :mod:`.provenance`),
+A run folder holds ``run.json`` (what produced the run: `provenance`),
 ``results.jsonl`` (one line per evaluated sample, flushed and fsynced) and
 ``masks/<sample_id>.png``.
 
@@ -68,7 +68,7 @@ def shard_samples(samples: list[Sample], shard: tuple[int, int]) -> list[Sample]
 
 
 def is_run_dir(path) -> bool:
-    """True for a folder written by :func:`run_eval` or :func:`merge_runs` (it holds ``run.json``)."""
+    """True for a folder written by `run_eval` or `merge_runs` (it holds ``run.json``)."""
     return (Path(path) / "run.json").is_file()
 
 
@@ -101,7 +101,7 @@ def record_score(rec: dict) -> SampleScore | None:
 
 
 def failure_text(value) -> str:
-    """A record's failure (a :meth:`Failure.to_dict` dict, or the free text of older runs) for people."""
+    """A record's failure (a `Failure.to_dict` dict, or the free text of older runs) for people."""
     if not value:
         return ""
     if isinstance(value, dict):
@@ -186,7 +186,7 @@ def _read_gt(sample: Sample, erp_hw: tuple[int, int]) -> np.ndarray:
 
 
 def _evaluate_one(sample: Sample, config: PapConfig, factory: BackendFactory, sources: _SourceCache, key: str, method=None) -> tuple[dict, bytes | None]:
-    """``(record, mask PNG bytes or None)`` of one sample; nothing is written (:mod:`pap_agent.runlog` does)."""
+    """``(record, mask PNG bytes or None)`` of one sample; nothing is written (`pap_agent.runlog` does)."""
     t0 = time.perf_counter()
     try:
         src = sources.get(sample.image)
@@ -226,7 +226,7 @@ class EvalCompute:
     """``sample -> (record, mask PNG)`` for an executor: picklable (a Ray actor gets a copy and its own decode cache).
 
     The factory travels with it: for Ray it must build its backends where it
-    runs (:class:`~pap_agent.eval.commands.PerWorker`), not carry loaded ones.
+    runs (`PerWorker`), not carry loaded ones.
     """
 
     def __init__(self, config: PapConfig, factory: BackendFactory, key: str, cache_size: int = 2, method=None):
@@ -244,7 +244,7 @@ class EvalCompute:
 
 
 def default_identity(config: PapConfig, samples: list[Sample], backends: dict | None = None, oracle: dict | None = None, dataset: dict | None = None, method: dict | None = None) -> dict:
-    """The identity of a run (:mod:`.provenance`): method, config, backends, oracle, dataset, package versions, git commit."""
+    """The identity of a run (`provenance`): method, config, backends, oracle, dataset, package versions, git commit."""
     return dict(
         method=method or {"name": "pap"},
         config=config.to_dict(),
@@ -295,7 +295,7 @@ def prepare_run_dir(run_dir, identity: dict, invocation: dict | None = None, all
 
 @dataclasses.dataclass
 class RunOutcome:
-    """What :func:`run_eval` did: the selected samples' latest records and how many errored."""
+    """What `run_eval` did: the selected samples' latest records and how many errored."""
 
     records: list[dict]
     evaluated: int  # samples evaluated by this call
@@ -333,22 +333,22 @@ def run_eval(
       samples: the (sharded, filtered) samples.
       run_dir: the run folder (created).
       config: pipeline configuration.
-      factory: builds the backends for a sample (:data:`BackendFactory`).
-      identity: what produced the run (:mod:`.provenance`; default: the
+      factory: builds the backends for a sample (`BackendFactory`).
+      identity: what produced the run (`provenance`; default: the
         config, versions and commit, backends unrecorded).
       invocation: recorded in run.json beside the identity (selection, workers, device...).
       allow_mismatch: continue a run folder whose identity differs (recorded).
-      invalid: samples already known to be unusable (:func:`check_inputs`):
+      invalid: samples already known to be unusable (`check_inputs`):
         recorded as errored without running.
       workers: samples in flight (threads); >1 only pays off with HTTP backends.
       max_errors: stop after this many backend errors in a row (0: never).
       progress: show a progress bar with ETA and the running gIoU.
       executor: where the samples run (default: ``workers`` local threads);
         a Ray executor pickles ``factory`` and ``method`` to every actor.
-      method: a :class:`~pap_agent.methods.Method` (default: the PAP pipeline).
+      method: a `Method` (default: the PAP pipeline).
 
     Returns:
-      A :class:`RunOutcome` over ``samples``.
+      A `RunOutcome` over ``samples``.
 
     Raises:
       RunMismatch: the folder holds a run with another identity.

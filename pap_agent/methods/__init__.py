@@ -1,4 +1,4 @@
-"""Whole affordance methods behind one protocol (:mod:`.base`): PAP and the paper's perspective baselines.
+"""Whole affordance methods behind one protocol (`base`): PAP and the paper's perspective baselines.
 
 ``pap`` is the pipeline; ``vision-reasoner``, ``affordance-r1`` and ``a4-agent``
 follow their official inference code on the ERP resized as the paper's
@@ -21,10 +21,10 @@ METHOD_INPUT_NAMES = GROUNDER_NAMES
 
 
 def get_method(name: str, method_input: str = "resized") -> Method:
-    """The method called ``name`` (one of :data:`METHOD_NAMES`); ValueError otherwise.
+    """The method called ``name`` (one of `METHOD_NAMES`); ValueError otherwise.
 
     ``method_input="original"`` (VisionReasoner, Affordance-R1 only): the VLM gets the ERP
-    resized to 840x840 and SAM-2 the full-resolution ERP (:mod:`.box_point_json`).
+    resized to 840x840 and SAM-2 the full-resolution ERP (`box_point_json`).
     """
     if method_input != "resized":
         if name not in METHOD_INPUT_NAMES:

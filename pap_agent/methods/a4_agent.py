@@ -9,7 +9,7 @@ Transcribed from ``mausam48/A4-Agent`` at ``0f6af78`` (commits by the author;
 - thinker prompt: ``thinker-base.md`` byte for byte with ``TASK`` replaced by the question
   (``agent.py:254``; ``prompt_texts/a4_agent_thinker_base.md``);
 - thinker request, chosen by the model's name as ``create_model`` chooses its interface
-  (``model_utils.py:242-255``; :func:`thinker_request`): a name containing ``gpt``, ``openai``,
+  (``model_utils.py:242-255``; `thinker_request`): a name containing ``gpt``, ``openai``,
   ``o1`` or ``o3`` (lower-cased, after ``gpt-4o*`` became ``gpt-4o``) goes through ``OpenAIInterface``
   (``model_utils.py:137-177``): one user turn, the text *then* the image as a PNG data URL
   (``model_utils.py:150-163``), ``temperature=0.7``, ``max_tokens=8192`` (the ``BaseModelInterface``
@@ -31,7 +31,7 @@ Transcribed from ``mausam48/A4-Agent`` at ``0f6af78`` (commits by the author;
 - spotter: Rex-Omni detection then pointing of ``[object_part]`` on the same image
   (``agent.py:36-72``), each keeping only the first category of its answer (``key_list[0]``,
   ``agent.py:46-49,57-60``), even when that category has no box or point
-  (:func:`first_category`). An answer naming no category at all makes that list None and the
+  (`first_category`). An answer naming no category at all makes that list None and the
   spotter returns no mask (``agent.py:51-52,62-68``); a category with an empty list (Rex-Omni's
   ``<|box_start|>None<|box_end|>`` parses to ``{part: []}``, ``rex_omni/parser.py:126-128``) does not:
   no box with points found segments each point alone (``agent.py:95-110``), no point gives no prompt

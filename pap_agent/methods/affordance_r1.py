@@ -19,7 +19,7 @@ benchmark numbers come from the evaluation script, so that is what runs here.
   no boxes, an empty mask (``eval.py:27-30``);
 - SAM-2 (``facebook/sam2-hiera-large``, ``eval.py:18``) under bf16 autocast (``eval.py:192``;
   ``segmenter_dtype="bfloat16"``) on the image the script was given (``eval.py:216``; where that
-  is: ``method_input``, :mod:`.box_point_json`):
+  is: ``method_input``, `box_point_json`):
   per box and point ``predict(point_coords=[point], point_labels=[1], box=bbox)``, three masks, the
   highest score, OR-ed (``eval.py:216-233``); ``calculate_iou.py:36-61`` gives gIoU, cIoU, P@50, P@50:95.
 """

@@ -5,12 +5,12 @@ paper's resize of the ERP, appendix "Details of the Implementation of
 Baseline Methods"), the prompt, the decoding settings, the answer parser and
 what an unusable answer becomes, the segmenter call, and the way the mask
 returns onto the full panorama. It gets the project's backends (a VLM, a
-detector, a segmenter; :mod:`pap_agent.backends`) and asks each one as its
-official code does (:class:`~pap_agent.backends.base.ChatRequest`).
+detector, a segmenter; `pap_agent.backends`) and asks each one as its
+official code does (`ChatRequest`).
 
 An adapter for another method (LISA, AffordanceVLM, OV-Seg, ...) is a class
 with a ``name``, ``identity()`` and ``predict(...)`` returning a
-:class:`MethodPrediction` (or anything with its attributes).
+`MethodPrediction` (or anything with its attributes).
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ class Method(Protocol):
     def predict(self, image, task: str, config, *, vlm, detector, segmenter):
         """The mask of ``task`` on the full panorama ``image`` (path, array or PanoramaSource).
 
-        Returns a :class:`MethodPrediction` (or the pipeline's ``Prediction``):
+        Returns a `MethodPrediction` (or the pipeline's ``Prediction``):
         failures and backend errors recorded, never raised.
         """
         ...
@@ -52,9 +52,11 @@ class MethodPrediction:
 
     Attributes:
       mask: ``(H, W)`` bool on the full-resolution panorama.
-      task: the question; method: the method's name.
+      task: the question.
+      method: the method's name.
       sent_size: ``(width, height)`` of the image the method was sent.
-      prompt, answer: what the VLM was asked and what it said.
+      prompt: what the VLM was asked.
+      answer: what the VLM said.
       prompts: the segmenter prompts, in pixels of the image segmented (the sent image, or the
         full-resolution ERP under ``method_input="original"``).
       object_name: what the answer named (methods that name one).

@@ -6,7 +6,7 @@ one user turn (image, then the filled template), greedy decoding, the answer
 parsed by the same regular expression and ``json.loads``, every box with its
 point prompted to SAM-2 (best of three by score), the masks OR-ed. They differ
 in the template, the question's normalisation, the token budget and the precision of
-the SAM-2 call (:mod:`.vision_reasoner`, :mod:`.affordance_r1`).
+the SAM-2 call (`vision_reasoner`, `affordance_r1`).
 
 Where SAM-2 runs (``method_input``, ``--method-input``). The official code resizes the
 image it is given to 840x840 for the VLM, scales the answer by ``W / 840``, ``H / 840``
@@ -88,8 +88,8 @@ class BoxPointMethod:
       facts: where each constant is in the official repository (README table, run identity).
       segmenter: the official SAM-2 checkpoint, ``--segmenter``'s default for the method.
       segmenter_dtype: the precision of the official SAM-2 call, ``--segmenter-dtype``'s default
-        (:data:`~pap_agent.backends.hf_sam.SEGMENTER_DTYPES`).
-      method_input: ``"resized"`` or ``"original"`` (:data:`METHOD_INPUTS`, module docstring).
+        (`SEGMENTER_DTYPES`).
+      method_input: ``"resized"`` or ``"original"`` (`METHOD_INPUTS`, module docstring).
     """
 
     name: str

@@ -2,7 +2,7 @@
 
 PAP's gaze is a training-free adapter for a perspective model: each gaze view
 is an undistorted pinhole image, which is what these methods were trained on.
-:class:`GrounderDetector` is a :class:`~pap_agent.backends.base.Detector`: it
+`GrounderDetector` is a `Detector`: it
 resizes the view to the method's size exactly as the method's official code
 resizes its input (PIL bilinear to 840x840), asks the method's prompt with the
 routed object name as the question, and scales the answer's boxes and points
@@ -21,7 +21,7 @@ from .base import pil_resize
 
 
 class GrounderDetector:
-    """The detector stage answered by a box-and-point method (:class:`~pap_agent.methods.box_point_json.BoxPointMethod`).
+    """The detector stage answered by a box-and-point method (`BoxPointMethod`).
 
     Args:
       method: the method (its template, size, decoding).

@@ -15,7 +15,7 @@ def oracle_backends(base: dict, method: str = "pap", grounder: str | None = None
 
 
 def answer_oracle(gt, object_name: str, method: str):
-    """An oracle VLM answering in ``method``'s own format from the GT (:class:`~pap_agent.backends.oracle.AnswerOracle`)."""
+    """An oracle VLM answering in ``method``'s own format from the GT (`AnswerOracle`)."""
     from ..backends.oracle import AnswerOracle
 
     return AnswerOracle(gt, object_name, "a4_agent" if method == "a4-agent" else "box_point")

@@ -1,4 +1,4 @@
-"""PAP itself as a :class:`~pap_agent.methods.base.Method`: :func:`pap_agent.pipeline.predict` with the config's options."""
+"""PAP itself as a `Method`: `pap_agent.pipeline.predict` with the config's options."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ class PapMethod:
         return dict(name=self.name)
 
     def predict(self, image, task: str, config=None, *, vlm, detector, segmenter) -> Prediction:
-        """:func:`pap_agent.pipeline.predict`."""
+        """`pap_agent.pipeline.predict`."""
         return predict(image, task, config, vlm=vlm, detector=detector, segmenter=segmenter)
 
 

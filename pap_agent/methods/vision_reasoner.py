@@ -19,7 +19,7 @@
   no box: an empty mask (``vrm.py:191-192``). In float32: ``SAM2ImagePredictor.from_pretrained``
   (``vrm.py:72``) loads float32 weights and ``generate_masks`` / ``segment_objects_batch`` run no
   autocast (``vrm.py:176-221,575-612``; the file's one autocast, ``vrm.py:861``, is the depth
-  model's): ``segmenter_dtype="float32"``. Where it runs: ``method_input`` (:mod:`.box_point_json`);
+  model's): ``segmenter_dtype="float32"``. Where it runs: ``method_input`` (`box_point_json`);
 - metric: a failed sample counts intersection 0, union = the GT's pixels
   (``evaluation_segmentation.py:34-39,211-223``), scored by ``calculate_iou_with_bbox.py``, the
   script ``eval_segmentation.sh:40`` runs (per-sample IoU, gIoU = their mean, cIoU = summed

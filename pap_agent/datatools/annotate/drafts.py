@@ -35,7 +35,7 @@ def pack(mask: np.ndarray) -> bytes:
 
 
 def unpack(data: bytes, shape: tuple[int, int]) -> np.ndarray:
-    """Inverse of :func:`pack`."""
+    """Inverse of `pack`."""
     bits = np.unpackbits(np.frombuffer(zlib.decompress(data), np.uint8), count=shape[0] * shape[1])
     return bits.reshape(shape).astype(bool)
 

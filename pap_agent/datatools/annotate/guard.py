@@ -2,13 +2,13 @@
 
 A local server that edits people's data must assume a hostile page in the same
 browser. A page whose host name resolves to 127.0.0.1 (DNS rebinding) reaches
-the server with its own name in ``Host``: :class:`HostAllowList` refuses it
+the server with its own name in ``Host``: `HostAllowList` refuses it
 (403). The token (as Jupyter's: needed on loopback too) keeps out any other
-page or local user: :class:`TokenGate` takes it from ``?token=`` (then sets a
+page or local user: `TokenGate` takes it from ``?token=`` (then sets a
 cookie named after the port, so two servers on one host keep theirs apart),
 the cookie, or an ``X-Token`` header, and compares bytes in constant time (a
-non-ASCII guess is a plain 401). :class:`BodyLimit` refuses a body over the
-cap before any of it is parsed (413). :class:`SecurityHeaders` puts a
+non-ASCII guess is a plain 401). `BodyLimit` refuses a body over the
+cap before any of it is parsed (413). `SecurityHeaders` puts a
 ``Content-Security-Policy`` with ``script-src 'self'`` on every response, so a
 script smuggled into a dataset file cannot run even if it reached the page.
 """

@@ -28,7 +28,7 @@ class DatasetBusy(RuntimeError):
 
 
 class DatasetLock:
-    """The lock on ``state_dir/server.lock``: :meth:`acquire` or :class:`DatasetBusy`; :meth:`release` (or the process's end) frees it.
+    """The lock on ``state_dir/server.lock``: `acquire` or `DatasetBusy`; `release` (or the process's end) frees it.
 
     Args:
       state_dir: the dataset's ``.pap_annotate`` folder (created), already checked to lie inside the dataset.
@@ -41,7 +41,7 @@ class DatasetLock:
         self._file = None
 
     def acquire(self) -> "DatasetLock":
-        """Take the lock, recording who holds it; :class:`DatasetBusy` when another process does."""
+        """Take the lock, recording who holds it; `DatasetBusy` when another process does."""
         if fcntl is None:  # pragma: no cover
             return self
         self.path.parent.mkdir(parents=True, exist_ok=True)

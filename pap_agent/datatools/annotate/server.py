@@ -5,7 +5,7 @@ HTTP API (JSON unless noted; ``{id}`` is an item id from ``/api/items``):
 - ``GET /api/info``: dataset, annotator default, review round, tile size.
 - ``GET /api/items``: every item with its status, and progress per scene.
 - ``GET /api/items/{id}``: the item's state (``ETag: "v<version>"``), panorama size and pyramid levels.
-- ``GET /api/items/{id}/tiles/{level}/{tx}_{ty}.jpg``: panorama tiles (:mod:`.tiles`).
+- ``GET /api/items/{id}/tiles/{level}/{tx}_{ty}.jpg``: panorama tiles (`tiles`).
 - ``POST /api/items/{id}/draft`` ``{"start": "saved" | "empty"}``: a new working mask for this browser
   tab (header ``X-Client``); ``.../draft/prompt`` ``{"point": [x, y], "label": 1|0}`` or ``{"box": [x0, y0, x1, y1]}``
   (ERP image coordinates; ``context_deg`` optional): segment on the sphere; ``.../draft/brush``
@@ -17,8 +17,8 @@ HTTP API (JSON unless noted; ``{id}`` is an item id from ``/api/items``):
 
 Every request needs the token, on 127.0.0.1 too (``?token=`` once, then a cookie
 named after the port; or the ``X-Token`` header), and a ``Host`` header naming a
-loopback address or the ``--host`` given (:mod:`.guard`). Bodies are capped
-(:data:`MAX_BODY_BYTES`, 413), strokes and drafts are bounded (:mod:`.drafts`,
+loopback address or the ``--host`` given (`guard`). Bodies are capped
+(`MAX_BODY_BYTES`, 413), strokes and drafts are bounded (`drafts`,
 422), each browser tab has its own budget of working masks, and every answer is
 JSON with a reason, never a bare 500.
 """
@@ -117,7 +117,7 @@ def create_app(
       dataset: the dataset folder (created); the page's header shows it as given here (the
         resolved folder on hover).
       segmenter: a SAM-like segmenter (``segment(image, prompts, *, multimask)``).
-      candidates: the review queue (:func:`~pap_agent.datatools.qa.read_queue`).
+      candidates: the review queue (`read_queue`).
       token: every request must carry it; None: a random one (``app.state.token``).
       hosts: ``Host`` names answered besides 127.0.0.1, localhost and [::1] (anything else: 403).
       user: annotator recorded when the browser sends no ``X-Annotator`` header.
@@ -431,7 +431,7 @@ def _clamp(op: dict, w: int, h: int) -> dict:
 
 
 def make_annotation_segmenter(spec: str, device: str | None = None, dtype: str | None = None):
-    """A segmenter from a spec: ``fill`` (model-free stand-in) or anything :func:`~pap_agent.backends.registry.make_segmenter` builds."""
+    """A segmenter from a spec: ``fill`` (model-free stand-in) or anything `make_segmenter` builds."""
     if spec.strip().lower() == "fill":
         from .fill import FillSegmenter
 
@@ -459,7 +459,7 @@ def listen(host: str, port: int):
 
 
 def serve(args) -> int:
-    """Run ``pap annotate`` until interrupted (see :func:`~pap_agent.datatools.cli.annotate_parser`)."""
+    """Run ``pap annotate`` until interrupted (see `annotate_parser`)."""
     import uvicorn
 
     from ..qa import read_queue

@@ -1,4 +1,4 @@
-"""Interactive segmentation on the sphere for the annotator: the shared engine, :mod:`pap_agent.sphere_segmentation`.
+"""Interactive segmentation on the sphere for the annotator: the shared engine, `pap_agent.sphere_segmentation`.
 
 What the pipeline does after routing, driven by clicks instead of a VLM (the
 prompts' region framed by gaze views, the segmenter in each view, the masks

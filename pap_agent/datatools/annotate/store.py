@@ -17,7 +17,7 @@ Rejected items that were never saved keep their state in
 moves its folder to ``.pap_annotate/trash/``.
 
 Every write states the version it was based on: a stale one raises
-:class:`Conflict` (two browsers never silently overwrite each other). The
+`Conflict` (two browsers never silently overwrite each other). The
 version is read from disk under a per-item file lock in
 ``.pap_annotate/locks/``, held until the item's files are written, so two
 processes writing one dataset also get one write and one conflict, never a
@@ -27,7 +27,7 @@ inside the dataset folder.
 
 An item whose files are malformed (``annotation.json`` unreadable or of the
 wrong shape, a mask or panorama that is not a readable image, a panorama
-that is not 2:1) is skipped, with the reason in :attr:`Store.skipped`.
+that is not 2:1) is skipped, with the reason in `Store.skipped`.
 """
 
 from __future__ import annotations
@@ -169,7 +169,7 @@ class Store:
     Args:
       root: the dataset folder (created).
       candidates: queued candidates from ``pap dataset qa`` (optional).
-      review_round: the review round that :meth:`review` records and review mode walks.
+      review_round: the review round that `review` records and review mode walks.
     """
 
     def __init__(self, root, candidates: Sequence[Candidate] = (), review_round: int = 1):
@@ -216,7 +216,7 @@ class Store:
         return None
 
     def skip(self, item_id: str, why: str) -> None:
-        """Drop an item found malformed while serving (listed in :attr:`skipped`)."""
+        """Drop an item found malformed while serving (listed in `skipped`)."""
         with self._skip_lock:
             item = self.items.pop(item_id, None)
             if item is not None:
@@ -241,7 +241,7 @@ class Store:
 
     @property
     def state_dir(self) -> Path:
-        """``<dataset>/.pap_annotate`` (:func:`state_dir_of`)."""
+        """``<dataset>/.pap_annotate`` (`state_dir_of`)."""
         return state_dir_of(self.root)
 
     def _state_path(self, *parts: str) -> Path:
@@ -314,7 +314,7 @@ class Store:
 
     @staticmethod
     def _read_state(path: Path) -> dict | None:
-        """A state file: None when absent, :class:`Malformed` when it is not a usable state."""
+        """A state file: None when absent, `Malformed` when it is not a usable state."""
         try:
             text = path.read_text(encoding="utf-8")
         except FileNotFoundError:
@@ -339,7 +339,7 @@ class Store:
             return {}
 
     def get(self, item_id: str) -> Item:
-        """The item with that id; :class:`NotFound` otherwise."""
+        """The item with that id; `NotFound` otherwise."""
         try:
             return self.items[item_id]
         except (KeyError, TypeError):
@@ -364,7 +364,7 @@ class Store:
 
     @staticmethod
     def status(state: dict) -> str:
-        """One of :data:`STATUSES`."""
+        """One of `STATUSES`."""
         if state.get("rejected"):
             return "rejected"
         saves = [h for h in state.get("history", []) if h.get("action") == "save"]
@@ -426,12 +426,13 @@ class Store:
         """Write the item in the PAP-12K layout; returns the new state.
 
         Args:
-          version: the version the client edited (:class:`Conflict` when stale).
+          version: the version the client edited (`Conflict` when stale).
           mask: ``(H, W)`` bool, the panorama's size.
           questions: ``{"text", "decision"}`` per question (``original`` kept from the queue; new ones allowed).
           object: the (edited) object description.
           who: the annotator.
-          prompts, views: what made the mask (logged).
+          prompts: the prompts that made the mask (logged).
+          views: the views that made the mask (logged).
 
         Raises:
           Conflict, ValueError (empty mask, no kept question, a pending question, wrong mask size).
