@@ -15,6 +15,9 @@ markdown_extensions:
       permalink: true
   - pymdownx.highlight
   - pymdownx.superfences
+  - pymdownx.snippets:
+      base_path: [.]
+      check_paths: true
 plugins:
   - search
   - mkdocstrings:
@@ -36,6 +39,20 @@ plugins:
             merge_init_into_class: true
 nav:
   - Home: index.md
+  - The PAP pipeline:
+      - The pipeline, stage by stage: pipeline.md
+      - From the paper to the code: paper-to-code.md
+      - Presets: presets.md
+      - Following the object out of the view: follow-mask.md
+      - Methods (the paper's baselines): methods.md
+      - Backends: backends.md
+  - Evaluation and data:
+      - Evaluation: evaluation.md
+      - Building a dataset: datasets.md
+      - The data engine: data-engine.md
+  - panogeo:
+      - panogeo in five minutes: panogeo.md
+      - Inside other panoramic projects: interop.md
   - Coming from:
       - py360convert: coming-from-py360convert.md
       - pytorch360convert: coming-from-pytorch360convert.md
@@ -57,3 +74,7 @@ nav:
       - Frames: api/frames.md
       - panogeo.torch: api/torch.md
       - Modules (io, tiles, compile cache): api/modules.md
+  - Project:
+      - Tests and benchmarks: testing.md
+      - Benchmark results: results.md
+      - Where things live: layout.md

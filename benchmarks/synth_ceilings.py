@@ -49,7 +49,7 @@ NOTES = {
 }
 
 
-FOLLOW_MARKERS = {2976: "<!-- follow-2976 -->"}  # the README's ceiling height keeps its own section; any other height goes to "<!-- follow -->"
+FOLLOW_MARKERS = {2976: "<!-- follow-2976 -->"}  # the evaluation ceilings' height (docs/evaluation.md) keeps its own section; any other height goes to "<!-- follow -->"
 FOLLOW_CONFIGS = {"paper": get_preset("paper"), "best": get_preset("best")}
 ERROR_MODELS = {"none": ("none", "0,0"), "paper": ("the paper's (--error)", None), "harsh": ("harsh", "0.5,1.0")}  # None: --error
 

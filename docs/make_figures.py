@@ -1,4 +1,4 @@
-"""Make the README's pictures from generated scenes (no external images): python docs/make_figures.py"""
+"""Make the README's and the docs' pictures from generated scenes (no external images): python docs/make_figures.py"""
 
 from __future__ import annotations
 

@@ -57,7 +57,7 @@ def add_method_flags(p: argparse.ArgumentParser) -> None:
     from .methods import GROUNDER_NAMES, METHOD_NAMES
 
     g = p.add_argument_group("method")
-    g.add_argument("--method", choices=METHOD_NAMES, default="pap", help="pap (default), or a perspective baseline run on the ERP as the paper's appendix runs it (official code step by step; the README's methods table)")
+    g.add_argument("--method", choices=METHOD_NAMES, default="pap", help="pap (default), or a perspective baseline run on the ERP as the paper's appendix runs it (official code step by step; docs/methods.md)")
     g.add_argument("--grounder", choices=GROUNDER_NAMES, help="PAP with this method as its grounding stage: its boxes and points on each gaze view, then SAM-2; its model from --detector-base-url/--detector-model or --detector qwen:PATH")
     g.add_argument("--method-input", choices=["resized", "original"], default="resized", help="vision-reasoner / affordance-r1: resized (default): the method is handed the ERP at 840x840 and SAM-2 segments that; original: the VLM still gets 840x840, SAM-2 the full-resolution ERP with the boxes scaled up")
 

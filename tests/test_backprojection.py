@@ -163,7 +163,7 @@ def test_batched_backprojection_under_jit_equals_the_window_path():
 
 
 def test_vmap_mask_reprojection_over_constructed_cameras():
-    # The README's example: vmap over the cameras from_degrees returns (scalar roll and FoV included).
+    # The five-minute example (docs/panogeo.md): vmap over the cameras from_degrees returns (scalar roll and FoV included).
     cams, views = _batch()
     masks, valid = jax.vmap(lambda m, c: pg.backproject(m, c, ERP_HW))(views, cams)
     per_vals, per_valid = pg.backproject(views, cams, ERP_HW)

@@ -9,12 +9,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import panogeo
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
+README = ROOT / "README.md"
 PAGES = sorted(DOCS.rglob("*.md"))
 PUBLIC_MODULES = ["panogeo", "panogeo.peers", "panogeo.frames", "panogeo.conventions", "panogeo.torch"]
 PEERS = {"py360convert", "pytorch360convert", "equilib", "torch", "cv2"}
@@ -92,12 +94,36 @@ def test_every_public_name_is_on_an_api_page():
         assert f"panogeo.{page}" in directives
 
 
+NOT_RUN = "<!-- not run"  # an HTML comment on the line before a block that needs what CI has not (served models)
+
+
 def _code_blocks(page: Path) -> list[str]:
-    return re.findall(r"^```python\n(.*?)^```", page.read_text(), flags=re.M | re.S)
+    """The page's ``python`` blocks, less those marked ``<!-- not run ... -->`` on the line before."""
+    blocks = re.findall(r"^([^\n]*)\n```python\n(.*?)^```", "\n" + page.read_text(), flags=re.M | re.S)
+    return [code for before, code in blocks if not before.lstrip().startswith(NOT_RUN)]
 
 
-@pytest.mark.parametrize("page", [p for p in PAGES if _code_blocks(p)], ids=lambda p: str(p.relative_to(DOCS)))
-def test_docs_examples_run(page, capsys):
+def _write_example_panorama(path: Path) -> None:
+    """The ``pano.jpg`` the README's and the five-minute page's examples read: a smooth 256x512 panorama."""
+    from PIL import Image
+
+    d = np.asarray(panogeo.lonlat_to_vec(*panogeo.erp_grid_lonlat((256, 512))))
+    Image.fromarray(np.round((np.cos(3 * d) + 1) * 127.5).astype(np.uint8)).save(path)
+
+
+def test_code_blocks_honour_not_run(tmp_path):
+    page = tmp_path / "blocks.md"
+    page.write_text("```python\na = 1\n```\n<!-- not run: needs a server -->\n```python\nb = 2\n```\ntext\n\n```python\nc = 3\n```\n")
+    assert _code_blocks(page) == ["a = 1\n", "c = 3\n"]
+    readme = _code_blocks(README)
+    assert len(readme) == 1 and "pg.gaze" in readme[0]  # the library example runs; the served-model one is marked
+
+
+@pytest.mark.parametrize("page", [p for p in [README, *PAGES] if _code_blocks(p)], ids=lambda p: str(p.relative_to(ROOT)))
+def test_docs_examples_run(page, capsys, tmp_path, monkeypatch):
+    pytest.importorskip("PIL")
+    monkeypatch.chdir(tmp_path)  # the examples read pano.jpg from the working directory
+    _write_example_panorama(tmp_path / "pano.jpg")
     namespace: dict = {"__name__": f"docs_{page.stem}"}
     for i, block in enumerate(_code_blocks(page)):
         try:

@@ -1,7 +1,7 @@
 """The paper's baselines as methods: each request is what its official code sends, answers land on the panorama.
 
 Every expected value below is transcribed from the official repositories at the
-commits the README's methods table names, with the file and line.
+commits the methods table (docs/methods.md) names, with the file and line.
 """
 
 from __future__ import annotations

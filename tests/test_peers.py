@@ -1,6 +1,6 @@
 """Camera constructors from the peers' arguments, tested against the installed peers over 50 seeded random cameras each.
 
-``pytest tests/test_peers.py -s | grep measured`` prints the residuals the README states.
+``pytest tests/test_peers.py -s | grep measured`` prints the residuals docs/interop.md states.
 """
 
 import math

@@ -17,7 +17,7 @@ WORDS = "a an the chair red blue box cup mouse computer flag pole fire extinguis
 IMAGENET_MEAN, IMAGENET_STD = [0.485, 0.456, 0.406], [0.229, 0.224, 0.225]
 CLIP_MEAN, CLIP_STD = [0.48145466, 0.4578275, 0.40821073], [0.26862954, 0.26130258, 0.27577711]
 
-# preprocessor_config.json of the hub checkpoints the README names (copied field by field).
+# preprocessor_config.json of the hub checkpoints docs/backends.md names (copied field by field).
 PREPROCESSOR = {
     # Qwen/Qwen3-VL-8B-Instruct
     "qwen3_vl": {"image_processor_type": "Qwen2VLImageProcessorFast", "processor_class": "Qwen3VLProcessor", "do_convert_rgb": True, "do_normalize": True, "do_rescale": True, "do_resize": True, "image_mean": [0.5, 0.5, 0.5], "image_std": [0.5, 0.5, 0.5], "merge_size": 2, "patch_size": 16, "resample": 3, "rescale_factor": 1 / 255, "size": {"longest_edge": 16777216, "shortest_edge": 65536}, "temporal_patch_size": 2},

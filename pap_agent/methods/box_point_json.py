@@ -85,7 +85,7 @@ class BoxPointMethod:
       strip: characters stripped from the lower-cased question.
       request: decoding (same over HTTP and in process).
       size: the square side the image is resized to (the training resolution).
-      facts: where each constant is in the official repository (README table, run identity).
+      facts: where each constant is in the official repository (the methods table in docs/methods.md, run identity).
       segmenter: the official SAM-2 checkpoint, ``--segmenter``'s default for the method.
       segmenter_dtype: the precision of the official SAM-2 call, ``--segmenter-dtype``'s default
         (`SEGMENTER_DTYPES`).
