@@ -1,6 +1,9 @@
 site_name: panogeo
 site_description: Differentiable, batched JAX geometry for equirectangular panoramas
 docs_dir: docs
+validation:
+  links:
+    anchors: warn  # a link to a missing heading fails the strict build
 exclude_docs: |
   *.py
 theme:
