@@ -1,6 +1,6 @@
 """The flags shared by ``pap predict``, ``pap eval`` and ``pap dataset pseudo``: pipeline options, method, models.
 
-Below :mod:`pap_agent.cli` so the data tools' commands use them without importing the ``pap`` command.
+Below `pap_agent.cli` so the data tools' commands use them without importing the ``pap`` command.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from .preflight import nonnegative_int, positive_float
 
 
 def add_config_flags(p: argparse.ArgumentParser) -> None:
-    """One flag per :class:`PapConfig` option (``--grid-cols 5``), default None (the preset's value)."""
+    """One flag per `PapConfig` option (``--grid-cols 5``), default None (the preset's value)."""
     g = p.add_argument_group("pipeline options (default: the preset's value)")
     hints = typing.get_type_hints(PapConfig)
     for f in dataclasses.fields(PapConfig):
@@ -57,7 +57,7 @@ def add_method_flags(p: argparse.ArgumentParser) -> None:
     from .methods import GROUNDER_NAMES, METHOD_NAMES
 
     g = p.add_argument_group("method")
-    g.add_argument("--method", choices=METHOD_NAMES, default="pap", help="pap (default), or a perspective baseline run on the ERP as the paper's appendix runs it (official code step by step; the README's methods table)")
+    g.add_argument("--method", choices=METHOD_NAMES, default="pap", help="pap (default), or a perspective baseline run on the ERP as the paper's appendix runs it (official code step by step; docs/methods.md)")
     g.add_argument("--grounder", choices=GROUNDER_NAMES, help="PAP with this method as its grounding stage: its boxes and points on each gaze view, then SAM-2; its model from --detector-base-url/--detector-model or --detector qwen:PATH")
     g.add_argument("--method-input", choices=["resized", "original"], default="resized", help="vision-reasoner / affordance-r1: resized (default): the method is handed the ERP at 840x840 and SAM-2 segments that; original: the VLM still gets 840x840, SAM-2 the full-resolution ERP with the boxes scaled up")
 
