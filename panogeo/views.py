@@ -9,10 +9,10 @@ One implementation serves every caller. `gaze` pads the panorama by one pixel
 32-bit word per pixel) and runs one jitted kernel that walks the job's pixels in runs
 (`panogeo.tiles`): each run computes its pixels' map (packed as complex numbers, one loop) and
 samples it. Eagerly the runs are `CHUNK` pixels laid end to end over all the
-views, the view size is data and the number of runs is rounded up to a few sizes, so the kernel
+views (a view smaller than that starts a run of its own), the view size is data and the number of runs is rounded up to a few sizes, so the kernel
 compiles a bounded number of times whatever the view sizes; under a caller's ``jit`` / ``vmap`` /
 ``grad`` the same kernel runs over whole rows of each view. Both return ``jax.Array``; their pixels
-are the same computation (`_ray_uv`), so they agree to float rounding.
+are the same computation (`_run_uv`), so they agree to float rounding.
 
 Nothing is kept between calls. To reuse a map (a fixed rig, video), hold a `ViewSampler`.
 """
