@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-MARKERS = ("<!-- one-path -->", "<!-- peers -->", "<!-- compiles -->", "<!-- pipeline -->", "<!-- viewcap -->", "<!-- ceilings -->", "<!-- follow -->", "<!-- follow-2976 -->", "<!-- methods -->", "<!-- engine -->", "<!-- bfov -->")
+MARKERS = ("<!-- one-path -->", "<!-- peers -->", "<!-- compiles -->", "<!-- pipeline -->", "<!-- viewcap -->", "<!-- ceilings -->", "<!-- follow -->", "<!-- follow-2976 -->", "<!-- methods -->", "<!-- engine -->", "<!-- fit -->", "<!-- annotate-tiles -->", "<!-- bfov -->")
 
 
 def replace_section(path: Path, marker: str, section: str) -> None:

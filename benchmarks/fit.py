@@ -89,8 +89,8 @@ def sift_baseline(pg, cv2, photo: np.ndarray, erp: np.ndarray, init):
     return pg.Camera.from_radians(float(yaw), float(pitch), float(roll), fov, width=w, height=h)
 
 
-def _vertical_deviation(pg, cv2, erp: np.ndarray) -> float:
-    """Median |angle from vertical| (degrees) of near-vertical segments (within 20 degrees, 30+ px) in 4 side views."""
+def _vertical_angles(pg, cv2, erp: np.ndarray) -> np.ndarray:
+    """|Angle from vertical| (degrees) of the near-vertical segments (within 20 degrees, 30+ px) in 4 side views."""
     cams = pg.Camera.from_degrees(np.arange(4) * 90.0, 0.0, 0.0, 90.0, width=512, height=512)
     lsd = cv2.createLineSegmentDetector()
     devs = []
@@ -102,8 +102,33 @@ def _vertical_deviation(pg, cv2, erp: np.ndarray) -> float:
         ang = np.degrees(np.arctan2(np.abs(x2 - x1), np.abs(y2 - y1)))
         keep = (np.hypot(x2 - x1, y2 - y1) >= 30) & (ang < 20)
         devs.append(ang[keep])
-    d = np.concatenate(devs) if devs else np.zeros(0)
-    return float(np.median(d)) if d.size else float("nan")
+    return np.concatenate(devs) if devs else np.zeros(0)
+
+
+def _median(a: np.ndarray) -> float:
+    return float(np.median(a)) if a.size else float("nan")
+
+
+def _plot(path: Path, groups: dict) -> None:
+    """Histograms of the segments' angles from vertical before and after `upright`, one panel per group (no pixels of the panoramas)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(groups), figsize=(4.2 * len(groups), 3.2), squeeze=False)
+    bins = np.linspace(0, 20, 41)
+    for ax, (title, (before, after)) in zip(axes[0], groups.items(), strict=True):
+        ax.hist(before, bins, alpha=0.55, color="tab:red", label=f"before (median {_median(before):.1f} deg)")
+        ax.hist(after, bins, alpha=0.55, color="tab:blue", label=f"after upright (median {_median(after):.1f} deg)")
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel("near-vertical segment: angle from vertical (deg)")
+        ax.set_ylabel("segments")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    print(f"\nwrote {path}")
 
 
 def _deg(a, b) -> float:
@@ -115,6 +140,7 @@ def main() -> int:
     ap.add_argument("--photos", type=int, default=12)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--skip-upright", action="store_true")
+    ap.add_argument("--plot", type=Path, help="write the before/after histogram of near-vertical segments here (PNG)")
     args = ap.parse_args()
     try:
         import cv2
@@ -192,21 +218,39 @@ def main() -> int:
     print("| panorama | scene | own tilt found (deg) | tilt (pitch, roll) | error vs own alignment (deg) | vertical deviation before -> after (deg) | confidence | time (s) |")
     print("|---|---|---|---|---|---|---|---|")
     pg.upright(np.zeros((1024, 2048, 3), np.uint8) + 100)  # compile
+    groups = {"indoor, tilted by (15, -10), (-20, 5), (8, 18)": ([], []), "outdoor, the same tilts": ([], []), "as captured (no tilt added)": ([], [])}
+    captured = []
     for name in UPRIGHT_PANORAMAS:
         if not (FIXTURES / name).is_file():
             continue
         erp = src[name] if name in src else _load(cv2, name, 4096)
         erp = np.ascontiguousarray(cv2.resize(erp, (2048, 1024), interpolation=cv2.INTER_AREA))
         ref = pg.upright(erp)
+        own_before, own_after = _vertical_angles(pg, cv2, erp), _vertical_angles(pg, cv2, np.asarray(pg.rotate_erp(erp, rotation=ref.rotation)))
+        captured.append((name, ref, own_before, own_after))
+        groups["as captured (no tilt added)"][0].append(own_before)
+        groups["as captured (no tilt added)"][1].append(own_after)
         for pitch, roll in [(15.0, -10.0), (-20.0, 5.0), (8.0, 18.0)]:
             tilt = np.asarray(pg.rotation_from_ypr(math.radians(rng.uniform(-180, 180)), math.radians(pitch), math.radians(roll)))
             tilted = np.asarray(pg.rotate_erp(erp, rotation=tilt))
             fit = pg.upright(tilted)
             fixed = np.asarray(pg.rotate_erp(tilted, rotation=fit.rotation))
-            before, after = _vertical_deviation(pg, cv2, tilted), _vertical_deviation(pg, cv2, fixed)
+            a_before, a_after = _vertical_angles(pg, cv2, tilted), _vertical_angles(pg, cv2, fixed)
+            before, after = _median(a_before), _median(a_after)
             scene = "indoor" if name in INDOOR else "outdoor"
+            group = groups[next(k for k in groups if k.startswith(scene))]
+            group[0].append(a_before)
+            group[1].append(a_after)
             print(f"| {name} | {scene} | {ref.tilt:.2f} | ({pitch:.0f}, {roll:.0f}) | {_deg(tilt @ fit.up, ref.up):.2f} | "
                   f"{before:.2f} -> {after:.2f} | {fit.confidence:.3f} | {fit.seconds:.2f} |", flush=True)
+    print("\n### upright of the panoramas as captured (their own tilt)\n")
+    print("| panorama | scene | tilt found (deg) | confidence | vertical deviation before -> after (deg) |")
+    print("|---|---|---|---|---|")
+    for name, ref, own_before, own_after in captured:
+        print(f"| {name} | {'indoor' if name in INDOOR else 'outdoor'} | {ref.tilt:.2f} | {ref.confidence:.3f} | "
+              f"{_median(own_before):.2f} -> {_median(own_after):.2f} |")
+    if args.plot:
+        _plot(args.plot, {k: (np.concatenate(b) if b else np.zeros(0), np.concatenate(a) if a else np.zeros(0)) for k, (b, a) in groups.items()})
     return 0
 
 
