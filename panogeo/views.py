@@ -129,18 +129,22 @@ def _view_runs(source, params, starts, width, height, *, run: int, erp_hw: tuple
 
 
 def _pipelined(first, second, xs, carry_like):
-    """``[second(first(x)) for x in xs]`` stacked, then one spare entry: ``(n + 1, ...)``; every ``first`` runs inside the loop.
+    """``[second(first(x)) for x in xs]`` stacked, ``(n, ...)`` (``(2, ...)`` for one ``x``: a spare last entry); the maps are loop state.
 
     In one XLA module a per-pixel map is fused into the sampling loop that reads it and recomputed
     there for every tap (3-4x the time of two kernels; an optimization barrier does not stop it on
-    the CPU). So the loop is software-pipelined, and loop state is always materialised: walking the
-    calls backwards, the step at ``k`` samples call ``k``'s map, which came as loop state from the
-    step before, and computes call ``k - 1``'s map. The first step (``k = n``) samples the zero map
-    ``carry_like`` into the spare last entry, so the results are a prefix. Each map is computed by
-    the same loop body, so a view's pixels do not depend on its place in the job.
+    the CPU). So the loop is software-pipelined, and loop state is always materialised: the step at
+    ``k`` samples call ``k``'s map, which came as loop state, and computes call ``k + 1``'s (the last
+    step computes call 0's again, unused); call 0's map is computed before the loop, by the same
+    function. The stacked samples are then the job itself: no spare entry, no copy under a trace. A
+    loop of one step would be inlined into the module (and its map fused into the sampling), so a
+    single call gets a spare step instead: it samples the zero map ``carry_like`` into a last entry.
     """
-    steps = jnp.concatenate([xs[:1], xs])  # step k computes the map of call k - 1 (step 0: a spare)
-    return lax.scan(lambda carry, x: (first(x), second(carry)), carry_like, steps, reverse=True)[1]
+    if xs.shape[0] == 1:
+        steps = jnp.concatenate([xs, xs])  # walked backwards: step 1 samples the zero map into entry 1 and computes call 0's map
+        return lax.scan(lambda carry, x: (first(x), second(carry)), carry_like, steps, reverse=True)[1]
+    steps = jnp.roll(xs, -1, axis=0)  # step k computes the map of call k + 1
+    return lax.scan(lambda carry, x: (first(x), second(carry)), first(xs[0]), steps)[1]
 
 
 def _params(camera: Camera):

@@ -91,19 +91,23 @@ def test_pixel_ray_coefficients_are_the_unprojected_rays():
     np.testing.assert_allclose(x[:, None] * k[:, 0] + y[:, None] * k[:, 1] + k[:, 2], want, rtol=1e-12, atol=1e-12)
 
 
-def test_view_kernel_materialises_the_map_once_per_call():
-    """The map is computed by one loop fusion per call, packed (complex), and read by the sampling as loop state (no recomputation per tap)."""
-    cam = pg.Camera.from_degrees(7.0, 10.0, 0.0, 90.0, width=256, height=256)
-    plan = tiles.plan_runs(1, (256, 256))
+@pytest.mark.parametrize("size, maps", [(256, 1), (1024, 2)], ids=["one-call", "several-calls"])
+def test_view_kernel_materialises_the_map_once_per_call(size, maps):
+    """The map is computed by one fusion per call, packed (complex), and read by the sampling as loop state (no recomputation per tap).
+
+    One call: the map fusion is in the loop body only (a spare step); several: also once before the loop (call 0's map).
+    """
+    cam = pg.Camera.from_degrees(7.0, 10.0, 0.0, 90.0, width=size, height=size)
+    plan = tiles.plan_runs(1, (size, size))
     params = views._params(cam).astype(np.float32)
     params = np.concatenate([params, np.repeat(params, plan.views - 1, 0)])
     erp = jnp.zeros((H, W, 3), jnp.uint8)
-    hlo = views._view_runs.lower(erp, params, plan.starts, jnp.int32(256), jnp.int32(256), run=plan.run, erp_hw=(H, W), convention="edges",
+    hlo = views._view_runs.lower(erp, params, plan.starts, jnp.int32(size), jnp.int32(size), run=plan.run, erp_hw=(H, W), convention="edges",
                                  out=("pixels", "bilinear", 3)).compile().as_text()
     assert "while" in hlo  # the pipelined loop survives: the map comes into each step as loop state
     per_pixel = [line for line in hlo.splitlines() if re.search(rf"c64\[{tiles.RUNS_PER_CALL},{tiles.CHUNK}\]\S* fusion\(", line)
                  and "complex" in line.split("=")[0]]
-    assert len(per_pixel) == 1, per_pixel  # one loop computes both coordinates (packed), in the loop body only
+    assert len(per_pixel) == maps, per_pixel  # one loop computes both coordinates (packed)
 
 
 @pytest.mark.parametrize("cube_format", ["horizon", "dice", "list", "dict"])
