@@ -50,11 +50,7 @@ MARKER = "<!-- bfov -->"
 
 def fibonacci_lattice(n: int) -> np.ndarray:
     """``(n, 3)`` float64 unit vectors of the Fibonacci lattice (each stands for ``4 pi / n`` steradians)."""
-    i = np.arange(n, dtype=np.float64)
-    y = 1.0 - (2.0 * i + 1.0) / n
-    lon = np.mod(i * math.pi * (3.0 - math.sqrt(5.0)), 2 * math.pi) - math.pi
-    r = np.sqrt(1.0 - y * y)
-    return np.stack([r * np.sin(lon), y, r * np.cos(lon)], -1)
+    return pg.fibonacci_directions(n)
 
 
 def inside(points: np.ndarray, box) -> np.ndarray:

@@ -61,6 +61,7 @@ from .sampling import remap, sample_erp
 from .spherical import (
     angular_distance,
     erp_grid_lonlat,
+    fibonacci_directions,
     erp_row_solid_angles,
     lonlat_to_pixel,
     lonlat_to_vec,
@@ -81,7 +82,7 @@ __all__ = [
     "compile_cache", "conventions", "frames", "io", "peers", "tiles", "Camera", "CubemapSampler", "DEFAULT_FOV_CONVENTION", "ErpWindow", "FovConvention", "Grid",
     "HardCriteria",
     "SphericalRegion", "ViewSampler", "WindowedValues", "angular_distance", "backproject", "backproject_window", "binarize", "c2e",
-    "crop_region", "disable_compilation_cache", "e2c", "enable_compilation_cache", "erp_grid_lonlat", "erp_pixels_per_radian", "erp_row_solid_angles", "face_cameras",
+    "crop_region", "disable_compilation_cache", "e2c", "enable_compilation_cache", "erp_grid_lonlat", "erp_pixels_per_radian", "fibonacci_directions", "erp_row_solid_angles", "face_cameras",
     "faces_from_format", "faces_to_format", "focal_from_fov", "footprint_window", "fov_from_focal", "gaze",
     "gaze_coordinates", "hard_criteria", "image_center", "lonlat_to_pixel", "lonlat_to_vec", "mask_region",
     "matching_fov", "pixel_fraction", "pixel_to_lonlat", "pixel_to_vec", "region_cameras", "region_erp_width",

@@ -68,7 +68,23 @@ def angular_distance(a, b):
     return _math.atan2(_math.safe_norm(xp.cross(a, b)), xp.sum(a * b, axis=-1))
 
 
+def fibonacci_directions(n: int):
+    """``(n, 3)`` numpy float64 unit vectors spread evenly over the sphere (the Fibonacci lattice), each standing for ``4 pi / n`` steradians.
+
+    Point ``i`` has ``y = 1 - (2 i + 1) / n`` and longitude ``i pi (3 - sqrt 5)`` (the golden
+    angle), so counting the points inside a region measures its solid angle to about ``1 / n``
+    (how the spherical-box IoU is checked against a count).
+    """
+    import numpy as np
+
+    i = np.arange(n, dtype=np.float64)
+    y = 1.0 - (2.0 * i + 1.0) / n
+    lon = np.mod(i * math.pi * (3.0 - math.sqrt(5.0)), 2 * math.pi) - math.pi
+    r = np.sqrt(1.0 - y * y)
+    return np.stack([r * np.sin(lon), y, r * np.cos(lon)], -1)
+
+
 __all__ = [
-    "angular_distance", "erp_grid_lonlat", "erp_row_solid_angles", "lonlat_to_pixel", "lonlat_to_vec",
+    "angular_distance", "erp_grid_lonlat", "fibonacci_directions", "erp_row_solid_angles", "lonlat_to_pixel", "lonlat_to_vec",
     "pixel_to_lonlat", "pixel_to_vec", "vec_to_lonlat", "vec_to_pixel", "wrap_lon",
 ]

@@ -14,11 +14,7 @@ from panogeo.conventions import rotation_from_ypr
 
 
 def _lattice(n: int) -> np.ndarray:
-    i = np.arange(n, dtype=np.float64)
-    y = 1.0 - (2.0 * i + 1.0) / n
-    lon = np.mod(i * math.pi * (3.0 - math.sqrt(5.0)), 2 * math.pi) - math.pi
-    r = np.sqrt(1.0 - y * y)
-    return np.stack([r * np.sin(lon), y, r * np.cos(lon)], -1)
+    return pg.fibonacci_directions(n)
 
 
 def _inside(points, box) -> np.ndarray:
@@ -256,3 +252,14 @@ def test_bad_boxes_raise_and_traced_ones_are_clipped():
     # Under jit a FoV of 180 is the widest valid one, not NaN.
     got = float(jax.jit(pg.bfov_iou)(jnp.asarray([0.0, 0, 180, 40]), jnp.asarray([0.0, 0, 179.9, 40])))
     assert got == 1.0
+
+
+def test_fibonacci_directions_are_unit_vectors_that_measure_solid_angles():
+    pts = pg.fibonacci_directions(100_000)
+    assert pts.shape == (100_000, 3) and pts.dtype == np.float64
+    np.testing.assert_allclose(np.linalg.norm(pts, axis=-1), 1.0, atol=1e-12)
+    # A cap of half-angle a has solid angle 2 pi (1 - cos a): counted around three axes.
+    for axis in np.eye(3):
+        for a in (0.2, 1.0, 2.5):
+            counted = np.mean(pts @ axis > math.cos(a)) * 4 * math.pi
+            assert abs(counted - 2 * math.pi * (1 - math.cos(a))) < 2e-3 * 4 * math.pi

@@ -25,6 +25,16 @@ def panoramas(tmp_path_factory):
     return generate(tmp_path_factory.mktemp("cli") / "panos", n_scenes=2, objects_per_scene=2, erp_hw=(128, 256), seed=2)
 
 
+
+def _first_answer(url: str):
+    """The first response of a server that is still starting (10 s at most)."""
+    for _ in range(100):
+        try:
+            return httpx.get(url, timeout=2)
+        except httpx.TransportError:
+            time.sleep(0.1)
+    raise AssertionError(f"no answer from {url}")
+
 def test_pap_dataset_qa_with_two_scripted_models(panoramas, tmp_path, capsys):
     a = tmp_path / "a.txt"
     b = tmp_path / "b.txt"
@@ -96,12 +106,7 @@ def test_pap_annotate_serves_and_needs_a_token_off_loopback(panoramas, tmp_path)
         m = re.search(r"\?token=(\S+)", line)
         assert m and "2 sample(s)" in line, line
         url = f"http://127.0.0.1:{port}"
-        for _ in range(100):
-            try:
-                r = httpx.get(url + "/api/items", timeout=2)
-                break
-            except httpx.TransportError:
-                time.sleep(0.1)
+        r = _first_answer(url + "/api/items")
         assert r.status_code == 401
         ok = httpx.get(url + "/api/items", headers={"X-Token": m.group(1)}, timeout=5)
         assert ok.status_code == 200 and len(ok.json()["items"]) == 2
@@ -172,12 +177,7 @@ def test_pap_annotate_on_loopback_needs_the_token_and_holds_the_dataset(panorama
         skipped = proc.stdout.readline()
         assert "skipped office/room/lamp: annotation.json: 'history' must be a list" in skipped, skipped
         url = f"http://127.0.0.1:{port}"
-        for _ in range(100):
-            try:
-                r = httpx.get(url + "/api/info", timeout=2)
-                break
-            except httpx.TransportError:
-                time.sleep(0.1)
+        r = _first_answer(url + "/api/info")
         assert r.status_code == 401
         assert httpx.get(url + "/api/info", headers={"X-Token": "from-the-env"}, timeout=5).status_code == 200
         assert httpx.get(url + "/api/info", headers={"X-Token": "from-the-env", "Host": f"evil.example:{port}"}, timeout=5).status_code == 403
