@@ -35,13 +35,11 @@ from .camera import Camera
 from .conventions import (
     FovConvention,
     axis_center,
-    camera_to_world,
     focal_from_fov,
     lonlat_to_vec,
-    project,
+    project_xyz,
     rotation_from_ypr,
     unproject,
-    world_to_camera,
 )
 from .sampling import blend_padded, blend_taps
 from .spherical import erp_grid_lonlat
@@ -142,14 +140,30 @@ def _face_geometry(face_w: int, convention: str, dtype):
     return rots, float(focal_from_fov(np.pi / 2, face_w, convention=convention)), axis_center(face_w)
 
 
-def _face_lookup(d: Array, face_w: int, convention: str):
-    """Face index and continuous pixel coordinates ``(x, y)`` of directions ``d`` ``(..., 3)``."""
-    rots, f, center = _face_geometry(face_w, convention, d.dtype)
-    # Camera-frame coordinates in every face; the face is where the optical axis is closest.
-    cam = world_to_camera(jnp.asarray(rots), d[..., None, :])
-    face = jnp.argmax(cam[..., 2], axis=-1)
-    c = jnp.take_along_axis(cam, face[..., None, None], axis=-2)[..., 0, :]
-    x, y, _ = project(c, f, f, center, center)
+def _by_face(face: Array, values) -> Array:
+    """``values[face]`` per pixel for six per-face arrays or constants: selects, so the lookup stays one elementwise loop."""
+    out = values[5]
+    for k in range(4, -1, -1):
+        out = jnp.where(face == k, values[k], out)
+    return out
+
+
+def _face_lookup(d, face_w: int, convention: str):
+    """Face index and continuous pixel coordinates ``(x, y)`` of directions ``d`` (three arrays ``x, y, z``).
+
+    Elementwise (no ``(..., 6, 3)`` array): XLA computes every ERP pixel's lookup in one loop.
+    """
+    rots, f, center = _face_geometry(face_w, convention, np.float64)
+    dt = jnp.result_type(*d)
+    # Camera-frame coordinates in every face (``R^T d``, the products of `world_to_camera`); the
+    # face is where the optical axis is closest (the first of equals, as argmax).
+    cam = [[rots[k, 0, j].astype(dt) * d[0] + rots[k, 1, j].astype(dt) * d[1] + rots[k, 2, j].astype(dt) * d[2] for j in range(3)] for k in range(6)]
+    face, best = jnp.zeros(jnp.shape(cam[0][2]), jnp.int32), cam[0][2]
+    for k in range(1, 6):
+        better = cam[k][2] > best
+        face, best = jnp.where(better, k, face), jnp.where(better, cam[k][2], best)
+    c = [_by_face(face, [cam[k][j] for k in range(6)]) for j in range(3)]
+    x, y, _ = project_xyz(*c, f, f, center, center)
     return face, x, y
 
 
@@ -158,14 +172,17 @@ def _c2e_taps(face_w: int, erp_hw, mode: str, convention: str):
     fw = face_w
     lon, lat = erp_grid_lonlat(erp_hw)
     d = lonlat_to_vec(lon, lat)
-    face, x, y = _face_lookup(d, fw, convention)
-    rots, f, center = _face_geometry(fw, convention, d.dtype)
+    face, x, y = _face_lookup((d[..., 0], d[..., 1], d[..., 2]), fw, convention)
+    rots, f, center = _face_geometry(fw, convention, np.float64)
 
     def texel(face_i, col, row):
         # A tap off the face's edge is re-aimed through the cube at its neighbour face.
         off = (col < 0) | (col > fw - 1) | (row < 0) | (row > fw - 1)
         tx, ty = unproject(col, row, f, f, center, center)
-        ray = camera_to_world(jnp.asarray(rots)[face_i], jnp.stack([tx, ty, jnp.ones_like(tx)], -1))
+        dt = tx.dtype
+        # ``R_face @ (tx, ty, 1)``, the products of `camera_to_world`, with the face's rotation by selects.
+        r = [[_by_face(face_i, [rots[k, i, j].astype(dt) for k in range(6)]) for j in range(3)] for i in range(3)]
+        ray = tuple(r[i][0] * tx + r[i][1] * ty + r[i][2] for i in range(3))
         f2, x2, y2 = _face_lookup(ray, fw, convention)
         face_i = jnp.where(off, f2, face_i)
         col = jnp.where(off, jnp.clip(jnp.round(x2), 0, fw - 1), col)

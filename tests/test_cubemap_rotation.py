@@ -106,4 +106,10 @@ def test_c2e_one_index_sampler_equals_the_four_tap_blend(cube_format, convention
             sampler = pg.CubemapSampler(fw, hw, mode=mode, cube_format=cube_format, convention=convention)
             np.testing.assert_array_equal(sampler(cube), want)
             traced = np.asarray(pg.c2e(cube, hw, mode=mode, cube_format=cube_format, convention=convention))
-            assert np.abs(want.astype(np.float64) - traced).max() <= 1e-6  # vectorised and scalar code may round apart
+            # The map fused into the blend may round a texel coordinate an ulp apart (4e-6 px at 48 px), times
+            # the contrast of a noise image between neighbouring texels.
+            diff = np.abs(want.astype(np.float64) - traced)
+            if faces.dtype == np.uint8:  # ... and a blend on a rounding boundary one grey level apart
+                assert diff.max() <= 1 and (diff > 0).mean() <= 1e-3
+            else:
+                assert diff.max() <= 2e-5
