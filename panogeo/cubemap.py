@@ -28,7 +28,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import Array
+from jax import Array, lax
 
 from . import _validation as V
 from .camera import Camera
@@ -39,9 +39,13 @@ from .conventions import (
     lonlat_to_vec,
     project_xyz,
     rotation_from_ypr,
+    u_to_lon,
     unproject,
+    v_to_lat,
 )
-from .sampling import blend_padded, blend_taps
+from ._loops import pipelined
+from ._math import small_int
+from .sampling import blend_padded, blend_taps, takes_words, to_words
 from .spherical import erp_grid_lonlat
 from .views import gaze
 
@@ -167,40 +171,117 @@ def _face_lookup(d, face_w: int, convention: str):
     return face, x, y
 
 
-def _c2e_taps(face_w: int, erp_hw, mode: str, convention: str):
-    """Where `c2e` reads the stacked faces (flat ``(6 * w * w, ...)``): ``(indices, weights)`` per ERP pixel, as `erp_taps`."""
-    fw = face_w
+def _texel(face_i, col, row, fw: int, convention: str):
+    """Flat index ``(face * w + row) * w + col`` of the stacked faces' texel that tap ``(col, row)`` of face ``face_i`` reads.
+
+    A tap off the face's edge is re-aimed through the cube at its neighbour face (its nearest texel).
+    """
+    rots, f, center = _face_geometry(fw, convention, np.float64)
+    off = (col < 0) | (col > fw - 1) | (row < 0) | (row > fw - 1)
+    tx, ty = unproject(col, row, f, f, center, center)
+    dt = tx.dtype
+    # ``R_face @ (tx, ty, 1)``, the products of `camera_to_world`, with the face's rotation by selects.
+    r = [[_by_face(face_i, [rots[k, i, j].astype(dt) for k in range(6)]) for j in range(3)] for i in range(3)]
+    ray = tuple(r[i][0] * tx + r[i][1] * ty + r[i][2] for i in range(3))
+    f2, x2, y2 = _face_lookup(ray, fw, convention)
+    face_i = jnp.where(off, f2, face_i)
+    col = jnp.where(off, jnp.clip(jnp.round(x2), 0, fw - 1), col)
+    row = jnp.where(off, jnp.clip(jnp.round(y2), 0, fw - 1), row)
+    return (face_i * fw + row.astype(jnp.int32)) * fw + col.astype(jnp.int32)
+
+
+def _erp_face_coords(face_w: int, erp_hw, convention: str):
+    """Face index and continuous face pixel coordinates ``(x, y)`` of every ERP pixel centre, each ``(H, W)``."""
     lon, lat = erp_grid_lonlat(erp_hw)
     d = lonlat_to_vec(lon, lat)
-    face, x, y = _face_lookup((d[..., 0], d[..., 1], d[..., 2]), fw, convention)
-    rots, f, center = _face_geometry(fw, convention, np.float64)
+    return _face_lookup((d[..., 0], d[..., 1], d[..., 2]), face_w, convention)
 
-    def texel(face_i, col, row):
-        # A tap off the face's edge is re-aimed through the cube at its neighbour face.
-        off = (col < 0) | (col > fw - 1) | (row < 0) | (row > fw - 1)
-        tx, ty = unproject(col, row, f, f, center, center)
-        dt = tx.dtype
-        # ``R_face @ (tx, ty, 1)``, the products of `camera_to_world`, with the face's rotation by selects.
-        r = [[_by_face(face_i, [rots[k, i, j].astype(dt) for k in range(6)]) for j in range(3)] for i in range(3)]
-        ray = tuple(r[i][0] * tx + r[i][1] * ty + r[i][2] for i in range(3))
-        f2, x2, y2 = _face_lookup(ray, fw, convention)
-        face_i = jnp.where(off, f2, face_i)
-        col = jnp.where(off, jnp.clip(jnp.round(x2), 0, fw - 1), col)
-        row = jnp.where(off, jnp.clip(jnp.round(y2), 0, fw - 1), row)
-        return (face_i * fw + row.astype(jnp.int32)) * fw + col.astype(jnp.int32)
 
+def _c2e_taps(face_w: int, erp_hw, mode: str, convention: str):
+    """Where `c2e` reads the stacked faces (flat ``(6 * w * w, ...)``): ``(indices, weights)`` per ERP pixel, as `erp_taps`."""
+    face, x, y = _erp_face_coords(face_w, erp_hw, convention)
     if mode == "nearest":
-        return (texel(face, jnp.round(x), jnp.round(y)),), ()
+        return (_texel(face, jnp.round(x), jnp.round(y), face_w, convention),), ()
     x0, y0 = jnp.floor(x), jnp.floor(y)
-    return tuple(texel(face, x0 + dc, y0 + dr) for dr, dc in ((0, 0), (0, 1), (1, 0), (1, 1))), (x - x0, y - y0)
+    return tuple(_texel(face, x0 + dc, y0 + dr, face_w, convention) for dr, dc in ((0, 0), (0, 1), (1, 0), (1, 1))), (x - x0, y - y0)
+
+
+def _padded_faces(flat: Array, fw: int, convention: str) -> Array:
+    """The stacked faces with a border of one texel, ``(6 (w + 2), w + 2[, C])``: each border texel is what `_texel` reads there.
+
+    ``flat`` is the faces ``(6 w w[, C])``. The border's ``24 (w + 1)`` texels are re-aimed through the
+    cube (`_texel`, the same arithmetic as for a tap off the edge); the rest is the faces themselves.
+    Bilinear taps then read a 2x2 block of one padded face, one index per pixel (`blend_padded`).
+    """
+    n = fw + 2
+    rr, cc = np.meshgrid(np.arange(-1, fw + 1), np.arange(-1, fw + 1), indexing="ij")
+    border = ((rr < 0) | (rr > fw - 1) | (cc < 0) | (cc > fw - 1)).reshape(-1)
+    inside = (np.arange(6)[:, None, None] * fw + np.clip(rr, 0, fw - 1)) * fw + np.clip(cc, 0, fw - 1)
+    where = np.flatnonzero(np.tile(border, 6))
+    dt = jnp.result_type(float)
+    faces_of = jnp.asarray(np.repeat(np.arange(6), border.sum()), jnp.int32)
+    edge = _texel(faces_of, jnp.asarray(np.tile(cc.reshape(-1)[border], 6), dt), jnp.asarray(np.tile(rr.reshape(-1)[border], 6), dt), fw, convention)
+    index = jnp.asarray(inside.reshape(-1).astype(np.int32)).at[where].set(edge, unique_indices=True)
+    return flat[index.astype(jnp.uint32)].reshape((6 * n, n) + flat.shape[1:])
+
+
+C2E_BLOCK_PIXELS = 1 << 17
+"""ERP pixels per loop step of `c2e` at most (whole rows): the temporaries of one step."""
+
+
+def _row_block(h: int, w: int) -> int:
+    """Rows per step of `c2e`: the largest divisor of ``h`` whose rows hold at most `C2E_BLOCK_PIXELS` pixels (at least 1)."""
+    return max([r for r in range(1, h + 1) if h % r == 0 and r * w <= C2E_BLOCK_PIXELS] or [1])
+
+
+def _face_coords_of_rows(first_row, rows: int, face_w: int, erp_hw, convention: str):
+    """`_erp_face_coords` of ``rows`` ERP rows from ``first_row`` (the same arithmetic as `erp_grid_lonlat`), each ``(rows, W)``."""
+    h, w = erp_hw
+    lon = u_to_lon(jnp.arange(w, dtype=jnp.float32), w)[None, :]
+    lat = v_to_lat((first_row + jnp.arange(rows, dtype=jnp.int32)).astype(jnp.float32), h)[:, None]
+    d = lonlat_to_vec(*jnp.broadcast_arrays(lon, lat))
+    return _face_lookup((d[..., 0], d[..., 1], d[..., 2]), face_w, convention)
 
 
 @partial(jax.jit, static_argnames=("erp_hw", "mode", "convention"))
 def _c2e(faces: Array, erp_hw, mode: str, convention: str) -> Array:
-    """Every ERP pixel in one kernel: the path under jit/vmap/grad."""
+    """Every ERP pixel in one kernel, eager and under jit/vmap/grad alike.
+
+    The faces are padded by a texel re-aimed through the cube (`_padded_faces`; uint8 colour as one
+    32-bit word per texel, `panogeo.sampling.to_words`), so each pixel looks its face up once and
+    reads one 2x2 block: the taps of `_c2e_taps`, without re-aiming every tap. Blocks of whole rows
+    go through `panogeo._loops.pipelined`: each block's face coordinates are loop state, not fused
+    into (and recomputed by) the gathers that read them.
+    """
     fw = faces.shape[1]
+    n = fw + 2
+    h, w = erp_hw
+    channels = faces.shape[3] if faces.ndim == 4 else None
     flat = faces.reshape((6 * fw * fw,) + faces.shape[3:])
-    return blend_taps(flat, *_c2e_taps(fw, erp_hw, mode, convention))
+    if takes_words(faces[0]):  # uint8 colour faces
+        flat = to_words(flat)
+    padded = _padded_faces(flat, fw, convention)
+    rows = _row_block(h, w)
+
+    def first(row):
+        face, x, y = _face_coords_of_rows(row, rows, fw, erp_hw, convention)
+        return lax.complex(x, y), face
+
+    def second(coords):
+        xy, face = coords
+        x, y = xy.real, xy.imag
+        if mode == "nearest":
+            x0, y0, weights = jnp.round(x), jnp.round(y), ()
+        else:
+            x0, y0 = jnp.floor(x), jnp.floor(y)
+            weights = (x - x0, y - y0)
+        index = (face * n + small_int(y0) + 1) * n + small_int(x0) + 1
+        return blend_padded(padded, index.astype(jnp.uint32), weights, channels=channels)
+
+    starts = jnp.arange(0, h, rows, dtype=jnp.int32)
+    zero = (jnp.zeros((rows, w), jnp.complex64), jnp.zeros((rows, w), jnp.int32))
+    out = pipelined(first, second, starts, zero)
+    return out[: h // rows].reshape((h, w) + out.shape[3:])
 
 
 _c2e_map = jax.jit(_c2e_taps, static_argnums=(0, 1, 2, 3))

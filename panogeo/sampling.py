@@ -128,11 +128,16 @@ def pad_words(erp):
     """
     if not takes_words(erp):
         raise ValueError(f"pad_words takes uint8 images of 3 or 4 channels on little-endian hosts, got {erp.dtype} of shape {erp.shape}")
-    erp = jnp.asarray(erp)
-    words = erp[..., 0].astype(jnp.uint32)
-    for c in range(1, erp.shape[2]):
-        words = words | (erp[..., c].astype(jnp.uint32) << (8 * c))
-    return pad_erp(words)
+    return pad_erp(to_words(erp))
+
+
+def to_words(img) -> Array:
+    """A uint8 image ``(..., C)`` of 3 or 4 channels as 32-bit words ``(...)`` uint32: channel ``c`` in bits ``8c .. 8c + 7`` (see `pad_words`)."""
+    img = jnp.asarray(img)
+    words = img[..., 0].astype(jnp.uint32)
+    for c in range(1, img.shape[-1]):
+        words = words | (img[..., c].astype(jnp.uint32) << (8 * c))
+    return words
 
 
 def image_channels(erp) -> int | None:

@@ -32,6 +32,7 @@ from ._math import small_int
 from .camera import Camera, is_concrete
 from .conventions import axis_center, focal_from_fov, lat_to_v, lon_to_u, pixel_ray_coefficients, rotation_from_ypr, xyz_to_lonlat
 from .sampling import blend_padded, compute_dtype, image_channels, pack_uv, pad_for_sampling, padded_taps, sample_packed, unpack_uv
+from ._loops import pipelined
 from .tiles import RunPlan, exact_result, plan_rows, plan_runs
 
 
@@ -106,7 +107,7 @@ def _view_runs(source, params, starts, width, height, *, run: int, erp_hw: tuple
       out: ``("pixels", mode, channels)``, ``("taps", mode, dtype)`` or ``("uv",)``.
 
     The map is packed (one loop computes both coordinates) and materialised before the sampling
-    reads it (`_pipelined`). A loop over calls keeps the temporaries one call's size.
+    reads it (`panogeo._loops.pipelined`). A loop over calls keeps the temporaries one call's size.
     """
     table = _table(params, width, height, convention)
 
@@ -125,26 +126,7 @@ def _view_runs(source, params, starts, width, height, *, run: int, erp_hw: tuple
         def second(uv):
             return sample_packed(padded, uv, out[1], out[2])
     zero = jnp.zeros(starts.shape[1:2] + (run,), jnp.result_type(table.dtype, jnp.complex64))
-    return _pipelined(uv_of, second, starts, zero)
-
-
-def _pipelined(first, second, xs, carry_like):
-    """``[second(first(x)) for x in xs]`` stacked, ``(n, ...)`` (``(2, ...)`` for one ``x``: a spare last entry); the maps are loop state.
-
-    In one XLA module a per-pixel map is fused into the sampling loop that reads it and recomputed
-    there for every tap (3-4x the time of two kernels; an optimization barrier does not stop it on
-    the CPU). So the loop is software-pipelined, and loop state is always materialised: the step at
-    ``k`` samples call ``k``'s map, which came as loop state, and computes call ``k + 1``'s (the last
-    step computes call 0's again, unused); call 0's map is computed before the loop, by the same
-    function. The stacked samples are then the job itself: no spare entry, no copy under a trace. A
-    loop of one step would be inlined into the module (and its map fused into the sampling), so a
-    single call gets a spare step instead: it samples the zero map ``carry_like`` into a last entry.
-    """
-    if xs.shape[0] == 1:
-        steps = jnp.concatenate([xs, xs])  # walked backwards: step 1 samples the zero map into entry 1 and computes call 0's map
-        return lax.scan(lambda carry, x: (first(x), second(carry)), carry_like, steps, reverse=True)[1]
-    steps = jnp.roll(xs, -1, axis=0)  # step k computes the map of call k + 1
-    return lax.scan(lambda carry, x: (first(x), second(carry)), first(xs[0]), steps)[1]
+    return pipelined(uv_of, second, starts, zero)
 
 
 def _params(camera: Camera):

@@ -81,6 +81,14 @@ def test_cubemaps_and_rotation_are_the_same_eager_and_jitted():
         back = pg.c2e(cube, HW, cube_format=fmt)
         assert isinstance(back, jax.Array)
         _close(back, jax.jit(lambda c, fmt=fmt: pg.c2e(c, HW, cube_format=fmt))(cube), np.float32)
+    # vmap over a batch of cubemaps, and the gradient w.r.t. the faces (c2e is linear in them: its
+    # vector-Jacobian product of a one-hot cotangent is the pixel's blend weights, summing to 1).
+    faces = pg.faces_from_format(pg.e2c(erp, 32, cube_format="dice"), cube_format="dice")
+    batch = jnp.stack([faces, 1 - faces])
+    mapped = jax.vmap(lambda f: pg.c2e(list(f), HW, cube_format="list"))(batch)
+    _close(mapped[1], pg.c2e(list(1 - faces), HW, cube_format="list"), np.float32)
+    grad = jax.grad(lambda f: pg.c2e(list(f), HW, cube_format="list")[40, 100, 1])(faces)
+    assert abs(float(grad.sum()) - 1.0) < 1e-5 and int((grad != 0).sum()) <= 4 and float(grad.min()) >= 0
     rot = pg.rotate_erp(erp, 0.3, 0.2, 0.1)
     assert isinstance(rot, jax.Array)
     _close(rot, jax.jit(pg.rotate_erp)(erp, 0.3, 0.2, 0.1), np.float32)
