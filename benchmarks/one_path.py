@@ -77,7 +77,40 @@ def to_markdown(results: dict) -> str:
         floor, eager = res["cv2.remap floor"][1], res["gaze (eager)"][1]
         for row, (_, t, faults) in res.items():
             lines.append(f"| {name} | {row} | {t:.1f} | {t / floor:.2f} | {t / eager:.2f} | {faults:.0f} |")
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines + [""] + WHERE_THE_TIME_GOES) + "\n"
+
+
+WHERE_THE_TIME_GOES = [
+    "**Where the time goes** (XLA's own per-kernel times from `jax.profiler`, eager `gaze`, 2026-12-25, quiet machine; ms per",
+    "call). The kernel is one jitted function: pad the panorama, then a loop over calls of 8 runs of 16384 pixels whose step",
+    "samples the map that came as loop state and computes the next call's map (`panogeo/_loops.py`).",
+    "",
+    "| case | map (all steps) | sampling (all steps) | padding | result's first touch | other |",
+    "|---|---:|---:|---:|---:|---:|",
+    "| 1 view uint8 | 1.9 | 4.3 (2.2 word gathers, 2.0 blend) | 3.3 (words, then padded) | - | map copies 0.5 |",
+    "| 1 view float32 | 2.6 | 7.3 | 7.6 | 0.7 | map copies 1.0 |",
+    "| 16 views uint8 | 30 | 66 (34 word gathers, 32 blend) | under 2 | 17 (50 MB) | map copies 5 |",
+    "| 16 views float32 | 31 | 120 | under 8 | 73 (201 MB) | |",
+    "",
+    "- **The map** costs about 2 ms per million pixels (two atan2 and a square root per pixel, from the view's 9 ray",
+    "  coefficients; a run's pixels take them from its first view or the next by selects, 2x faster than a gather per pixel).",
+    "- **Float32 sampling** is the largest single cost: about 7.5 ms per million RGB pixels, against 2-2.6 ms when the same",
+    "  blend runs alone at precomputed taps (`remap`). Inside the loop XLA fuses the two-pixel-window gathers with the blend",
+    "  into the in-place update of the stacked result, a fusion its CPU backend runs on one thread; moving the blend out of",
+    "  that update (a second pipeline stage) made it parallel, but the extra copies cost more than it saved (22 against 18 ms",
+    "  per float32 view, tried and dropped). uint8 colour is read as 32-bit words (one 8-byte read per tap row),",
+    "  whose gathers XLA keeps as their own fusions: 4 ms per million pixels.",
+    "- **The padding** of a float32 panorama (24 MB) takes 2.5 ms when its buffer is reused and 7-17 ms when glibc hands",
+    "  out fresh pages: a freed buffer of the same size is mmapped anew (its dynamic mmap threshold equals the last freed",
+    "  size, and a request of that size is mmapped again), so whether it faults depends on the process's history. uint8",
+    "  words are 8 MB and stay in the heap.",
+    "- **A fresh result** is first touched when XLA zero-fills the stacked output: 73 ms for 16 float32 views (201 MB,",
+    "  49k page faults) and 17 ms for 16 uint8 views. The cv2.remap floor writes into outputs allocated once, so it never",
+    "  pays this; a plain `jax.jit(lambda x: x + 1)` with a fresh 201 MB result costs 86 ms here against 10 ms donated.",
+    "  This is why 16 float32 views stay at about 4x the floor: the first touch alone is 1.3x the floor.",
+    "- **jit against eager**: the same kernel. Under a caller's jit the loop's output is the result itself (whole rows, no",
+    "  spare entry); eagerly the result is a zero-copy prefix of it.",
+]
 
 
 def main(argv=None):
