@@ -105,6 +105,41 @@ def _vertical_angles(pg, cv2, erp: np.ndarray) -> np.ndarray:
     return np.concatenate(devs) if devs else np.zeros(0)
 
 
+def reference_up(pg, cv2, erp: np.ndarray) -> np.ndarray:
+    """A classical reference alignment, written here apart from `upright`: the vertical vanishing point as the least-squares null direction.
+
+    LSD segments (30+ px, within 30 degrees of vertical) in 8 side views of 90 degrees; each
+    segment's great-circle normal ``n`` (from its endpoints' rays); the vertical ``v`` minimises
+    ``sum(length * (n . v) ** 2)`` (the smallest eigenvector), solved again twice on the segments
+    whose great circle passes within 2 degrees of it. What vanishing-point code such as HorizonNet's
+    ``pano_lsd_align.py`` does in spirit, without its voting.
+    """
+    w = 512
+    cams = pg.Camera.from_degrees(np.arange(8) * 45.0, 0.0, 0.0, 90.0, width=w, height=w)
+    rot, f, c = np.asarray(cams.rotation()), float(np.asarray(cams.fx)[0]), cams.cx
+    lsd = cv2.createLineSegmentDetector()
+    normals, weights = [], []
+    for i, v in enumerate(np.asarray(pg.gaze(erp, cams))):
+        lines = lsd.detect(cv2.cvtColor(np.ascontiguousarray(v), cv2.COLOR_RGB2GRAY))[0]
+        if lines is None:
+            continue
+        x = lines.reshape(-1, 2, 2).astype(np.float64)
+        dx, dy = x[:, 1, 0] - x[:, 0, 0], x[:, 1, 1] - x[:, 0, 1]
+        keep = (np.hypot(dx, dy) >= 30) & (np.degrees(np.arctan2(np.abs(dx), np.abs(dy))) < 30)
+        ray = np.stack([(x[keep, :, 0] - c) / f, -(x[keep, :, 1] - c) / f, np.ones((keep.sum(), 2))], -1) @ rot[i].T
+        n = np.cross(ray[:, 0], ray[:, 1])
+        normals.append(n / np.linalg.norm(n, axis=-1, keepdims=True))
+        weights.append(np.hypot(dx, dy)[keep])
+    n, wt = np.concatenate(normals), np.concatenate(weights)
+    use = np.ones(len(n), bool)
+    for _ in range(3):
+        m = (n[use] * wt[use, None]).T @ n[use]
+        up = np.linalg.eigh(m)[1][:, 0]
+        up = up if up[1] > 0 else -up
+        use = np.abs(n @ up) < math.sin(math.radians(2.0))
+    return up
+
+
 def _median(a: np.ndarray) -> float:
     return float(np.median(a)) if a.size else float("nan")
 
@@ -215,8 +250,8 @@ def main() -> int:
     if args.skip_upright:
         return 0
     print("\n### upright: known tilts undone (2048x1024 panoramas)\n")
-    print("| panorama | scene | own tilt found (deg) | tilt (pitch, roll) | error vs own alignment (deg) | vertical deviation before -> after (deg) | confidence | time (s) |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| panorama | scene | own tilt found (deg) | tilt (pitch, roll) | error vs own alignment (deg) | vertical deviation before -> after (deg) | after the reference alignment (deg) | confidence | time (s) |")
+    print("|---|---|---|---|---|---|---|---|---|")
     pg.upright(np.zeros((1024, 2048, 3), np.uint8) + 100)  # compile
     groups = {"indoor, tilted by (15, -10), (-20, 5), (8, 18)": ([], []), "outdoor, the same tilts": ([], []), "as captured (no tilt added)": ([], [])}
     captured = []
@@ -227,7 +262,9 @@ def main() -> int:
         erp = np.ascontiguousarray(cv2.resize(erp, (2048, 1024), interpolation=cv2.INTER_AREA))
         ref = pg.upright(erp)
         own_before, own_after = _vertical_angles(pg, cv2, erp), _vertical_angles(pg, cv2, np.asarray(pg.rotate_erp(erp, rotation=ref.rotation)))
-        captured.append((name, ref, own_before, own_after))
+        classical = reference_up(pg, cv2, erp)
+        by_classical = _vertical_angles(pg, cv2, np.asarray(pg.rotate_erp(erp, rotation=pg.upright_rotation(classical))))
+        captured.append((name, ref, own_before, own_after, classical, by_classical))
         groups["as captured (no tilt added)"][0].append(own_before)
         groups["as captured (no tilt added)"][1].append(own_after)
         for pitch, roll in [(15.0, -10.0), (-20.0, 5.0), (8.0, 18.0)]:
@@ -237,18 +274,20 @@ def main() -> int:
             fixed = np.asarray(pg.rotate_erp(tilted, rotation=fit.rotation))
             a_before, a_after = _vertical_angles(pg, cv2, tilted), _vertical_angles(pg, cv2, fixed)
             before, after = _median(a_before), _median(a_after)
+            by_ref = _median(_vertical_angles(pg, cv2, np.asarray(pg.rotate_erp(tilted, rotation=pg.upright_rotation(reference_up(pg, cv2, tilted))))))
             scene = "indoor" if name in INDOOR else "outdoor"
             group = groups[next(k for k in groups if k.startswith(scene))]
             group[0].append(a_before)
             group[1].append(a_after)
             print(f"| {name} | {scene} | {ref.tilt:.2f} | ({pitch:.0f}, {roll:.0f}) | {_deg(tilt @ fit.up, ref.up):.2f} | "
-                  f"{before:.2f} -> {after:.2f} | {fit.confidence:.3f} | {fit.seconds:.2f} |", flush=True)
+                  f"{before:.2f} -> {after:.2f} | {by_ref:.2f} | {fit.confidence:.3f} | {fit.seconds:.2f} |", flush=True)
     print("\n### upright of the panoramas as captured (their own tilt)\n")
-    print("| panorama | scene | tilt found (deg) | confidence | vertical deviation before -> after (deg) |")
-    print("|---|---|---|---|---|")
-    for name, ref, own_before, own_after in captured:
+    print("| panorama | scene | tilt found (deg) | confidence | vertical deviation before -> after (deg) | reference alignment: tilt (deg), deviation after | upright vs reference (deg) |")
+    print("|---|---|---|---|---|---|---|")
+    for name, ref, own_before, own_after, classical, by_classical in captured:
+        tilt_c = math.degrees(math.acos(float(np.clip(classical[1], -1, 1))))
         print(f"| {name} | {'indoor' if name in INDOOR else 'outdoor'} | {ref.tilt:.2f} | {ref.confidence:.3f} | "
-              f"{_median(own_before):.2f} -> {_median(own_after):.2f} |")
+              f"{_median(own_before):.2f} -> {_median(own_after):.2f} | {tilt_c:.2f}, {_median(by_classical):.2f} | {_deg(ref.up, classical):.2f} |")
     if args.plot:
         _plot(args.plot, {k: (np.concatenate(b) if b else np.zeros(0), np.concatenate(a) if a else np.zeros(0)) for k, (b, a) in groups.items()})
     return 0
