@@ -290,7 +290,9 @@ def init_ray(address: str | None = None, node_ip: str | None = None, **kwargs) -
         kwargs.setdefault("_system_config", {"worker_niceness": 0})
     with _loopback_kept():
         try:
-            ray.init(address=address, **kwargs)
+            # "local": a new instance even where a cluster started on this machine (``ray start``, another
+            # process's Cluster) is recorded in /tmp/ray, which ray.init(address=None) would join instead.
+            ray.init(address=address or "local", **kwargs)
         except ConnectionError as e:
             raise ValueError(f"Ray did not connect to {address}: {e}") from None
 

@@ -13,7 +13,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
-DIST_MODULES = {"pillow": "PIL", "opencv-python-headless": "cv2", "pytest-timeout": None, "pyequilib": "equilib",
+DIST_MODULES = {"pillow": "PIL", "griffelib": "griffe", "opencv-python-headless": "cv2", "pytest-timeout": None, "pyequilib": "equilib",
                 "mkdocs-material": "material"}
 AGENT_ONLY = ["cv2", "PIL", "torch", "transformers", "httpx", "tqdm", "markdown", "simplejpeg", "json_repair"]
 

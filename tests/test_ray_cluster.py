@@ -80,6 +80,20 @@ def test_every_node_is_on_loopback(cluster):
     assert cluster.address.startswith("127.0.0.1:")
 
 
+def test_without_an_address_the_command_starts_its_own_instance_beside_a_running_cluster(cluster):
+    """ray.init(address=None) joins a cluster recorded on this machine; init_ray without an address starts its own."""
+    import ray
+
+    from pap_agent.executors import init_ray
+
+    init_ray(num_cpus=1, log_to_driver=False)
+    try:
+        own = ray.get_runtime_context().gcs_address
+        assert own != cluster.address and own.startswith("127.0.0.1:"), (own, cluster.address)
+    finally:
+        ray.shutdown()
+
+
 def test_two_loopback_nodes_write_what_local_threads_write(inputs, cluster, tmp_path):  # noqa: F811
     import ray
 
