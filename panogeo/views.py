@@ -58,12 +58,6 @@ def _ray_uv(k, xs, ys, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
     return lon_to_u(lon, erp_hw[1]), lat_to_v(lat, erp_hw[0])
 
 
-def view_uv(yaw, pitch, roll, fov_x, fov_y, width, height, convention: str, xs, ys, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
-    """ERP coordinates ``(u, v)`` of view pixels at columns ``xs`` and rows ``ys`` of one view (see `_ray_uv`)."""
-    k = view_ray_coefficients(yaw, pitch, roll, fov_x, fov_y, width, height, convention)
-    return _ray_uv([k[..., r, i] for r in range(3) for i in range(3)], xs, ys, erp_hw)
-
-
 def _run_uv(table: Array, start: Array, width, height, run: int, erp_hw: tuple[int, int]) -> tuple[Array, Array]:
     """``(u, v)``, each ``(run,)``, of ``run`` consecutive pixels (row-major) of views laid end to end.
 
@@ -273,4 +267,4 @@ class ViewSampler:
         return _views_of((_blend_runs(erp, self._taps, channels=image_channels(erp)),), self._plan, self.camera)
 
 
-__all__ = ["ViewSampler", "gaze", "gaze_coordinates", "view_uv"]
+__all__ = ["ViewSampler", "gaze", "gaze_coordinates"]
