@@ -51,6 +51,12 @@ def case(n_views: int, dtype: str, repeat: int) -> dict:
     cam = cameras(yaws, 0)
     u, v = pg.gaze_coordinates(cam, erp.shape[:2])
     sampler = pg.ViewSampler(cam, erp.shape[:2])
+    kept = {"result": sampler(e)}
+
+    def into():
+        kept["result"] = sampler(e, out=kept["result"])
+        return kept["result"]
+
     mu = (np.asarray(u) % 2000).astype(np.float32).reshape(-1, 1024, 1024)
     mv = np.asarray(v).astype(np.float32).reshape(-1, 1024, 1024)
     fns = {
@@ -61,6 +67,7 @@ def case(n_views: int, dtype: str, repeat: int) -> dict:
         "map alone (jax.jit(gaze_coordinates))": lambda: coords(cameras(yaws, next(count)), erp.shape[:2]),
         "sampling alone (remap at a precomputed map)": lambda: pg.remap(e, u, v),
         "ViewSampler (kept taps: pad + blend)": lambda: sampler(e),
+        "ViewSampler, out= (writes into the previous result)": lambda: into(),
         "cv2.remap floor": remap_floor(erp, mu, mv),
     }
     return measure(fns, repeat)

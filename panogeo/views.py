@@ -20,6 +20,7 @@ Nothing is kept between calls. To reuse a map (a fixed rig, video), hold a `View
 from __future__ import annotations
 
 import dataclasses
+import math
 from functools import partial
 
 import jax
@@ -206,11 +207,36 @@ def gaze(erp, camera: Camera, *, mode: str = "bilinear") -> Array:
     return _views_of(*_run_job(erp, camera, hw, ("pixels", mode, image_channels(erp))), camera)
 
 
-@partial(jax.jit, static_argnames=("channels",))
-def _blend_runs(erp, taps, *, channels):
-    """A `ViewSampler`'s kernel: pad ``erp`` and blend kept taps ``(calls, runs, run)``, one loop iteration per call."""
+def _blend_kept(erp, taps, out, *, channels, shape):
+    """A `ViewSampler`'s kernel: pad ``erp`` and blend kept taps ``(steps, chunk)``, one loop iteration per step, as ``(*shape[, C])``.
+
+    ``out`` is not read: donated (`_blend_kept_into`), its buffer takes the result.
+    """
+    del out
     padded = pad_for_sampling(erp)
-    return lax.map(lambda t: blend_padded(padded, t[0], tuple(t[1:]), channels=channels), taps)
+    raw = lax.map(lambda t: blend_padded(padded, t[0], tuple(t[1:]), channels=channels), taps)
+    flat = raw.reshape((-1,) + raw.shape[2:])
+    pixels = math.prod(shape)
+    if flat.shape[0] != pixels:  # taps padded to whole steps (a job of few divisors): the result is a slice
+        flat = flat[:pixels]
+    return flat.reshape(tuple(shape) + raw.shape[2:])
+
+
+_blend_kept_new = jax.jit(_blend_kept, static_argnames=("channels", "shape"))
+_blend_kept_into = jax.jit(_blend_kept, static_argnames=("channels", "shape"), donate_argnums=2, keep_unused=True)
+
+KEPT_STEP_PIXELS = 1 << 17
+"""Pixels per loop step of a `ViewSampler` at most: the temporaries of one step."""
+
+
+def _kept_steps(pixels: int) -> tuple[int, int]:
+    """``(steps, chunk)`` covering ``pixels`` kept taps: exactly, by the largest divisor of at most `KEPT_STEP_PIXELS` when one of 4096 or more exists (the loop's output is then the result itself), else chunks of 16384 and padding."""
+    for chunk in range(min(pixels, KEPT_STEP_PIXELS), 4095, -1):
+        if pixels % chunk == 0:
+            return pixels // chunk, chunk
+    if pixels <= KEPT_STEP_PIXELS:
+        return 1, pixels
+    return -(-pixels // 16384), 16384
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -221,7 +247,11 @@ class ViewSampler:
     top-left tap index and the bilinear weights of every view pixel, 12 bytes a pixel in float32)
     and frees them when dropped. ``ViewSampler(camera, erp_hw)(erp)`` equals ``gaze(erp, camera)``:
     the same map and the same blend (integer images to the last bit; float ones to an ulp, where XLA
-    rounds a blend of taps read from memory differently).
+    rounds a blend of taps read from memory differently). Called with ``out=`` (a result the caller
+    gives up, typically the previous one), it writes into that buffer instead of a new one: on this
+    project's 2-core CPU, 16 views of 1024x1024 took 61 instead of 85 ms in uint8 and 249 instead of
+    279 ms in float32 (170 against 265 in another run), the page faults of a fresh result saved
+    (`benchmarks/one_path.py`).
 
     Attributes:
       camera: the concrete cameras (batch shape ``B``).
@@ -235,7 +265,6 @@ class ViewSampler:
     mode: str = "bilinear"
     dtype: str = "float32"
     _taps: tuple = dataclasses.field(default=(), repr=False)
-    _plan: RunPlan | None = dataclasses.field(default=None, repr=False)
 
     def __post_init__(self):
         V.check_instance("camera", self.camera, Camera, "panogeo.Camera")
@@ -245,18 +274,33 @@ class ViewSampler:
         V.check_mode(self.mode)
         dtype = compute_dtype(self.dtype)
         taps, plan = _run_job(None, self.camera, hw, ("taps", self.mode, dtype))
+        # Kept laid out in steps of their own (not the job's runs): a whole number of steps where the job's
+        # size allows, so the blend's loop writes the result itself, or into a donated `out`.
+        steps, chunk = _kept_steps(plan.pixels)
+        flat = [exact_result(t, plan, (plan.pixels,)) for t in taps]
+        kept = tuple(jnp.pad(t, (0, steps * chunk - plan.pixels)).reshape(steps, chunk) for t in flat)
         object.__setattr__(self, "erp_hw", hw)
         object.__setattr__(self, "dtype", dtype.name)
-        object.__setattr__(self, "_taps", taps)
-        object.__setattr__(self, "_plan", plan)
+        object.__setattr__(self, "_taps", kept)
 
     @property
     def nbytes(self) -> int:
         """Bytes of the kept taps."""
         return sum(int(t.nbytes) for t in self._taps)
 
-    def __call__(self, erp) -> Array:
-        """The views of ``erp`` ``(H, W[, C])``: ``jax.Array`` ``(*B, height, width[, C])`` of ``erp.dtype``."""
+    def __call__(self, erp, *, out: Array | None = None) -> Array:
+        """The views of ``erp`` ``(H, W[, C])``: ``jax.Array`` ``(*B, height, width[, C])`` of ``erp.dtype``.
+
+        Args:
+          erp: the panorama.
+          out: opt-in reuse of memory: a ``jax.Array`` of the result's shape and dtype that the caller
+            gives up (typically this sampler's previous result). Its buffer is donated and the result
+            written into it, so a call allocates no new result (a fresh 201 MB result costs its page
+            faults, about 70 ms here, every call); afterwards ``out`` is deleted. The pixels are the same.
+
+        Raises:
+          ValueError: a panorama of another size or dtype class, or an ``out`` of another shape or dtype.
+        """
         hw = V.check_erp_image("erp", erp)
         if hw != self.erp_hw:
             raise ValueError(f"erp has size {hw} but this sampler was made for {self.erp_hw}")
@@ -264,7 +308,17 @@ class ViewSampler:
         if compute_dtype(erp.dtype).name != self.dtype:
             raise ValueError(f"erp of dtype {erp.dtype} interpolates in {compute_dtype(erp.dtype).name}; make the sampler with dtype=that")
         erp = jnp.asarray(erp)
-        return _views_of((_blend_runs(erp, self._taps, channels=image_channels(erp)),), self._plan, self.camera)
+        channels = image_channels(erp)
+        shape = self.camera.batch_shape + (self.camera.height, self.camera.width)
+        if out is None:
+            return _blend_kept_new(erp, self._taps, None, channels=channels, shape=shape)
+        want = shape + ((channels,) if channels else ())
+        if not isinstance(out, jax.Array) or out.shape != want or out.dtype != erp.dtype:
+            raise ValueError(f"out must be a jax.Array of shape {want} and dtype {erp.dtype} (this sampler's result), got "
+                             f"{type(out).__name__} {getattr(out, 'shape', None)} {getattr(out, 'dtype', None)}")
+        if out.is_deleted():
+            raise ValueError("out was already donated (a result is given up once: pass the newest one)")
+        return _blend_kept_into(erp, self._taps, out, channels=channels, shape=shape)
 
 
 __all__ = ["ViewSampler", "gaze", "gaze_coordinates"]

@@ -157,3 +157,24 @@ def test_dropped_results_give_their_memory_back():
     del views, sampler, cube
     gc.collect()
     assert {id(a) for a in jax.live_arrays()} <= before
+
+
+@pytest.mark.parametrize("size", [(256, 200), (37, 29), (61, 67)], ids=["whole-steps", "one-step", "padded-steps"])
+def test_a_view_sampler_writes_into_a_donated_result(size):
+    """``out=`` gives the previous result's buffer to the next: the same pixels as gaze, no new result, the old one deleted."""
+    w, h = size
+    cam = pg.Camera.from_degrees(np.array([179.0, 60.0, -120.0]), np.array([5.0, 87.0, -40.0]), 0.0, 70.0, width=w, height=h)
+    erp = smooth_panorama()
+    sampler = pg.ViewSampler(cam, HW)
+    first = sampler(erp)
+    np.testing.assert_array_equal(np.asarray(first), np.asarray(pg.gaze(erp, cam)))
+    where = first.unsafe_buffer_pointer()
+    before = len(jax.live_arrays())
+    second = sampler(1.0 - erp, out=first)
+    assert first.is_deleted() and second.unsafe_buffer_pointer() == where and len(jax.live_arrays()) <= before
+    _close(second, pg.gaze(1.0 - erp, cam), np.float32)
+    with pytest.raises(ValueError, match="already donated"):
+        sampler(erp, out=first)
+    for bad in (np.zeros(second.shape, np.float32), jnp.zeros(second.shape[:-1], jnp.float32), jnp.zeros(second.shape, jnp.float16)):
+        with pytest.raises(ValueError, match="out must be"):
+            sampler(erp, out=bad)
