@@ -46,7 +46,7 @@ from .conventions import (
 from ._loops import pipelined
 from ._math import small_int
 from .sampling import blend_padded, blend_taps, takes_words, to_words
-from .spherical import erp_grid_lonlat
+from .tiles import largest_divisor
 from .views import gaze
 
 FACE_KEYS = "FRBLUD"
@@ -190,16 +190,9 @@ def _texel(face_i, col, row, fw: int, convention: str):
     return (face_i * fw + row.astype(jnp.int32)) * fw + col.astype(jnp.int32)
 
 
-def _erp_face_coords(face_w: int, erp_hw, convention: str):
-    """Face index and continuous face pixel coordinates ``(x, y)`` of every ERP pixel centre, each ``(H, W)``."""
-    lon, lat = erp_grid_lonlat(erp_hw)
-    d = lonlat_to_vec(lon, lat)
-    return _face_lookup((d[..., 0], d[..., 1], d[..., 2]), face_w, convention)
-
-
 def _c2e_taps(face_w: int, erp_hw, mode: str, convention: str):
     """Where `c2e` reads the stacked faces (flat ``(6 * w * w, ...)``): ``(indices, weights)`` per ERP pixel, as `erp_taps`."""
-    face, x, y = _erp_face_coords(face_w, erp_hw, convention)
+    face, x, y = _face_coords_of_rows(0, erp_hw[0], face_w, erp_hw, convention)
     if mode == "nearest":
         return (_texel(face, jnp.round(x), jnp.round(y), face_w, convention),), ()
     x0, y0 = jnp.floor(x), jnp.floor(y)
@@ -229,13 +222,8 @@ C2E_BLOCK_PIXELS = 1 << 17
 """ERP pixels per loop step of `c2e` at most (whole rows): the temporaries of one step."""
 
 
-def _row_block(h: int, w: int) -> int:
-    """Rows per step of `c2e`: the largest divisor of ``h`` whose rows hold at most `C2E_BLOCK_PIXELS` pixels (at least 1)."""
-    return max([r for r in range(1, h + 1) if h % r == 0 and r * w <= C2E_BLOCK_PIXELS] or [1])
-
-
 def _face_coords_of_rows(first_row, rows: int, face_w: int, erp_hw, convention: str):
-    """`_erp_face_coords` of ``rows`` ERP rows from ``first_row`` (the same arithmetic as `erp_grid_lonlat`), each ``(rows, W)``."""
+    """Face index and continuous face pixel coordinates ``(x, y)`` of the pixel centres of ``rows`` ERP rows from ``first_row``, each ``(rows, W)`` (the grid of `erp_grid_lonlat`)."""
     h, w = erp_hw
     lon = u_to_lon(jnp.arange(w, dtype=jnp.float32), w)[None, :]
     lat = v_to_lat((first_row + jnp.arange(rows, dtype=jnp.int32)).astype(jnp.float32), h)[:, None]
@@ -261,7 +249,7 @@ def _c2e(faces: Array, erp_hw, mode: str, convention: str) -> Array:
     if takes_words(faces[0]):  # uint8 colour faces
         flat = to_words(flat)
     padded = _padded_faces(flat, fw, convention)
-    rows = _row_block(h, w)
+    rows = largest_divisor(h, C2E_BLOCK_PIXELS // w)  # whole rows per step
 
     def first(row):
         face, x, y = _face_coords_of_rows(row, rows, fw, erp_hw, convention)

@@ -141,13 +141,21 @@ def plan_runs(items: int, shape: tuple[int, int], run: int = CHUNK, per_call: in
     return RunPlan(starts=starts, run=run, views=calls * per_call, pixels=total, items=items, stride=stride)
 
 
+def largest_divisor(n: int, at_most: int) -> int:
+    """The largest divisor of ``n`` that is at most ``at_most`` (1 when ``at_most < 1``): how the whole-row and kept-tap plans cut a job into equal steps."""
+    for d in range(min(n, at_most), 1, -1):
+        if n % d == 0:
+            return d
+    return 1
+
+
 def plan_rows(items: int, shape: tuple[int, int], max_run: int = RUNS_PER_CALL * CHUNK) -> RunPlan:
     """The traced plan (static shapes): each run is ``r`` whole rows of one view, ``r`` the largest divisor of the height with ``r * width <= max_run``.
 
     The runs cover the job exactly (no padding), so the outputs reshape into the views for free.
     """
     h, w = (int(a) for a in shape)
-    r = max([d for d in range(1, h + 1) if h % d == 0 and d * w <= max_run] or [1])
+    r = largest_divisor(h, max_run // w)
     view, block = np.divmod(np.arange(items * (h // r)), h // r)
     starts = np.stack([view, block * r, np.zeros_like(view)], -1).astype(np.int32).reshape(-1, 1, 3)
     return RunPlan(starts=starts, run=r * w, views=items, pixels=items * h * w, items=items, stride=h * w)

@@ -34,7 +34,7 @@ from .camera import Camera, is_concrete
 from .conventions import axis_center, focal_from_fov, lat_to_v, lon_to_u, pixel_ray_coefficients, rotation_from_ypr, xyz_to_lonlat
 from .sampling import blend_padded, compute_dtype, image_channels, pack_uv, pad_for_sampling, padded_taps, sample_packed, unpack_uv
 from ._loops import pipelined
-from .tiles import RunPlan, exact_result, plan_rows, plan_runs
+from .tiles import RunPlan, exact_result, largest_divisor, plan_rows, plan_runs
 
 
 def view_ray_coefficients(yaw, pitch, roll, fov_x, fov_y, width, height, convention: str) -> Array:
@@ -191,8 +191,9 @@ def gaze(erp, camera: Camera, *, mode: str = "bilinear") -> Array:
       ``jax.Array`` ``(*B, height, width)`` or ``(*B, height, width, C)`` of ``erp.dtype``, the
       same eagerly and under ``jit``/``vmap``/``grad``. Differentiable w.r.t. ``erp`` and every
       camera angle and FoV (bilinear mode). Eagerly on a CPU the result is the kernel's output
-      itself (no copy); a job's pixels are rounded up to a few run counts, so the last
-      run's padding (under a quarter of the job) lives as long as the result.
+      itself (no copy; views under 128x128 pixels are copied out of their runs); a job's pixels
+      are rounded up to a few run counts, so the last run's padding (under a quarter of the job)
+      lives as long as the result.
 
     Raises:
       ValueError: a non-2:1 image, a bad mode, bilinear on a boolean mask, or a non-Camera
@@ -230,12 +231,10 @@ KEPT_STEP_PIXELS = 1 << 17
 
 
 def _kept_steps(pixels: int) -> tuple[int, int]:
-    """``(steps, chunk)`` covering ``pixels`` kept taps: exactly, by the largest divisor of at most `KEPT_STEP_PIXELS` when one of 4096 or more exists (the loop's output is then the result itself), else chunks of 16384 and padding."""
-    for chunk in range(min(pixels, KEPT_STEP_PIXELS), 4095, -1):
-        if pixels % chunk == 0:
-            return pixels // chunk, chunk
-    if pixels <= KEPT_STEP_PIXELS:
-        return 1, pixels
+    """``(steps, chunk)`` covering ``pixels`` kept taps: exactly, by the largest divisor of at most `KEPT_STEP_PIXELS` when it is 4096 or more (or the whole job), so the loop's output is the result itself; else chunks of 16384 and padding."""
+    chunk = largest_divisor(pixels, KEPT_STEP_PIXELS)
+    if chunk >= 4096 or chunk == pixels:
+        return pixels // chunk, chunk
     return -(-pixels // 16384), 16384
 
 
