@@ -89,20 +89,27 @@ def sift_baseline(pg, cv2, photo: np.ndarray, erp: np.ndarray, init):
     return pg.Camera.from_radians(float(yaw), float(pitch), float(roll), fov, width=w, height=h)
 
 
-def _vertical_angles(pg, cv2, erp: np.ndarray) -> np.ndarray:
-    """|Angle from vertical| (degrees) of the near-vertical segments (within 20 degrees, 30+ px) in 4 side views."""
-    cams = pg.Camera.from_degrees(np.arange(4) * 90.0, 0.0, 0.0, 90.0, width=512, height=512)
+def _side_segments(pg, cv2, erp: np.ndarray, views: int, max_angle: float):
+    """The cameras of ``views`` side views (90 degrees, 512 px, every ``360 / views`` degrees of yaw) and, per view, the
+    endpoints ``(n, 2, 2)`` (column, row) of its LSD segments 30+ px long within ``max_angle`` degrees of vertical."""
+    cams = pg.Camera.from_degrees(np.arange(views) * (360.0 / views), 0.0, 0.0, 90.0, width=512, height=512)
     lsd = cv2.createLineSegmentDetector()
-    devs = []
+    segments = []
     for v in np.asarray(pg.gaze(erp, cams)):
         lines = lsd.detect(cv2.cvtColor(np.ascontiguousarray(v), cv2.COLOR_RGB2GRAY))[0]
-        if lines is None:
-            continue
-        x1, y1, x2, y2 = lines.reshape(-1, 4).T
-        ang = np.degrees(np.arctan2(np.abs(x2 - x1), np.abs(y2 - y1)))
-        keep = (np.hypot(x2 - x1, y2 - y1) >= 30) & (ang < 20)
-        devs.append(ang[keep])
-    return np.concatenate(devs) if devs else np.zeros(0)
+        x = np.zeros((0, 2, 2), np.float32) if lines is None else lines.reshape(-1, 2, 2)  # LSD's float32
+        d = x[:, 1] - x[:, 0]
+        keep = (np.hypot(d[:, 0], d[:, 1]) >= 30) & (np.degrees(np.arctan2(np.abs(d[:, 0]), np.abs(d[:, 1]))) < max_angle)
+        segments.append(x[keep])
+    return cams, segments
+
+
+def _vertical_angles(pg, cv2, erp: np.ndarray) -> np.ndarray:
+    """|Angle from vertical| (degrees) of the near-vertical segments (within 20 degrees, 30+ px) in 4 side views."""
+    _, segments = _side_segments(pg, cv2, erp, 4, 20.0)
+    d = np.concatenate(segments)
+    d = d[:, 1] - d[:, 0]
+    return np.degrees(np.arctan2(np.abs(d[:, 0]), np.abs(d[:, 1])))
 
 
 def reference_up(pg, cv2, erp: np.ndarray) -> np.ndarray:
@@ -114,22 +121,15 @@ def reference_up(pg, cv2, erp: np.ndarray) -> np.ndarray:
     whose great circle passes within 2 degrees of it. What vanishing-point code such as HorizonNet's
     ``pano_lsd_align.py`` does in spirit, without its voting.
     """
-    w = 512
-    cams = pg.Camera.from_degrees(np.arange(8) * 45.0, 0.0, 0.0, 90.0, width=w, height=w)
+    cams, segments = _side_segments(pg, cv2, erp, 8, 30.0)
     rot, f, c = np.asarray(cams.rotation()), float(np.asarray(cams.fx)[0]), cams.cx
-    lsd = cv2.createLineSegmentDetector()
     normals, weights = [], []
-    for i, v in enumerate(np.asarray(pg.gaze(erp, cams))):
-        lines = lsd.detect(cv2.cvtColor(np.ascontiguousarray(v), cv2.COLOR_RGB2GRAY))[0]
-        if lines is None:
-            continue
-        x = lines.reshape(-1, 2, 2).astype(np.float64)
-        dx, dy = x[:, 1, 0] - x[:, 0, 0], x[:, 1, 1] - x[:, 0, 1]
-        keep = (np.hypot(dx, dy) >= 30) & (np.degrees(np.arctan2(np.abs(dx), np.abs(dy))) < 30)
-        ray = np.stack([(x[keep, :, 0] - c) / f, -(x[keep, :, 1] - c) / f, np.ones((keep.sum(), 2))], -1) @ rot[i].T
+    for i, x in enumerate(segments):
+        x = x.astype(np.float64)
+        ray = np.stack([(x[..., 0] - c) / f, -(x[..., 1] - c) / f, np.ones(x.shape[:2])], -1) @ rot[i].T
         n = np.cross(ray[:, 0], ray[:, 1])
         normals.append(n / np.linalg.norm(n, axis=-1, keepdims=True))
-        weights.append(np.hypot(dx, dy)[keep])
+        weights.append(np.hypot(*(x[:, 1] - x[:, 0]).T))
     n, wt = np.concatenate(normals), np.concatenate(weights)
     use = np.ones(len(n), bool)
     for _ in range(3):
