@@ -96,7 +96,7 @@ class ActorLines(logging.Handler):
             self.summaries.append(json.loads(msg[len("ray actors: "):]))
 
 
-def run_one(command: str, executor: str, workers: int, root: Path, url: str, dataset: Path | None, cache: Path, limit: int | None = None) -> dict:
+def run_one(command: str, executor: str, workers: int, root: Path, url: str, dataset: Path | None, cache: Path, limit: int | None = None, tasks_per_actor: int = 1) -> dict:
     from pap_agent.cli import main as cli_main
 
     out = Path(tempfile.mkdtemp(dir=root, prefix=f"{command}-{executor}-{workers}-"))
@@ -112,6 +112,7 @@ def run_one(command: str, executor: str, workers: int, root: Path, url: str, dat
         log = out / "run" / "results.jsonl"
     argv += ["--workers", str(workers), "--executor", executor, "--compilation-cache", str(cache)]
     argv += ["--limit", str(limit)] if limit else []
+    argv += ["--ray-tasks-per-actor", str(tasks_per_actor)] if tasks_per_actor > 1 else []
     actors = ActorLines()
     log_of = logging.getLogger("pap_agent.executors")
     log_of.addHandler(actors)
@@ -130,7 +131,7 @@ def run_one(command: str, executor: str, workers: int, root: Path, url: str, dat
     t.join()
     n = log.read_bytes().count(b"\n")
     steady = (len(times) - 1) / (times[-1] - times[0]) if len(times) > 1 and times[-1] > times[0] else float("nan")
-    row = dict(command=command, executor=executor, workers=workers, questions=n, rc=rc, wall_s=round(wall, 2), per_s=round(n / wall, 3), steady_per_s=round(steady, 3), first_result_s=round(times[0] - t0, 2) if times else None)
+    row = dict(command=command, executor=executor, workers=workers, tasks_per_actor=tasks_per_actor, questions=n, rc=rc, wall_s=round(wall, 2), per_s=round(n / wall, 3), steady_per_s=round(steady, 3), first_result_s=round(times[0] - t0, 2) if times else None)
     if actors.summaries:
         row["actor_first_task_s"] = actors.summaries[-1]  # the pipeline's pool (pseudo with --queue runs no QA step)
     return row
@@ -158,13 +159,24 @@ def measure(args) -> None:
         init_ray(num_cpus=8, log_to_driver=False)  # on 127.0.0.1
     rows = []
     for w in args.workers:
-        row = dict(run_one(args.command, args.executor, w, root, server.url, dataset, cache), delay_s=args.delay, cores=os.cpu_count(), load=round(os.getloadavg()[0], 1), when=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+        row = dict(run_one(args.command, args.executor, w, root, server.url, dataset, cache, tasks_per_actor=args.tasks_per_actor), delay_s=args.delay, cores=os.cpu_count(), load=round(os.getloadavg()[0], 1), when=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
         print(json.dumps(row), flush=True)
         rows.append(row)
     server.close()
     old = json.loads(ROWS.read_text()) if ROWS.is_file() else []
-    keep = [r for r in old if (r["command"], r["executor"], r["workers"]) not in {(x["command"], x["executor"], x["workers"]) for x in rows}]
+    keep = [r for r in old if _key(r) not in {_key(x) for x in rows}]
     ROWS.write_text(json.dumps(keep + rows, indent=1) + "\n")
+
+
+def _key(r: dict) -> tuple:
+    """A row's configuration: command, executor, workers and tasks per Ray actor (1 in rows from before the option)."""
+    return r["command"], r["executor"], r["workers"], r.get("tasks_per_actor", 1)
+
+
+def _workers(r: dict) -> str:
+    """The workers cell: ``8``, or ``8 (2 actors x 4)`` with several tasks per Ray actor."""
+    k = r.get("tasks_per_actor", 1)
+    return str(r["workers"]) if k == 1 else f"{r['workers']} ({-(-r['workers'] // k)} actors x {k})"
 
 
 def table() -> None:
@@ -179,7 +191,7 @@ def table() -> None:
         f"Loopback VLM server answering each request {rows[0]['delay_s']:g} s after it arrives (concurrently), colour detector and box segmenter",
         f"stand-ins, {next(r['questions'] for r in rows if r['command'] != 'qa')} questions (256x128 panoramas, `--route-width 512`, one routing request each); {rows[0]['cores']} cores, shared with other jobs (load average in",
         "the table). `pap dataset qa`: one task per panorama (one request with its seven images). Ray: a local instance with 8 logical",
-        "CPUs on 127.0.0.1, one actor per worker. *q/s* (tasks per second) is over the whole command; *steady q/s*",
+        "CPUs on 127.0.0.1, one actor per worker, or `(A actors x K)` with `--ray-tasks-per-actor K` (K tasks at once on an actor's threads). *q/s* (tasks per second) is over the whole command; *steady q/s*",
         "between the first and the last result (without the actors' start); *speedup* is q/s over local with 1 worker of the same command;",
         "*actor start s*: the slowest actor's seconds from its process start to its first task (rows measured since the runs share one",
         "warm compilation cache; '-' before). Rows carry their own load average: compare rows of one `when` session only.",
@@ -188,27 +200,31 @@ def table() -> None:
         "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
     names = {"pseudo": "dataset pseudo", "eval": "eval", "qa": "dataset qa"}
-    for r in sorted(rows, key=lambda r: (list(names).index(r["command"]), r["executor"], r["workers"])):
+    for r in sorted(rows, key=lambda r: (list(names).index(r["command"]),) + _key(r)[1:]):
         speed = r["per_s"] / base[r["command"]]["per_s"] if r["command"] in base else float("nan")
         actor = r.get("actor_first_task_s", {}).get("first_task_s_max")
-        lines.append(f"| `pap {names[r['command']]}` | {r['executor']} | {r['workers']} | {r['wall_s']:.1f} | {r['per_s']:.2f} | {r['steady_per_s']:.2f} | {r['first_result_s']:.1f} | {'-' if actor is None else f'{actor:.1f}'} | {speed:.2f}x | {r['load']} | {r['when'][:16]} |")
+        lines.append(f"| `pap {names[r['command']]}` | {r['executor']} | {_workers(r)} | {r['wall_s']:.1f} | {r['per_s']:.2f} | {r['steady_per_s']:.2f} | {r['first_result_s']:.1f} | {'-' if actor is None else f'{actor:.1f}'} | {speed:.2f}x | {r['load']} | {r['when'][:16]} |")
     lines += [
         "",
         "The server never saturates here (it answers every request concurrently after 1 s); the two shared cores do. Local threads",
-        "grow less than the worker count (`pap dataset pseudo` 1.9x at 2 workers, 2.8x at 4, 4.2x at 8 in the 2026-12-25 rows, against the 2026-12-17 single worker), as each question also",
+        "grow less than the worker count (`pap dataset pseudo` 1.9x at 2 workers, 2.8x at 4, 3.5x at 8 in the 2026-12-25 rows, against the 2026-12-17 single worker), as each question also",
         "costs the pipeline's own CPU work (routing image, gaze views, back-projection, PNG encoding). `pap dataset qa` does little",
         "besides waiting (seven small images per panorama), so its threads follow the worker count to 8; before the commands' HTTP",
         "clients let `--workers` requests be in flight (a client allowed 4), 8 QA workers ran 3.84 tasks/s against 3.80 for 4 (16",
         "panoramas, the same session).",
         "",
-        "**Ray against threads on a quiet machine (2026-12-25 rows, 32 questions, a warm compilation cache, load 1-5).** Steady",
-        "rates at 8 workers: `pap dataset pseudo` Ray 4.42 q/s against threads' 4.12 (1.07x), `pap eval` 5.47 against 4.62 (1.18x);",
-        "at 4 workers pseudo 3.58 against 2.31. The 0.9x target holds. Over the whole command Ray is slower (1.33 against 3.07 q/s",
-        "at 8) because its actors start first: from an actor's process start to its first task 4.3 s with 2 actors, 8.5 s with 4",
-        "and 15.0 s with 8 (median 14.3). That is CPU, not compiling (the actors read the warm cache; tests/test_pseudo.py checks",
-        "they use the command's folder): each actor imports Ray Data, JAX (1.3 s alone here) and the pipeline, about 4 CPU-seconds,",
-        "and 8 actors share 2 cores. So an actor reaches its first task within 10 s while there are at most about 2 actors per core",
-        "(on a node with a core per actor, about 4 s), not with 8 actors on this 2-core machine. The 2026-12-23 rows were measured",
+        "**Ray against threads (2026-12-25 11:29-11:33 rows, 32 questions, a warm compilation cache, load 1.6-5.2).** With 8",
+        "workers as 2 actors of 4 tasks (`--ray-tasks-per-actor 4`) each actor reached its first task 7.4 s (pseudo) and 7.6 s",
+        "(eval) after its process started, the first result came after 9.3 s, and the steady rate was 5.75 q/s (pseudo) and 5.62",
+        "(eval) against local threads' 3.38 and 3.21 (1.70x and 1.75x; two processes use both cores where the threads share one",
+        "interpreter); the whole command took 14.8 s against threads' 12.6 (pseudo) and 12.5 (eval). With one actor per worker, 8",
+        "actors: 13.9 s (pseudo) and 16.4 s (eval) to an actor's first task, first results after 18-22 s, steady 3.95 and 4.26 q/s",
+        "(1.17x and 1.33x threads), 26-29 s in all; 2 and 4 actors: 7.0 and 6.4 s to a first task. That is CPU, not compiling (the",
+        "actors read the warm cache; tests/test_pseudo.py checks they use the command's folder): before its first task an actor",
+        "starts Ray's worker (about 2 s of CPU here) and imports Ray Data, JAX and the pipeline (2.1 s alone in an actor, median of",
+        "5; 2.85 s with ml_dtypes 0.7.0, whose import alone takes 1.0-1.6 s, hence `ml_dtypes<0.7` in pyproject.toml), and 8",
+        "actors share 2 cores. So on few cores run about one actor per core with several tasks each when the backends wait on",
+        "servers; on a node with a core per actor an actor starts in about 4 s. The 2026-12-23 rows were measured",
         "at load 19-24 (other jobs on the same two cores; actors at Ray's default nice 15 lost every core, 227 s to a first task,",
         "which is why `init_ray` now starts a local instance's workers at nice 0).",
         "",
@@ -232,6 +248,7 @@ def main() -> None:
     ap.add_argument("--command", choices=["pseudo", "eval", "qa"], default="pseudo")
     ap.add_argument("--executor", choices=["local", "ray"], default="local")
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2, 4, 8])
+    ap.add_argument("--tasks-per-actor", type=int, default=1, help="Ray: tasks one actor runs at once (--ray-tasks-per-actor); workers / this actors")
     ap.add_argument("--panoramas", type=int, default=16, help="panoramas (two questions each)")
     ap.add_argument("--delay", type=float, default=1.0, help="seconds per request")
     ap.add_argument("--table", action="store_true", help="write the RESULTS.md section from the saved rows")

@@ -15,8 +15,12 @@
 `run_tasks` runs them. The Ray executor feeds the work list to Ray Data
 (``ray.data.from_items`` with one task per block, so tasks are spread over the
 actors and each result reaches the driver as soon as it is done) and maps it
-with ``map_batches`` over a callable class in an actor pool of ``workers``
-actors, each asking for ``gpus_per_worker`` GPUs.
+with ``map_batches`` over a callable class in an actor pool of ``workers / tasks_per_actor``
+actors, each asking for ``gpus_per_worker`` GPUs and running ``tasks_per_actor`` tasks at once on
+threads that share its ``compute``, as the local executor's threads share theirs. Several tasks per
+actor are for work that mostly waits (HTTP backends): an actor costs about 3-4 CPU-seconds to start
+(Ray's worker, Ray Data, JAX, the pipeline), so 8 actors on 2 cores took 15 s to their first task,
+2 actors of 4 tasks 5-8 s, at the same steady rate (benchmarks/RESULTS.md, "engine").
 
 On a cluster (``init_ray``): an address is checked with a bounded probe before Ray dials it
 (``probe_ray_address``: nothing listening, or no gRPC server, ends in one line instead of Ray's
@@ -66,7 +70,7 @@ class ExecutorSpec:
     Attributes:
       kind: ``"local"`` (threads in this process; what ``--workers`` always
         meant) or ``"ray"`` (an actor pool of Ray Data).
-      workers: threads, or Ray actors (``concurrency``).
+      workers: tasks at once: threads, or Ray actors times ``tasks_per_actor``.
       address: the Ray cluster (``ray.init(address=...)``); None starts a local
         instance with enough logical CPUs for the pool (or uses the one this
         process already started).
@@ -74,6 +78,9 @@ class ExecutorSpec:
       cpus_per_worker: ``num_cpus`` of each Ray actor.
       node_ip: this machine's address in the cluster (Ray's node IP); None:
         127.0.0.1 for a local instance or a loopback ``address``, else Ray's guess.
+      tasks_per_actor: tasks one Ray actor runs at once, on threads sharing its backends
+        (Ray Data's ``max_concurrent_calls_per_actor``); the pool has
+        ``ceil(workers / tasks_per_actor)`` actors (`actors`).
     """
 
     kind: Literal["local", "ray"] = "local"
@@ -82,6 +89,7 @@ class ExecutorSpec:
     gpus_per_worker: float = 0.0
     cpus_per_worker: float = 1.0
     node_ip: str | None = None
+    tasks_per_actor: int = 1
 
     def __post_init__(self):
         if self.kind not in EXECUTORS:
@@ -90,6 +98,13 @@ class ExecutorSpec:
             raise ValueError(f"workers must be >= 1, got {self.workers}")
         if self.gpus_per_worker < 0 or self.cpus_per_worker < 0:
             raise ValueError("gpus_per_worker and cpus_per_worker must be >= 0")
+        if self.tasks_per_actor < 1:
+            raise ValueError(f"tasks_per_actor must be >= 1, got {self.tasks_per_actor}")
+
+    @property
+    def actors(self) -> int:
+        """Ray actors of the pool: ``ceil(workers / tasks_per_actor)``."""
+        return -(-self.workers // self.tasks_per_actor)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -137,8 +152,8 @@ class PerProcess:
 
 
 def add_executor_flags(p) -> None:
-    """``--executor``, ``--ray-address``, ``--ray-node-ip``, ``--ray-gpus-per-worker``, ``--ray-cpus-per-worker`` on an argparse parser."""
-    from .preflight import positive_float
+    """``--executor``, ``--ray-address``, ``--ray-node-ip``, ``--ray-gpus-per-worker``, ``--ray-cpus-per-worker``, ``--ray-tasks-per-actor`` on an argparse parser."""
+    from .preflight import positive_float, positive_int
 
     g = p.add_argument_group("executor")
     g.add_argument("--executor", choices=EXECUTORS, default="local", help="local: --workers threads in this process (default); ray: an actor pool of --workers actors on Ray Data, each with its own backends")
@@ -146,6 +161,7 @@ def add_executor_flags(p) -> None:
     g.add_argument("--ray-node-ip", help="this machine's address in the Ray cluster (ray start's --node-ip-address; default: 127.0.0.1 for a local instance or a loopback --ray-address, else Ray's guess)")
     g.add_argument("--ray-gpus-per-worker", type=float, help="GPUs per Ray actor (default: 1 when an in-process model runs on a GPU, else 0)")
     g.add_argument("--ray-cpus-per-worker", type=positive_float, default=1.0, help="CPUs per Ray actor (default: 1)")
+    g.add_argument("--ray-tasks-per-actor", type=positive_int, help="tasks one Ray actor runs at once, on threads sharing its backends: --workers tasks on ceil(workers / this) actors (default: 1; for HTTP backends on few cores, e.g. 4: an actor costs 3-4 CPU-seconds to start)")
 
 
 def executor_from_args(args, backends: dict) -> ExecutorSpec:
@@ -157,11 +173,14 @@ def executor_from_args(args, backends: dict) -> ExecutorSpec:
     from .preflight import ArgError
 
     node_ip = getattr(args, "ray_node_ip", None)
+    tasks = getattr(args, "ray_tasks_per_actor", None)
     if args.executor != "ray":
         if args.ray_address or args.ray_gpus_per_worker is not None:
             raise ArgError("--ray-address and --ray-gpus-per-worker need --executor ray")
         if node_ip:
             raise ArgError("--ray-node-ip needs --executor ray")
+        if tasks is not None:
+            raise ArgError("--ray-tasks-per-actor needs --executor ray")
         return ExecutorSpec("local", args.workers)
     if args.ray_gpus_per_worker is not None and args.ray_gpus_per_worker < 0:
         raise ArgError(f"--ray-gpus-per-worker {args.ray_gpus_per_worker}: must be >= 0")
@@ -177,7 +196,7 @@ def executor_from_args(args, backends: dict) -> ExecutorSpec:
         except ValueError as e:
             raise ArgError(f"--ray-address {args.ray_address}: {e}") from None
     gpus = args.ray_gpus_per_worker if args.ray_gpus_per_worker is not None else gpus_per_worker(backends, args.device)
-    return ExecutorSpec("ray", args.workers, args.ray_address, gpus, args.ray_cpus_per_worker, node_ip)
+    return ExecutorSpec("ray", args.workers, args.ray_address, gpus, args.ray_cpus_per_worker, node_ip, tasks or 1)
 
 
 def ray_host_port(address: str) -> tuple[str, int]:
@@ -388,7 +407,7 @@ def run_threads(work: Callable[[T], None], todo: Sequence[T], workers: int, stop
 
 
 class _RayWorker:
-    """The callable class of the actor pool: builds ``compute`` once per actor, then maps batches of pickled tasks."""
+    """The callable class of the actor pool: builds ``compute`` once per actor, then maps batches of pickled tasks (on several threads at once with ``tasks_per_actor > 1``)."""
 
     def __init__(self, setup_blob: bytes, compilation_cache: str | None = None):
         import time
@@ -404,6 +423,7 @@ class _RayWorker:
             panogeo.enable_compilation_cache(compilation_cache)
         self.compute = cloudpickle.loads(setup_blob)()
         self.timeline["ready"] = time.time()
+        self._first_lock = threading.Lock()  # the actor's threads: one of them reports its timeline
 
     def __call__(self, batch: dict) -> dict:
         import json
@@ -412,9 +432,10 @@ class _RayWorker:
         from ray import cloudpickle
         import numpy as np
 
-        first = "task_started" not in self.timeline
-        if first:
-            self.timeline["task_started"] = time.time()
+        with self._first_lock:
+            first = "task_started" not in self.timeline
+            if first:
+                self.timeline["task_started"] = time.time()
         results = [cloudpickle.dumps(self.compute(pickle.loads(blob))) for blob in batch["task"]]
         actor = [json.dumps(self.timeline) if first and i == 0 else "" for i in range(len(results))]
         return {"index": np.asarray(batch["index"]), "result": np.array(results, dtype=object), "actor": np.array(actor, dtype=object)}
@@ -488,12 +509,16 @@ def _run_ray(tasks: Sequence[T], setup, on_result, spec: ExecutorSpec, stop: thr
         items = [{"index": i, "task": pickle.dumps(t)} for i, t in enumerate(tasks)]
         ds = ray.data.from_items(items, override_num_blocks=len(items))  # one task per block: spread, and streamed back one by one
         kwargs = dict(num_gpus=spec.gpus_per_worker) if spec.gpus_per_worker else {}
-        n = min(spec.workers, len(items))
+        k = min(spec.tasks_per_actor, len(items))
+        n = min(spec.actors, -(-len(items) // k))
+        # k tasks at once per actor, on threads sharing its compute (Ray Data's true multi-threading)
+        threads = dict(max_concurrent_calls_per_actor=k, enable_true_multi_threading=True) if k > 1 else {}
         out = ds.map_batches(
             _RayWorker, fn_constructor_args=(cloudpickle.dumps(setup), _compilation_cache()), batch_size=1, batch_format="numpy",
             # all n start, and the pool shrinks to what a cluster that lost a node still holds; one task
-            # queued behind the running one, so an actor never waits for work and a lost one strands few
-            compute=ray.data.ActorPoolStrategy(min_size=1, max_size=n, initial_size=n, max_tasks_in_flight_per_actor=2), num_cpus=spec.cpus_per_worker,
+            # queued behind the k running ones, so an actor never waits for work and a lost one strands few
+            compute=ray.data.ActorPoolStrategy(min_size=1, max_size=n, initial_size=n, max_tasks_in_flight_per_actor=k + 1, **threads),
+            num_cpus=spec.cpus_per_worker,
             max_restarts=ACTOR_MAX_RESTARTS, max_task_retries=TASK_MAX_RETRIES, **kwargs,
         )
         seen: set[int] = set()

@@ -41,7 +41,7 @@ def _imports(folder: Path) -> set[str]:
     return out - set(sys.stdlib_module_names) - {"panogeo", "pap_agent", "tests", "_results"}
 
 
-INDIRECT = {"accelerate": "transformers' device_map", "scipy": "transformers' OWLv2 image processor"}
+INDIRECT = {"accelerate": "transformers' device_map", "scipy": "transformers' OWLv2 image processor", "ml_dtypes": "jax's dtypes, bounded for its import time"}
 """Runtime requirements the code reaches only through another package (declared, never imported)."""
 TEST_EXTRAS = ("test", "browser-test", "docs")  # docs: the site is built by tests/test_docs.py
 TOOL_EXTRAS = ("bench", "all")

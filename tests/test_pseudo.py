@@ -159,6 +159,42 @@ def test_ray_actors_use_the_drivers_compilation_cache(ray_instance, tmp_path):
     assert jax.config.jax_compilation_cache_dir is None
 
 
+def test_ray_tasks_per_actor_run_at_once_on_fewer_actors(ray_instance, caplog):
+    """--workers 8 with 4 tasks per actor: 2 actors, each running its tasks on threads at once; every result once."""
+    import logging
+
+    from pap_agent.executors import ExecutorSpec, run_tasks
+
+    def setup():
+        import os
+        import threading
+        import time
+
+        def compute(task):
+            start = time.time()
+            time.sleep(0.4)  # a request in flight
+            return dict(task=task, pid=os.getpid(), thread=threading.get_ident(), start=start, end=time.time())
+        return compute
+
+    got = {}
+    spec = ExecutorSpec(kind="ray", workers=8, address=ray_instance, tasks_per_actor=4)
+    assert spec.actors == 2
+    with caplog.at_level(logging.INFO, logger="pap_agent.executors"):
+        run_tasks(list(range(16)), setup, lambda t, r: got.setdefault(t, []).append(r), spec)
+    assert sorted(got) == list(range(16)) and all(len(v) == 1 and v[0]["task"] == t for t, v in got.items())
+    results = [v[0] for v in got.values()]
+    pids = {r["pid"] for r in results}
+    assert len(pids) == 2
+    for pid in pids:  # within an actor, tasks overlapped in time on several threads
+        mine = sorted((r["start"], r["end"], r["thread"]) for r in results if r["pid"] == pid)
+        assert len({t for _, _, t in mine}) > 1
+        assert any(b[0] < a[1] for a, b in zip(mine, mine[1:]))
+    summary = [json.loads(r.getMessage().split("ray actors: ", 1)[1]) for r in caplog.records if "ray actors: " in r.getMessage()]
+    assert summary and summary[-1]["actors"] == 2  # one start timeline per actor, not per thread
+    with pytest.raises(ValueError, match="tasks_per_actor must be >= 1"):
+        ExecutorSpec(kind="ray", workers=2, tasks_per_actor=0)
+
+
 def test_a_killed_ray_run_resumes_and_redoes_nothing_written(inputs, ray_instance, tmp_path):
     server = LatencyServer(ROUTE, delay=1.0)
     out = tmp_path / "ds"
@@ -340,6 +376,7 @@ def test_executor_choices_and_gpus():
         (["--min-quality", "iou=1"], "--min-quality iou=1: each rule is KEY=VALUE"),
         (["--ray-address", "auto"], "--ray-address and --ray-gpus-per-worker need --executor ray"),
         (["--ray-node-ip", "127.0.0.1"], "--ray-node-ip needs --executor ray"),
+        (["--ray-tasks-per-actor", "4"], "--ray-tasks-per-actor needs --executor ray"),
         (["--export-dir", "x"], "--export-dir needs --export parquet"),
         (["--workers", "0"], "argument --workers: must be >= 1"),
     ],

@@ -38,7 +38,7 @@ def qa_parser() -> argparse.ArgumentParser:
     p.add_argument("--erp-width", type=positive_int, default=2000, help="width of the panorama image sent (default 2000, the paper's routing size)")
     p.add_argument("--face-size", type=positive_int, default=1024, help="side of each cube face sent (default 1024)")
     p.add_argument("--limit", type=positive_int, help="first N panoramas only")
-    p.add_argument("--workers", type=positive_int, default=1, help="panoramas asked at once: threads, or Ray actors with --executor ray (default 1)")
+    p.add_argument("--workers", type=positive_int, default=1, help="panoramas asked at once: threads, or Ray actors (times --ray-tasks-per-actor) with --executor ray (default 1)")
     add_executor_flags(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p

@@ -42,7 +42,7 @@ def pseudo_parser():
     p.add_argument("--export-dir", type=Path, help="where the shards go (default: OUT/parquet)")
     p.add_argument("--rows-per-shard", type=positive_int, default=1000, help="rows per Parquet shard (default 1000)")
     p.add_argument("--limit", type=positive_int, help="first N panoramas only")
-    p.add_argument("--workers", type=positive_int, default=1, help="questions in flight: threads, or Ray actors with --executor ray")
+    p.add_argument("--workers", type=positive_int, default=1, help="questions in flight: threads, or Ray actors (times --ray-tasks-per-actor) with --executor ray")
     add_run_flags(p, "questions")
     add_executor_flags(p)
     add_method_flags(p)
@@ -86,6 +86,7 @@ def _questions(args, panos) -> list:
         vlm_base_url=[args.vlm_base_url] if args.vlm_base_url else [], vlm_model=[args.vlm_model] if args.vlm_model else [], vlm_api_key_env=args.vlm_api_key_env,
         vlm_timeout=max(args.vlm_timeout, 300.0), vlm_retries=args.vlm_retries, max_tokens=4096, vlm=[args.vlm] if args.vlm else [], scripted_vlm=[], device=args.device, dtype=args.dtype,
         executor=args.executor, workers=args.workers, ray_address=args.ray_address, ray_node_ip=args.ray_node_ip, ray_gpus_per_worker=args.ray_gpus_per_worker, ray_cpus_per_worker=args.ray_cpus_per_worker,
+        ray_tasks_per_actor=args.ray_tasks_per_actor,
     )
     try:  # the QA step runs on the command's executor too: --workers threads, or the Ray actors
         executor, vlms = qa_executor(qa_args)
