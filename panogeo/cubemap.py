@@ -36,7 +36,6 @@ from .conventions import (
     FovConvention,
     axis_center,
     focal_from_fov,
-    lonlat_to_vec,
     project_xyz,
     rotation_from_ypr,
     u_to_lon,
@@ -152,16 +151,25 @@ def _by_face(face: Array, values) -> Array:
     return out
 
 
+def _face_axes() -> list[list[tuple[int, int]]]:
+    """``(i, s)`` for every face ``k`` and camera axis ``j``: the face's ``R^T d`` has ``s d[i]`` as its coordinate ``j``.
+
+    The faces are quarter turns, so their rotations (`_face_geometry`) are signed permutations up to
+    the rounding of ``cos(90 deg)`` (6e-17), which this drops: a camera coordinate is a world one.
+    """
+    rots = np.rint(rotation_from_ypr(*np.deg2rad(np.array(FACE_YAW_PITCH_DEG, np.float64)).T, 0.0)).astype(int)
+    return [[(int(np.flatnonzero(rots[k, :, j])[0]), int(rots[k, :, j].sum())) for j in range(3)] for k in range(6)]
+
+
 def _face_lookup(d, face_w: int, convention: str):
     """Face index and continuous pixel coordinates ``(x, y)`` of directions ``d`` (three arrays ``x, y, z``).
 
     Elementwise (no ``(..., 6, 3)`` array): XLA computes every ERP pixel's lookup in one loop.
     """
-    rots, f, center = _face_geometry(face_w, convention, np.float64)
-    dt = jnp.result_type(*d)
-    # Camera-frame coordinates in every face (``R^T d``, the products of `world_to_camera`); the
-    # face is where the optical axis is closest (the first of equals, as argmax).
-    cam = [[rots[k, 0, j].astype(dt) * d[0] + rots[k, 1, j].astype(dt) * d[1] + rots[k, 2, j].astype(dt) * d[2] for j in range(3)] for k in range(6)]
+    _, f, center = _face_geometry(face_w, convention, np.float64)
+    # Camera-frame coordinates in every face (``R^T d``, `world_to_camera`: signed world coordinates,
+    # `_face_axes`); the face is where the optical axis is closest (the first of equals, as argmax).
+    cam = [[d[i] if sign > 0 else -d[i] for i, sign in axes] for axes in _face_axes()]
     face, best = jnp.zeros(jnp.shape(cam[0][2]), jnp.int32), cam[0][2]
     for k in range(1, 6):
         better = cam[k][2] > best
@@ -199,10 +207,11 @@ def _c2e_taps(face_w: int, erp_hw, mode: str, convention: str):
     return tuple(_texel(face, x0 + dc, y0 + dr, face_w, convention) for dr, dc in ((0, 0), (0, 1), (1, 0), (1, 1))), (x - x0, y - y0)
 
 
-def _padded_faces(flat: Array, fw: int, convention: str) -> Array:
+def _padded_faces(flat: Array, fw: int, convention: str, layout: str = "faces") -> Array:
     """The stacked faces with a border of one texel, ``(6 (w + 2), w + 2[, C])``: each border texel is what `_texel` reads there.
 
-    ``flat`` is the faces ``(6 w w[, C])``. The border's ``24 (w + 1)`` texels are re-aimed through the
+    ``flat`` is the cubemap's pixels, flat ``(L[, C])``, laid out as ``layout`` (`_layout_index`:
+    the stacked faces ``(6 w w[, C])``, or a dice or horizon read in place: one gather, no stacking copy). The border's ``24 (w + 1)`` texels are re-aimed through the
     cube (`_texel`, the same arithmetic as for a tap off the edge); the rest is the faces themselves.
     Bilinear taps then read a 2x2 block of one padded face, one index per pixel (`blend_padded`).
     """
@@ -214,7 +223,7 @@ def _padded_faces(flat: Array, fw: int, convention: str) -> Array:
     dt = jnp.result_type(float)
     faces_of = jnp.asarray(np.repeat(np.arange(6), border.sum()), jnp.int32)
     edge = _texel(faces_of, jnp.asarray(np.tile(cc.reshape(-1)[border], 6), dt), jnp.asarray(np.tile(rr.reshape(-1)[border], 6), dt), fw, convention)
-    index = jnp.asarray(inside.reshape(-1).astype(np.int32)).at[where].set(edge, unique_indices=True)
+    index = jnp.asarray(_layout_index(inside.reshape(-1), fw, layout).astype(np.int32)).at[where].set(_layout_index(edge, fw, layout), unique_indices=True)
     return flat[index.astype(jnp.uint32)].reshape((6 * n, n) + flat.shape[1:])
 
 
@@ -227,28 +236,32 @@ def _face_coords_of_rows(first_row, rows: int, face_w: int, erp_hw, convention: 
     h, w = erp_hw
     lon = u_to_lon(jnp.arange(w, dtype=jnp.float32), w)[None, :]
     lat = v_to_lat((first_row + jnp.arange(rows, dtype=jnp.int32)).astype(jnp.float32), h)[:, None]
-    d = lonlat_to_vec(*jnp.broadcast_arrays(lon, lat))
-    return _face_lookup((d[..., 0], d[..., 1], d[..., 2]), face_w, convention)
+    # `lonlat_to_vec` with its sines and cosines per row and per column, not per pixel
+    c = jnp.cos(lat)
+    d = jnp.broadcast_arrays(c * jnp.sin(lon), jnp.sin(lat), c * jnp.cos(lon))
+    return _face_lookup(d, face_w, convention)
 
 
-@partial(jax.jit, static_argnames=("erp_hw", "mode", "convention"))
-def _c2e(faces: Array, erp_hw, mode: str, convention: str) -> Array:
+@partial(jax.jit, static_argnames=("erp_hw", "mode", "convention", "layout"))
+def _c2e(cubemap: Array, erp_hw, mode: str, convention: str, layout: str = "faces") -> Array:
     """Every ERP pixel in one kernel, eager and under jit/vmap/grad alike.
 
-    The faces are padded by a texel re-aimed through the cube (`_padded_faces`; uint8 colour as one
+    ``cubemap`` is the stacked faces ``(6, w, w[, C])`` (``layout="faces"``), or a dice or horizon
+    cubemap, read in place. The faces are padded by a texel re-aimed through the cube (`_padded_faces`; uint8 colour as one
     32-bit word per texel, `panogeo.sampling.to_words`), so each pixel looks its face up once and
     reads one 2x2 block: the taps of `_c2e_taps`, without re-aiming every tap. Blocks of whole rows
     go through `panogeo._loops.pipelined`: each block's face coordinates are loop state, not fused
     into (and recomputed by) the gathers that read them.
     """
-    fw = faces.shape[1]
+    lead = 3 if layout == "faces" else 2  # pixel axes before the channels
+    fw = cubemap.shape[1] if layout == "faces" else _layout_face_w(cubemap, layout)
     n = fw + 2
     h, w = erp_hw
-    channels = faces.shape[3] if faces.ndim == 4 else None
-    flat = faces.reshape((6 * fw * fw,) + faces.shape[3:])
-    if takes_words(faces[0]):  # uint8 colour faces
+    channels = cubemap.shape[lead] if cubemap.ndim == lead + 1 else None
+    flat = cubemap.reshape((-1,) + cubemap.shape[lead:])
+    if takes_words(cubemap[0] if layout == "faces" else cubemap):  # uint8 colour faces
         flat = to_words(flat)
-    padded = _padded_faces(flat, fw, convention)
+    padded = _padded_faces(flat, fw, convention, layout)
     rows = largest_divisor(h, C2E_BLOCK_PIXELS // w)  # whole rows per step
 
     def first(row):
@@ -318,9 +331,13 @@ def c2e(cubemap, erp_hw: tuple[int, int], *, mode: str = "bilinear", cube_format
     """
     hw = V.check_erp_hw("erp_hw", erp_hw)
     V.check_mode(mode)
-    src = faces_from_format(cubemap, cube_format=cube_format)
+    if cube_format in ("dice", "horizon"):  # read in place by the kernel (stacking the faces first was a copy)
+        _layout_face_w(cubemap, cube_format)
+        src, layout = jnp.asarray(cubemap), cube_format
+    else:
+        src, layout = faces_from_format(cubemap, cube_format=cube_format), "faces"
     V.check_dtype_for_mode("cubemap", src.dtype, mode)
-    return _c2e(src, hw, mode, convention)
+    return _c2e(src, hw, mode, convention, layout)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -386,17 +403,20 @@ def _layout_face_w(cubemap, cube_format: str) -> int:
     return shape[0]
 
 
-def _layout_index(texel: np.ndarray, face_w: int, layout: str) -> np.ndarray:
-    """Flat index in a cubemap laid out as ``layout`` of the flat texel index ``(face * w + row) * w + col`` of the stacked faces."""
+def _layout_index(texel, face_w: int, layout: str):
+    """Flat index in a cubemap laid out as ``layout`` of the flat texel index ``(face * w + row) * w + col`` of the stacked faces (numpy or jax integers)."""
+    if layout == "faces":
+        return texel
+    xp = np if isinstance(texel, np.ndarray) else jnp
     w = face_w
-    face, rest = np.divmod(texel, w * w)
-    row, col = np.divmod(rest, w)
+    face, rest = xp.divmod(texel, w * w)
+    row, col = xp.divmod(rest, w)
     if layout == "dice":
-        sx, sy = (np.array(a)[face] for a in zip(*DICE_SLOTS, strict=True))
+        sx, sy = (xp.asarray(np.array(a, np.int32))[face] for a in zip(*DICE_SLOTS, strict=True))
         return (sy * w + row) * (4 * w) + sx * w + col
     if layout == "horizon":
         return row * (6 * w) + face * w + col
-    return texel
+    raise ValueError(f"layout must be 'faces', 'dice' or 'horizon', got {layout!r}")
 
 
 def _layout_c2e_map(face_w: int, erp_hw, mode: str, convention: str, layout: str):

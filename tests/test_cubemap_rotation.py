@@ -58,6 +58,21 @@ def test_e2c_c2e_round_trip_smooth(convention):
     assert np.abs(back - erp).max() < 0.01
 
 
+@pytest.mark.parametrize("cube_format", ["dice", "horizon"])
+def test_c2e_reads_a_dice_or_horizon_in_place_as_its_faces(cube_format):
+    """The kernel gathers a dice or horizon cubemap where it lies (no stacked copy of its faces): the pixels of c2e of
+    the faces as a list, to the last bit, for uint8 colour (read as words), float colour and one channel."""
+    rng = np.random.default_rng(4)
+    for faces in (rng.integers(0, 256, (6, 24, 24, 3)).astype(np.uint8), rng.random((6, 24, 24, 3)).astype(np.float32),
+                  rng.random((6, 24, 24)).astype(np.float32)):
+        for mode in ("bilinear", "nearest"):
+            want = np.asarray(pg.c2e(list(faces), (64, 128), mode=mode, cube_format="list"))
+            got = pg.c2e(pg.faces_to_format(faces, cube_format=cube_format), (64, 128), mode=mode, cube_format=cube_format)
+            np.testing.assert_array_equal(np.asarray(got), want)
+    with pytest.raises(ValueError, match=f"a {cube_format} cubemap must have shape"):
+        pg.c2e(np.zeros((10, 10, 3), np.float32), (64, 128), cube_format=cube_format)
+
+
 def test_cube_bad_arguments():
     with pytest.raises(ValueError, match="dice"):
         pg.faces_from_format(np.zeros((10, 10, 3)), cube_format="dice")
