@@ -76,13 +76,24 @@ def faces_to_format(faces, *, cube_format: str = "dice"):
         return [faces[i] for i in range(6)]
     if cube_format == "dict":
         return {k: faces[i] for i, k in enumerate(FACE_KEYS)}
+    if xp is np:
+        return _layout_of_faces(faces, cube_format)
+    return _layout_of_faces_jit(faces, cube_format)  # one copy (eagerly, the slices and concatenations were 7 dispatches)
+
+
+def _layout_of_faces(faces, cube_format: str):
+    """The faces ``(6, w, w[, C])`` as a horizon ``(w, 6w[, C])`` or a dice ``(3w, 4w[, C])`` (empty slots zero), numpy or jax: a transpose of the faces in their slots."""
+    xp = np if isinstance(faces, np.ndarray) else jnp
+    w, tail = faces.shape[1], faces.shape[3:]
     if cube_format == "horizon":
-        return xp.concatenate(list(faces), axis=1)
-    # The dice as rows of face-sized blocks, empty slots zero: one concatenation for numpy and jax alike.
+        return xp.moveaxis(faces, 0, 1).reshape((w, 6 * w) + tail)
     slot = {(sx, sy): i for i, (sx, sy) in enumerate(DICE_SLOTS)}
-    empty = xp.zeros_like(faces[0])
-    rows = [xp.concatenate([faces[slot[sx, sy]] if (sx, sy) in slot else empty for sx in range(4)], axis=1) for sy in range(3)]
-    return xp.concatenate(rows, axis=0)
+    grid = np.array([[slot.get((sx, sy), 6) for sx in range(4)] for sy in range(3)])  # 6: the zero face
+    padded = xp.concatenate([faces, xp.zeros_like(faces[:1])])
+    return xp.moveaxis(padded[grid], 2, 1).reshape((3 * w, 4 * w) + tail)
+
+
+_layout_of_faces_jit = jax.jit(_layout_of_faces, static_argnames=("cube_format",))
 
 
 def faces_from_format(cubemap, *, cube_format: str = "dice") -> Array:
