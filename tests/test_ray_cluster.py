@@ -3,7 +3,7 @@
 - the command joins the cluster through `--ray-address 127.0.0.1:PORT` (it dialled the machine's network
   address and retried for minutes before) and writes what the local executor writes;
 - the worker node removed mid-run: the run still ends with every question once in the log, none errored, a
-  mask for every label (pseudo and eval);
+  mask for every label (pseudo, with one or two tasks per actor, and eval);
 - an unreachable or wrong `--ray-address` ends in one line, exit 2, instead of Ray's retries;
 - every node of the cluster, and of every instance the suite starts, is on loopback.
 
@@ -116,7 +116,9 @@ def _assert_once_each(log, run_dir, n: int) -> list[dict]:
     return recs
 
 
-def test_pseudo_survives_losing_the_worker_node(inputs, cluster, tmp_path):  # noqa: F811
+@pytest.mark.parametrize("tasks_per_actor", [1, 2])
+def test_pseudo_survives_losing_the_worker_node(inputs, cluster, tmp_path, tasks_per_actor):  # noqa: F811
+    """Also with two tasks at once on each actor's threads (--ray-tasks-per-actor 2): the lost actor's tasks in flight rerun elsewhere."""
     server = LatencyServer(ROUTE, delay=1.0)
     out = tmp_path / "ds"
     http = ("--vlm-base-url", server.url, "--vlm-model", "m", "--vlm-retries", "0")
@@ -124,7 +126,9 @@ def test_pseudo_survives_losing_the_worker_node(inputs, cluster, tmp_path):  # n
     removed: list = []
     watcher = _remove_when(cluster, _worker_node(cluster), log, 2, removed)
     try:
-        assert cli_main(_pseudo(inputs, out, "--workers", "2", "--executor", "ray", "--ray-address", cluster.address, vlm=http)) == 0
+        extra = ["--ray-tasks-per-actor", str(tasks_per_actor)] if tasks_per_actor > 1 else []
+        workers = str(2 * tasks_per_actor)  # an actor on each node
+        assert cli_main(_pseudo(inputs, out, "--workers", workers, "--executor", "ray", "--ray-address", cluster.address, *extra, vlm=http)) == 0
     finally:
         watcher.join(60)
         server.close()
