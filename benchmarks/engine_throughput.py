@@ -19,6 +19,7 @@ names). For Ray it also records, per actor, the seconds from the actor's process
 
     python benchmarks/engine_throughput.py --command pseudo --executor local
     python benchmarks/engine_throughput.py --command pseudo --executor ray
+    python benchmarks/engine_throughput.py --command pseudo --executor ray --workers 8 --tasks-per-actor 4   # 2 actors
     python benchmarks/engine_throughput.py --command eval --executor local
     python benchmarks/engine_throughput.py --command eval --executor ray
     python benchmarks/engine_throughput.py --command qa --executor local
