@@ -19,8 +19,8 @@ with ``map_batches`` over a callable class in an actor pool of ``workers / tasks
 actors, each asking for ``gpus_per_worker`` GPUs and running ``tasks_per_actor`` tasks at once on
 threads that share its ``compute``, as the local executor's threads share theirs. Several tasks per
 actor are for work that mostly waits (HTTP backends): an actor costs about 3-4 CPU-seconds to start
-(Ray's worker, Ray Data, JAX, the pipeline), so 8 actors on 2 cores took 15 s to their first task,
-2 actors of 4 tasks 5-8 s, at the same steady rate (benchmarks/RESULTS.md, "engine").
+(Ray's worker, Ray Data, JAX, the pipeline), so 8 actors on 2 cores took 14-16 s to their first task,
+2 actors of 4 tasks 7.4-7.6 s, at a higher steady rate (benchmarks/RESULTS.md, "engine").
 
 On a cluster (``init_ray``): an address is checked with a bounded probe before Ray dials it
 (``probe_ray_address``: nothing listening, or no gRPC server, ends in one line instead of Ray's
@@ -156,7 +156,7 @@ def add_executor_flags(p) -> None:
     from .preflight import positive_float, positive_int
 
     g = p.add_argument_group("executor")
-    g.add_argument("--executor", choices=EXECUTORS, default="local", help="local: --workers threads in this process (default); ray: an actor pool of --workers actors on Ray Data, each with its own backends")
+    g.add_argument("--executor", choices=EXECUTORS, default="local", help="local: --workers threads in this process (default); ray: an actor pool on Ray Data of --workers actors (ceil(workers / --ray-tasks-per-actor)), each with its own backends")
     g.add_argument("--ray-address", help="Ray cluster to join: HOST:PORT of its head (GCS), ray://HOST:10001, or auto (default: a local Ray instance on 127.0.0.1); checked first, so an unreachable one ends in one line")
     g.add_argument("--ray-node-ip", help="this machine's address in the Ray cluster (ray start's --node-ip-address; default: 127.0.0.1 for a local instance or a loopback --ray-address, else Ray's guess)")
     g.add_argument("--ray-gpus-per-worker", type=float, help="GPUs per Ray actor (default: 1 when an in-process model runs on a GPU, else 0)")
