@@ -1,29 +1,32 @@
-"""A loop that keeps a per-pixel map apart from the sampling that reads it: the kernels' one trick against XLA's fusion.
+"""A loop whose steps compute a per-pixel map and then sample at it, each as XLA runs it best: the kernels' one trick against XLA's fusion.
 
-Used by the views (`panogeo.views`) and by `panogeo.c2e`: each computes a map (where every output
-pixel reads) and samples the image there, block by block.
+Used by the views (`panogeo.views`, `panogeo.ViewSampler`) and by `panogeo.c2e`: each computes a map
+(where every output pixel reads) and samples the image there, block by block.
 """
 
 from __future__ import annotations
 
-import jax.numpy as jnp
+import jax
 from jax import lax
 
 
-def pipelined(first, second, xs, carry_like):
-    """``[second(first(x)) for x in xs]`` stacked, ``(n, ...)`` (``(2, ...)`` for one ``x``: a spare last entry); the maps are loop state.
+def map_then_sample(first, second, xs):
+    """``[second(first(x)) for x in xs]`` stacked, ``(n, ...)``: one loop step per ``x`` (the leading axis of every leaf of ``xs``).
 
-    In one XLA module a per-pixel map is fused into the sampling loop that reads it and recomputed
-    there for every tap (3-4x the time of two kernels; an optimization barrier does not stop it on
-    the CPU). So the loop is software-pipelined, and loop state is always materialised: the step at
-    ``k`` samples call ``k``'s map, which came as loop state, and computes call ``k + 1``'s (the last
-    step computes call 0's again, unused); call 0's map is computed before the loop, by the same
-    function. The stacked samples are then the job itself: no spare entry, no copy under a trace. A
-    loop of one step would be inlined into the module (and its map fused into the sampling), so a
-    single call gets a spare step instead: it samples the zero map ``carry_like`` into a last entry.
+    Written plainly, XLA's CPU backend fuses both functions into the loop's in-place update of the
+    stacked result: the map is recomputed for every tap it feeds (3-4x the time of two kernels; an
+    optimization barrier does not stop it), and that update runs on one thread (a float32 blend of
+    131072 pixels in 2.5 ms, 0.6 ms alone). So each step calls ``second`` through a conditional
+    whose two branches are ``second`` itself: its operand, the map, is materialised, its body is a
+    computation of its own, fused and run as when called alone, and the loop copies its result into
+    the stacked output (1.5 MB per step for float32 RGB: a tenth of the blend). Measured against the
+    software-pipelined loop this replaces (the map carried as loop state), with identical pixels:
+    0.6-0.9x the time of a view, an e2c or a c2e (`benchmarks/one_path.py`).
     """
-    if xs.shape[0] == 1:
-        steps = jnp.concatenate([xs, xs])  # walked backwards: step 1 samples the zero map into entry 1 and computes call 0's map
-        return lax.scan(lambda carry, x: (first(x), second(carry)), carry_like, steps, reverse=True)[1]
-    steps = jnp.roll(xs, -1, axis=0)  # step k computes the map of call k + 1
-    return lax.scan(lambda carry, x: (first(x), second(carry)), first(xs[0]), steps)[1]
+
+    def step(x):
+        # Both branches are `second`, so the predicate picks nothing: it is a value of the data only so
+        # that XLA cannot fold the conditional away.
+        return lax.cond(jax.tree.leaves(x)[0].ravel()[0] == 0, second, second, first(x))
+
+    return lax.map(step, xs)

@@ -42,7 +42,7 @@ from .conventions import (
     unproject,
     v_to_lat,
 )
-from ._loops import pipelined
+from ._loops import map_then_sample
 from ._math import small_int
 from .sampling import blend_padded, blend_taps, takes_words, to_words
 from .tiles import largest_divisor
@@ -261,8 +261,8 @@ def _c2e(cubemap: Array, erp_hw, mode: str, convention: str, layout: str = "face
     cubemap, read in place. The faces are padded by a texel re-aimed through the cube (`_padded_faces`; uint8 colour as one
     32-bit word per texel, `panogeo.sampling.to_words`), so each pixel looks its face up once and
     reads one 2x2 block: the taps of `_c2e_taps`, without re-aiming every tap. Blocks of whole rows
-    go through `panogeo._loops.pipelined`: each block's face coordinates are loop state, not fused
-    into (and recomputed by) the gathers that read them.
+    go through `panogeo._loops.map_then_sample`: each block's face coordinates are materialised, not
+    fused into (and recomputed by) the gathers that read them.
     """
     lead = 3 if layout == "faces" else 2  # pixel axes before the channels
     fw = cubemap.shape[1] if layout == "faces" else _layout_face_w(cubemap, layout)
@@ -291,9 +291,8 @@ def _c2e(cubemap: Array, erp_hw, mode: str, convention: str, layout: str = "face
         return blend_padded(padded, index.astype(jnp.uint32), weights, channels=channels)
 
     starts = jnp.arange(0, h, rows, dtype=jnp.int32)
-    zero = (jnp.zeros((rows, w), jnp.complex64), jnp.zeros((rows, w), jnp.int32))
-    out = pipelined(first, second, starts, zero)
-    return out[: h // rows].reshape((h, w) + out.shape[3:])
+    out = map_then_sample(first, second, starts)
+    return out.reshape((h, w) + out.shape[3:])
 
 
 _c2e_map = jax.jit(_c2e_taps, static_argnums=(0, 1, 2, 3))
@@ -338,7 +337,8 @@ def c2e(cubemap, erp_hw: tuple[int, int], *, mode: str = "bilinear", cube_format
     Returns:
       ``jax.Array`` ``(H, W[, C])`` of the cubemap's dtype, one jitted kernel that computes the
       map and blends, the same eagerly and under jit/vmap/grad. To convert many cubemaps of one
-      size, keep the map: `CubemapSampler` gives the same pixels to the last bit.
+      size, keep the map: `CubemapSampler` gives the same pixels (integer cubemaps to the last bit, float
+      ones to rounding: its blend is compiled apart).
     """
     hw = V.check_erp_hw("erp_hw", erp_hw)
     V.check_mode(mode)
@@ -357,7 +357,8 @@ class CubemapSampler:
 
     The map (each ERP pixel's top-left tap in the layout, its weights, and the face-edge pixels
     whose taps are not a 2x2 block) is computed once, when the object is made, and freed with it.
-    ``CubemapSampler(face_w, erp_hw)(cube)`` equals ``c2e(cube, erp_hw)`` to the last bit.
+    ``CubemapSampler(face_w, erp_hw)(cube)`` equals ``c2e(cube, erp_hw)``: integer cubemaps to the last bit, float
+    ones to rounding (the same taps and weights, the blend compiled apart: within 1.5e-6 for values in [0, 1]).
 
     Attributes:
       face_w: face size of the cubemaps it reads.

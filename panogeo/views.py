@@ -26,14 +26,14 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import Array, lax
+from jax import Array
 
 from . import _validation as V
 from ._math import small_int
 from .camera import Camera, is_concrete
 from .conventions import axis_center, focal_from_fov, lat_to_v, lon_to_u, pixel_ray_coefficients, rotation_from_ypr, xyz_to_lonlat
 from .sampling import blend_padded, compute_dtype, image_channels, pack_uv, pad_for_sampling, padded_taps, sample_packed, unpack_uv
-from ._loops import pipelined
+from ._loops import map_then_sample
 from .tiles import RunPlan, exact_result, largest_divisor, plan_rows, plan_runs
 
 
@@ -102,7 +102,7 @@ def _view_runs(source, params, starts, width, height, *, run: int, erp_hw: tuple
       out: ``("pixels", mode, channels)``, ``("taps", mode, dtype)`` or ``("uv",)``.
 
     The map is packed (one loop computes both coordinates) and materialised before the sampling
-    reads it (`panogeo._loops.pipelined`). A loop over calls keeps the temporaries one call's size.
+    reads it (`panogeo._loops.map_then_sample`). A loop over calls keeps the temporaries one call's size.
     """
     table = _table(params, width, height, convention)
 
@@ -120,8 +120,7 @@ def _view_runs(source, params, starts, width, height, *, run: int, erp_hw: tuple
 
         def second(uv):
             return sample_packed(padded, uv, out[1], out[2])
-    zero = jnp.zeros(starts.shape[1:2] + (run,), jnp.result_type(table.dtype, jnp.complex64))
-    return pipelined(uv_of, second, starts, zero)
+    return map_then_sample(uv_of, second, starts)
 
 
 def _params(camera: Camera):
@@ -215,7 +214,7 @@ def _blend_kept(erp, taps, out, *, channels, shape):
     """
     del out
     padded = pad_for_sampling(erp)
-    raw = lax.map(lambda t: blend_padded(padded, t[0], tuple(t[1:]), channels=channels), taps)
+    raw = map_then_sample(lambda t: t, lambda t: blend_padded(padded, t[0], tuple(t[1:]), channels=channels), taps)
     flat = raw.reshape((-1,) + raw.shape[2:])
     pixels = math.prod(shape)
     if flat.shape[0] != pixels:  # taps padded to whole steps (a job of few divisors): the result is a slice

@@ -91,11 +91,12 @@ def test_pixel_ray_coefficients_are_the_unprojected_rays():
     np.testing.assert_allclose(x[:, None] * k[:, 0] + y[:, None] * k[:, 1] + k[:, 2], want, rtol=1e-12, atol=1e-12)
 
 
-@pytest.mark.parametrize("size, maps", [(256, 1), (1024, 2)], ids=["one-call", "several-calls"])
-def test_view_kernel_materialises_the_map_once_per_call(size, maps):
-    """The map is computed by one fusion per call, packed (complex), and read by the sampling as loop state (no recomputation per tap).
+@pytest.mark.parametrize("size", [256, 1024], ids=["one-call", "several-calls"])
+def test_view_kernel_materialises_the_map_once_per_call(size):
+    """Each loop step computes its map in fusions of its own and samples it inside a conditional (`panogeo._loops.map_then_sample`).
 
-    One call: the map fusion is in the loop body only (a spare step); several: also once before the loop (call 0's map).
+    The map reaches the sampling as the conditional's operand, materialised: not fused into (and
+    recomputed by) every tap's gather, nor the sampling into the loop's in-place update of the result.
     """
     cam = pg.Camera.from_degrees(7.0, 10.0, 0.0, 90.0, width=size, height=size)
     plan = tiles.plan_runs(1, (size, size))
@@ -104,10 +105,12 @@ def test_view_kernel_materialises_the_map_once_per_call(size, maps):
     erp = jnp.zeros((H, W, 3), jnp.uint8)
     hlo = views._view_runs.lower(erp, params, plan.starts, jnp.int32(size), jnp.int32(size), run=plan.run, erp_hw=(H, W), convention="edges",
                                  out=("pixels", "bilinear", 3)).compile().as_text()
-    assert "while" in hlo  # the pipelined loop survives: the map comes into each step as loop state
-    per_pixel = [line for line in hlo.splitlines() if re.search(rf"c64\[{tiles.RUNS_PER_CALL},{tiles.CHUNK}\]\S* fusion\(", line)
-                 and "complex" in line.split("=")[0]]
-    assert len(per_pixel) == maps, per_pixel  # one loop computes both coordinates (packed)
+    assert "while" in hlo  # one loop over the calls, whatever their number
+    operands = {m.group(1): m.group(2) for m in re.finditer(r"%(\S+) = (\([^)]*\)) tuple\(", hlo)}
+    conds = re.findall(r"conditional\(%\S+, %([^,]+),", hlo)
+    assert conds, "the sampling runs inside a conditional"
+    map_shape = rf"(f32|c64)\[{tiles.RUNS_PER_CALL},{tiles.CHUNK}\]"
+    assert all(re.search(map_shape, operands.get(c, "")) for c in conds), (conds, operands)  # the map is the operand
 
 
 @pytest.mark.parametrize("cube_format", ["horizon", "dice", "list", "dict"])
@@ -134,7 +137,8 @@ def test_cubemap_sampler_reading_the_layout_in_place_equals_c2e(cube_format, mod
     np.testing.assert_array_equal(got, np.asarray(jax.jit(pg.c2e, static_argnames=("erp_hw", "mode", "cube_format"))(
         layout, erp_hw=(H, W), mode=mode, cube_format=cube_format)))
     sampler = pg.CubemapSampler(12, (H, W), mode=mode, cube_format=cube_format)
-    np.testing.assert_array_equal(sampler(layout), got)  # the kept map: the same pixels to the last bit
+    # The kept map: the same taps and weights; the blend is compiled apart from c2e's, so floats agree to rounding.
+    np.testing.assert_allclose(sampler(layout), got, rtol=0, atol=1e-5 if mode == "bilinear" else 0)
     assert sampler.nbytes > 0
 
 
