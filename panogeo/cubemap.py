@@ -72,10 +72,10 @@ def faces_to_format(faces, *, cube_format: str = "dice"):
     faces = xp.asarray(faces)
     if faces.ndim not in (3, 4) or faces.shape[0] != 6 or faces.shape[1] != faces.shape[2]:
         raise ValueError(f"faces must have shape (6, w, w) or (6, w, w, C), got {faces.shape}")
-    if cube_format == "list":
-        return [faces[i] for i in range(6)]
-    if cube_format == "dict":
-        return {k: faces[i] for i, k in enumerate(FACE_KEYS)}
+    if cube_format in ("list", "dict"):
+        # jax faces: one jitted split (six eager slices were six dispatches, 8 ms for float32 faces of 512)
+        each = [faces[i] for i in range(6)] if xp is np else list(_split_faces(faces))
+        return each if cube_format == "list" else dict(zip(FACE_KEYS, each, strict=True))
     if xp is np:
         return _layout_of_faces(faces, cube_format)
     return _layout_of_faces_jit(faces, cube_format)  # one copy (eagerly, the slices and concatenations were 7 dispatches)
@@ -96,6 +96,21 @@ def _layout_of_faces(faces, cube_format: str):
 _layout_of_faces_jit = jax.jit(_layout_of_faces, static_argnames=("cube_format",))
 
 
+@partial(jax.jit, static_argnames=("cube_format",))
+def _faces_of_layout(cubemap: Array, cube_format: str) -> Array:
+    """The faces ``(6, w, w[, C])`` of a horizon or dice cubemap (its shape checked by `_layout_face_w`)."""
+    w = _layout_face_w(cubemap, cube_format)
+    if cube_format == "horizon":
+        return jnp.moveaxis(cubemap.reshape((w, 6, w) + cubemap.shape[2:]), 1, 0)
+    return jnp.stack([cubemap[sy * w : (sy + 1) * w, sx * w : (sx + 1) * w] for sx, sy in DICE_SLOTS])
+
+
+@jax.jit
+def _split_faces(faces: Array) -> tuple[Array, ...]:
+    """The six faces of ``(6, w, w[, C])`` as six arrays, in one dispatch."""
+    return tuple(faces[i] for i in range(6))
+
+
 def faces_from_format(cubemap, *, cube_format: str = "dice") -> Array:
     """Inverse of `faces_to_format`: returns ``(6, w, w[, C])``."""
     if cube_format == "list":
@@ -106,14 +121,9 @@ def faces_from_format(cubemap, *, cube_format: str = "dice") -> Array:
         if not isinstance(cubemap, dict) or set(cubemap) != set(FACE_KEYS):
             raise ValueError(f"cubemap must be a dict with keys {list(FACE_KEYS)} for cube_format='dict'")
         faces = [jnp.asarray(cubemap[k]) for k in FACE_KEYS]
-    elif cube_format == "horizon":
-        c = jnp.asarray(cubemap)
-        w = _layout_face_w(c, cube_format)
-        faces = [c[:, i * w : (i + 1) * w] for i in range(6)]
-    elif cube_format == "dice":
-        c = jnp.asarray(cubemap)
-        w = _layout_face_w(c, cube_format)
-        faces = [c[sy * w : (sy + 1) * w, sx * w : (sx + 1) * w] for sx, sy in DICE_SLOTS]
+    elif cube_format in ("horizon", "dice"):
+        _layout_face_w(cubemap, cube_format)
+        return _faces_of_layout(jnp.asarray(cubemap), cube_format)  # one dispatch (six slices and a stack were seven)
     else:
         _check_cube_format(cube_format)
     shapes = {f.shape for f in faces}
