@@ -1,5 +1,6 @@
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -53,6 +54,13 @@ def test_cube_formats_round_trip(fmt):
             np.testing.assert_array_equal(cube[sy * 8:(sy + 1) * 8, sx * 8:(sx + 1) * 8], faces[k])
         if fmt == "dice":
             assert cube.sum() == faces.astype(np.int64).sum()
+    for each in (faces, faces[..., 0]):  # jax faces both ways (one jitted split or gather), with and without channels
+        laid = pg.faces_to_format(jnp.asarray(each), cube_format=fmt)
+        for face in laid.values() if fmt == "dict" else laid if fmt == "list" else [laid]:
+            assert isinstance(face, jax.Array)
+        back = pg.faces_from_format(laid, cube_format=fmt)
+        assert isinstance(back, jax.Array)
+        np.testing.assert_array_equal(back, each)
 
 
 @pytest.mark.parametrize("convention", ["centers", "edges"])
