@@ -1,12 +1,15 @@
 """A loop whose steps compute a per-pixel map and then sample at it, each as XLA runs it best: the kernels' one trick against XLA's fusion.
 
-Used by the views (`panogeo.views`, `panogeo.ViewSampler`) and by `panogeo.c2e`: each computes a map
-(where every output pixel reads) and samples the image there, block by block.
+Used by the views (`panogeo.views`, `panogeo.ViewSampler`), `panogeo.remap` and `panogeo.c2e`: each
+computes a map (where every output pixel reads), or takes one, and samples the image there, block by block.
 """
 
 from __future__ import annotations
 
+import math
+
 import jax
+import jax.numpy as jnp
 from jax import lax
 
 
@@ -30,3 +33,21 @@ def map_then_sample(first, second, xs):
         return lax.cond(jax.tree.leaves(x)[0].ravel()[0] == 0, second, second, first(x))
 
     return lax.map(step, xs)
+
+
+def in_steps(a, steps: int, chunk: int):
+    """A flat job's array ``(pixels,)`` as ``(steps, chunk)`` loop blocks (`panogeo.tiles.plan_steps`), zero-padded at the end."""
+    return jnp.pad(a, (0, steps * chunk - a.shape[0])).reshape(steps, chunk)
+
+
+def sample_in_steps(sample, blocks, shape: tuple[int, ...]):
+    """``sample`` of each step of `in_steps` blocks (one array or a tuple) by `map_then_sample`, as ``(*shape, ...)``.
+
+    Where the job fills its steps exactly, the loop's output is the result itself; otherwise the result is its prefix.
+    """
+    raw = map_then_sample(lambda b: b, sample, blocks)
+    flat = raw.reshape((-1,) + raw.shape[2:])
+    pixels = math.prod(shape)
+    if flat.shape[0] != pixels:
+        flat = flat[:pixels]
+    return flat.reshape(tuple(shape) + raw.shape[2:])

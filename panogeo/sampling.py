@@ -30,9 +30,11 @@ import numpy as np
 from jax import Array, lax
 
 from . import _validation as V
+from ._loops import in_steps, sample_in_steps
 from ._math import small_int
 from .conventions import lat_to_v, lon_to_u
 from .spherical import wrap_lon
+from .tiles import plan_steps
 
 
 def compute_dtype(dtype) -> jnp.dtype:
@@ -362,7 +364,13 @@ def sample_erp(erp, lon, lat, *, mode: str = "bilinear") -> Array:
 
 @partial(jax.jit, static_argnames=("mode",))
 def _remap(erp: Array, u: Array, v: Array, mode: str) -> Array:
-    return sample_padded(pad_for_sampling(erp), u, v, mode, image_channels(erp))
+    # In loop steps of at most 2**20 pixels (`plan_steps`): the temporaries of one step, not of the whole map. 16 maps
+    # of 1024x1024 in one fusion took 78k page faults a call: uint8 184-201 -> 98-107 ms, float32 172-193 -> 176-206
+    # (interleaved A/B); a smaller step made one 1024x1024 float32 map up to 3x slower.
+    padded, channels = pad_for_sampling(erp), image_channels(erp)
+    steps, chunk = plan_steps(math.prod(u.shape), 1 << 20)
+    blocks = tuple(in_steps(a.reshape(-1), steps, chunk) for a in (u, v))
+    return sample_in_steps(lambda uv: sample_padded(padded, *uv, mode, channels), blocks, u.shape)
 
 
 def remap(erp, u, v, *, mode: str = "bilinear") -> Array:
@@ -379,8 +387,8 @@ def remap(erp, u, v, *, mode: str = "bilinear") -> Array:
       mode: ``"bilinear"`` or ``"nearest"``.
 
     Returns:
-      ``jax.Array`` ``(*S)`` or ``(*S, C)`` of ``erp.dtype`` (one jitted kernel per map shape;
-      traceable and differentiable).
+      ``jax.Array`` ``(*S)`` or ``(*S, C)`` of ``erp.dtype`` (one jitted kernel per map shape,
+      walking the map in steps of at most 2**20 pixels; traceable and differentiable).
     """
     V.check_erp_image("erp", erp)
     V.check_mode(mode)

@@ -149,6 +149,18 @@ def largest_divisor(n: int, at_most: int) -> int:
     return 1
 
 
+STEP_PIXELS = 1 << 17
+"""Pixels per loop step, at most, of the kernels that walk a flat job (a `panogeo.ViewSampler`'s kept taps, `panogeo.remap`'s map): the temporaries of one step."""
+
+
+def plan_steps(pixels: int, at_most: int = STEP_PIXELS) -> tuple[int, int]:
+    """``(steps, chunk)`` covering a flat job of ``pixels``: exactly, by the largest divisor of at most ``at_most`` when it is 4096 or more (or the whole job), so the loop's output is the result itself; else chunks of 16384 and padding."""
+    chunk = largest_divisor(pixels, at_most)
+    if chunk >= 4096 or chunk == pixels:
+        return pixels // chunk, chunk
+    return -(-pixels // 16384), 16384
+
+
 def plan_rows(items: int, shape: tuple[int, int], max_run: int = RUNS_PER_CALL * CHUNK) -> RunPlan:
     """The traced plan (static shapes): each run is ``r`` whole rows of one view, ``r`` the largest divisor of the height with ``r * width <= max_run``.
 

@@ -20,7 +20,6 @@ Nothing is kept between calls. To reuse a map (a fixed rig, video), hold a `View
 from __future__ import annotations
 
 import dataclasses
-import math
 from functools import partial
 
 import jax
@@ -33,8 +32,8 @@ from ._math import small_int
 from .camera import Camera, is_concrete
 from .conventions import axis_center, focal_from_fov, lat_to_v, lon_to_u, pixel_ray_coefficients, rotation_from_ypr, xyz_to_lonlat
 from .sampling import blend_padded, compute_dtype, image_channels, pack_uv, pad_for_sampling, padded_taps, sample_packed, unpack_uv
-from ._loops import map_then_sample
-from .tiles import RunPlan, exact_result, largest_divisor, plan_rows, plan_runs
+from ._loops import in_steps, map_then_sample, sample_in_steps
+from .tiles import RunPlan, exact_result, plan_rows, plan_runs, plan_steps
 
 
 def view_ray_coefficients(yaw, pitch, roll, fov_x, fov_y, width, height, convention: str) -> Array:
@@ -214,28 +213,11 @@ def _blend_kept(erp, taps, out, *, channels, shape):
     """
     del out
     padded = pad_for_sampling(erp)
-    raw = map_then_sample(lambda t: t, lambda t: blend_padded(padded, t[0], tuple(t[1:]), channels=channels), taps)
-    flat = raw.reshape((-1,) + raw.shape[2:])
-    pixels = math.prod(shape)
-    if flat.shape[0] != pixels:  # taps padded to whole steps (a job of few divisors): the result is a slice
-        flat = flat[:pixels]
-    return flat.reshape(tuple(shape) + raw.shape[2:])
+    return sample_in_steps(lambda t: blend_padded(padded, t[0], tuple(t[1:]), channels=channels), taps, shape)
 
 
 _blend_kept_new = jax.jit(_blend_kept, static_argnames=("channels", "shape"))
 _blend_kept_into = jax.jit(_blend_kept, static_argnames=("channels", "shape"), donate_argnums=2, keep_unused=True)
-
-KEPT_STEP_PIXELS = 1 << 17
-"""Pixels per loop step of a `ViewSampler` at most: the temporaries of one step."""
-
-
-def _kept_steps(pixels: int) -> tuple[int, int]:
-    """``(steps, chunk)`` covering ``pixels`` kept taps: exactly, by the largest divisor of at most `KEPT_STEP_PIXELS` when it is 4096 or more (or the whole job), so the loop's output is the result itself; else chunks of 16384 and padding."""
-    chunk = largest_divisor(pixels, KEPT_STEP_PIXELS)
-    if chunk >= 4096 or chunk == pixels:
-        return pixels // chunk, chunk
-    return -(-pixels // 16384), 16384
-
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class ViewSampler:
@@ -274,9 +256,9 @@ class ViewSampler:
         taps, plan = _run_job(None, self.camera, hw, ("taps", self.mode, dtype))
         # Kept laid out in steps of their own (not the job's runs): a whole number of steps where the job's
         # size allows, so the blend's loop writes the result itself, or into a donated `out`.
-        steps, chunk = _kept_steps(plan.pixels)
+        steps, chunk = plan_steps(plan.pixels)
         flat = [exact_result(t, plan, (plan.pixels,)) for t in taps]
-        kept = tuple(jnp.pad(t, (0, steps * chunk - plan.pixels)).reshape(steps, chunk) for t in flat)
+        kept = tuple(in_steps(t, steps, chunk) for t in flat)
         object.__setattr__(self, "erp_hw", hw)
         object.__setattr__(self, "dtype", dtype.name)
         object.__setattr__(self, "_taps", kept)

@@ -200,3 +200,14 @@ def test_word_blend_rounds_like_cast_back_at_ties_and_the_extremes():
     np.testing.assert_array_equal(got, want)
     np.testing.assert_array_equal(got[:4, 0], [0, 2, 2, 2])  # 0.5 -> 0, 1.5 -> 2, 2.5 -> 2, 1.5 -> 2
     assert (got[:, 1] == 255).all() and (got[:, 2] == 0).all()
+
+
+@pytest.mark.parametrize("shape", [(2, 600, 1000), (1031, 1031)], ids=["whole-steps", "padded-steps"])
+def test_remap_of_a_map_larger_than_a_step_reads_every_pixel_as_the_unpadded_sampler(shape):
+    """`remap` walks maps of more than 2**20 pixels in loop steps: exact steps (2 x 600000) or padded ones (1031 is prime)."""
+    erp = RNG.integers(0, 255, (H, W, 3)).astype(np.uint8)
+    u = RNG.uniform(-0.5, W - 0.5, shape).astype(np.float32)
+    v = RNG.uniform(-0.5, H - 0.5, shape).astype(np.float32)
+    got = pg.remap(erp, u, v)
+    assert got.shape == shape + (3,)
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(SAMPLE_ERP_UV(jnp.asarray(erp), jnp.asarray(u), jnp.asarray(v))))
