@@ -24,7 +24,8 @@ def map_then_sample(first, second, xs):
     computation of its own, fused and run as when called alone, and the loop copies its result into
     the stacked output (1.5 MB per step for float32 RGB: a tenth of the blend). Measured against the
     software-pipelined loop this replaces (the map carried as loop state), with identical pixels:
-    0.6-0.9x the time of a view, an e2c or a c2e (`benchmarks/one_path.py`).
+    0.64-0.91x the time of 16 views, an e2c or a c2e (`benchmarks/run.py --before`), 0.77-0.87x for
+    one float32 view in interleaved A/B scripts (1.04x in one run).
     """
 
     def step(x):

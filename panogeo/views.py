@@ -229,8 +229,8 @@ class ViewSampler:
     the same map and the same blend (integer images to the last bit; float ones to an ulp, where XLA
     rounds a blend of taps read from memory differently). Called with ``out=`` (a result the caller
     gives up, typically the previous one), it writes into that buffer instead of a new one: on this
-    project's 2-core CPU, 16 views of 1024x1024 took 50 instead of 82 ms in uint8 and 96 instead of
-    201 ms in float32, the page faults of a fresh result saved
+    project's 2-core CPU, 16 views of 1024x1024 took 50-61 instead of 64-82 ms in uint8 and 82-96
+    instead of 173-201 ms in float32 (two runs), the page faults of a fresh result saved
     (`benchmarks/one_path.py`).
 
     Attributes:
