@@ -150,7 +150,7 @@ def largest_divisor(n: int, at_most: int) -> int:
 
 
 STEP_PIXELS = 1 << 17
-"""Pixels per loop step, at most, of the kernels that walk a flat job (a `panogeo.ViewSampler`'s kept taps, `panogeo.remap`'s map): the temporaries of one step."""
+"""Pixels per loop step, at most, of `plan_steps` by default (a `panogeo.ViewSampler`'s kept taps; `panogeo.remap` asks for 2**20): the temporaries of one step."""
 
 
 def plan_steps(pixels: int, at_most: int = STEP_PIXELS) -> tuple[int, int]:
