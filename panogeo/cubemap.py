@@ -28,7 +28,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import Array, lax
+from jax import Array
 
 from . import _validation as V
 from .camera import Camera
@@ -286,12 +286,10 @@ def _c2e(cubemap: Array, erp_hw, mode: str, convention: str, layout: str = "face
     rows = largest_divisor(h, C2E_BLOCK_PIXELS // w)  # whole rows per step
 
     def first(row):
-        face, x, y = _face_coords_of_rows(row, rows, fw, erp_hw, convention)
-        return lax.complex(x, y), face
+        return _face_coords_of_rows(row, rows, fw, erp_hw, convention)
 
     def second(coords):
-        xy, face = coords
-        x, y = xy.real, xy.imag
+        face, x, y = coords
         if mode == "nearest":
             x0, y0, weights = jnp.round(x), jnp.round(y), ()
         else:

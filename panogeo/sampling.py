@@ -13,9 +13,6 @@ Two samplers read the same pixels with the same weights:
   every side, so a sample needs one tap index instead of four and its seam and
   pole tests vanish (the views, `remap` and `panogeo.e2c`;
   `pad_for_sampling` pads uint8 colour as one 32-bit word per pixel).
-
-The views' map kernel returns its two coordinates packed as one complex array
-(`pack_uv`), so that XLA computes both in one loop.
 """
 
 from __future__ import annotations
@@ -254,25 +251,6 @@ def _gather_pair(flat: Array, index: Array) -> Array:
 def _gather_in_bounds(flat: Array, index: Array) -> Array:
     # Unsigned indices skip jnp's negative-index wrap; XLA's gather clamps them into the array.
     return flat.at[index].get(mode="promise_in_bounds")
-
-
-def pack_uv(u: Array, v: Array) -> Array:
-    """``u + i v``: a map's two coordinates as one complex array (exact: the parts are the floats themselves).
-
-    A kernel that returns one packed array computes both coordinates in one loop; returned as
-    two arrays, XLA gives each its own loop and recomputes what they share.
-    """
-    return lax.complex(u, v)
-
-
-def unpack_uv(uv):
-    """``(u, v)`` of `pack_uv` (numpy views for a numpy array)."""
-    return uv.real, uv.imag
-
-
-def sample_packed(padded: Array, uv: Array, mode: str = "bilinear", channels: int | None = None) -> Array:
-    """`sample_padded` at a map packed by `pack_uv`."""
-    return sample_padded(padded, *unpack_uv(uv), mode, channels)
 
 
 def pad_for_sampling(erp: Array) -> Array:

@@ -7,7 +7,7 @@ appendix). One image serves any number of cameras: the image is shared, never co
 One implementation serves every caller. `gaze` pads the panorama by one pixel
 (`panogeo.sampling.pad_for_sampling`: a sample then reads one tap index, uint8 colour as one
 32-bit word per pixel) and runs one jitted kernel that walks the job's pixels in runs
-(`panogeo.tiles`): each run computes its pixels' map (packed as complex numbers, one loop) and
+(`panogeo.tiles`): each run computes its pixels' map and
 samples it. Eagerly the runs are `CHUNK` pixels laid end to end over all the
 views (a view smaller than that starts a run of its own), the view size is data and the number of runs is rounded up to a few sizes, so the kernel
 compiles a bounded number of times whatever the view sizes; under a caller's ``jit`` / ``vmap`` /
@@ -31,7 +31,7 @@ from . import _validation as V
 from ._math import small_int
 from .camera import Camera, is_concrete
 from .conventions import axis_center, focal_from_fov, lat_to_v, lon_to_u, pixel_ray_coefficients, rotation_from_ypr, xyz_to_lonlat
-from .sampling import blend_padded, compute_dtype, image_channels, pack_uv, pad_for_sampling, padded_taps, sample_packed, unpack_uv
+from .sampling import blend_padded, compute_dtype, image_channels, pad_for_sampling, padded_taps, sample_padded
 from ._loops import in_steps, map_then_sample, sample_in_steps
 from .tiles import RunPlan, exact_result, plan_rows, plan_runs, plan_steps
 
@@ -100,25 +100,25 @@ def _view_runs(source, params, starts, width, height, *, run: int, erp_hw: tuple
       run: pixels per run.
       out: ``("pixels", mode, channels)``, ``("taps", mode, dtype)`` or ``("uv",)``.
 
-    The map is packed (one loop computes both coordinates) and materialised before the sampling
-    reads it (`panogeo._loops.map_then_sample`). A loop over calls keeps the temporaries one call's size.
+    The map is materialised before the sampling reads it (`panogeo._loops.map_then_sample`). A loop over calls keeps the temporaries one call's size.
     """
     table = _table(params, width, height, convention)
 
     def uv_of(s):
-        return jax.vmap(lambda st: pack_uv(*_run_uv(table, st, width, height, run, erp_hw)))(s)
+        return jax.vmap(lambda st: _run_uv(table, st, width, height, run, erp_hw))(s)
 
     if out[0] == "uv":
-        second = unpack_uv
+        def second(uv):
+            return uv
     elif out[0] == "taps":
         def second(uv):
-            index, weights = padded_taps(*unpack_uv(uv), erp_hw, out[1], out[2])
+            index, weights = padded_taps(*uv, erp_hw, out[1], out[2])
             return (index,) + tuple(weights)
     else:
         padded = pad_for_sampling(source)
 
         def second(uv):
-            return sample_packed(padded, uv, out[1], out[2])
+            return sample_padded(padded, *uv, out[1], out[2])
     return map_then_sample(uv_of, second, starts)
 
 
