@@ -45,7 +45,7 @@ from .conventions import (
 from ._loops import map_then_sample
 from ._math import small_int
 from .sampling import blend_padded, blend_taps, takes_words, to_words
-from .tiles import largest_divisor
+from .tiles import _on_cpu, largest_divisor
 from .views import gaze
 
 FACE_KEYS = "FRBLUD"
@@ -73,8 +73,7 @@ def faces_to_format(faces, *, cube_format: str = "dice"):
     if faces.ndim not in (3, 4) or faces.shape[0] != 6 or faces.shape[1] != faces.shape[2]:
         raise ValueError(f"faces must have shape (6, w, w) or (6, w, w, C), got {faces.shape}")
     if cube_format in ("list", "dict"):
-        # jax faces: one jitted split (six eager slices were six dispatches, 8 ms for float32 faces of 512)
-        each = [faces[i] for i in range(6)] if xp is np else list(_split_faces(faces))
+        each = [faces[i] for i in range(6)] if xp is np else _split_faces(faces)
         return each if cube_format == "list" else dict(zip(FACE_KEYS, each, strict=True))
     if xp is np:
         return _layout_of_faces(faces, cube_format)
@@ -105,9 +104,19 @@ def _faces_of_layout(cubemap: Array, cube_format: str) -> Array:
     return jnp.stack([cubemap[sy * w : (sy + 1) * w, sx * w : (sx + 1) * w] for sx, sy in DICE_SLOTS])
 
 
+def _split_faces(faces: Array) -> list[Array]:
+    """The six faces of jax ``(6, w, w[, C])`` as six ``jax.Array``: on a CPU, views of its own memory (zero-copy, as `panogeo.tiles.exact_result`); traced or elsewhere, one jitted split.
+
+    Six eager slices were six dispatches and copies: 8 ms for float32 faces of 512 (the split 2.0 ms, the views 0.8 ms).
+    """
+    if not isinstance(faces, jax.core.Tracer) and _on_cpu(faces):
+        host, device = np.asarray(faces), next(iter(faces.devices()))
+        return [jax.device_put(host[i], device) for i in range(6)]
+    return list(_split_faces_jit(faces))
+
+
 @jax.jit
-def _split_faces(faces: Array) -> tuple[Array, ...]:
-    """The six faces of ``(6, w, w[, C])`` as six arrays, in one dispatch."""
+def _split_faces_jit(faces: Array) -> tuple[Array, ...]:
     return tuple(faces[i] for i in range(6))
 
 

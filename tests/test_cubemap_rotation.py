@@ -61,6 +61,11 @@ def test_cube_formats_round_trip(fmt):
         back = pg.faces_from_format(laid, cube_format=fmt)
         assert isinstance(back, jax.Array)
         np.testing.assert_array_equal(back, each)
+    if fmt in ("list", "dict") and jax.default_backend() == "cpu":  # the faces of a jax array are views of its memory, not copies
+        stacked = jnp.asarray(faces)
+        laid = pg.faces_to_format(stacked, cube_format=fmt)
+        parts = list(laid.values()) if fmt == "dict" else laid
+        assert [p.unsafe_buffer_pointer() - stacked.unsafe_buffer_pointer() for p in parts] == [k * faces[0].nbytes for k in range(6)]
 
 
 @pytest.mark.parametrize("convention", ["centers", "edges"])
