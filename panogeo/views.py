@@ -100,7 +100,8 @@ def _view_runs(source, params, starts, width, height, *, run: int, erp_hw: tuple
       run: pixels per run.
       out: ``("pixels", mode, channels)``, ``("taps", mode, dtype)`` or ``("uv",)``.
 
-    The map is materialised before the sampling reads it (`panogeo._loops.map_then_sample`). A loop over calls keeps the temporaries one call's size.
+    The map is materialised before the sampling reads it (`panogeo._loops.map_then_sample`). A loop
+    over calls keeps the temporaries one call's size.
     """
     table = _table(params, width, height, convention)
 
