@@ -77,6 +77,8 @@ def faces_to_format(faces, *, cube_format: str = "dice"):
         return each if cube_format == "list" else dict(zip(FACE_KEYS, each, strict=True))
     if xp is np:
         return _layout_of_faces(faces, cube_format)
+    if cube_format == "dice" and not isinstance(faces, jax.core.Tracer) and _on_cpu(faces):
+        return _dice_on_host(faces)
     return _layout_of_faces_jit(faces, cube_format)  # one copy (eagerly, the slices and concatenations were 7 dispatches)
 
 
@@ -93,6 +95,26 @@ def _layout_of_faces(faces, cube_format: str):
 
 
 _layout_of_faces_jit = jax.jit(_layout_of_faces, static_argnames=("cube_format",))
+
+
+def _dice_on_host(faces: Array) -> Array:
+    """The dice of concrete CPU faces, laid out in host memory and handed to jax (``jax.Array``, equal to `_layout_of_faces`).
+
+    Half a dice is empty. XLA writes its zeros, so every page of the result is touched (a float32 dice of
+    512: 37.7 MB, 17-18 ms of page faults); here the buffer comes from ``np.zeros`` (pages mapped on first
+    write), only the faces are written, and it is 64-byte aligned, which jax on a CPU takes without a copy:
+    e2c to a float32 dice of 512 took 29.8 against 49.7 ms, uint8 15.0 against 16.7 (one interleaved run).
+    """
+    host = np.asarray(faces)
+    w = host.shape[1]
+    shape = (3 * w, 4 * w) + host.shape[3:]
+    nbytes = int(np.prod(shape)) * host.dtype.itemsize
+    raw = np.zeros(nbytes + 64, np.uint8)
+    start = -raw.ctypes.data % 64
+    dice = raw[start : start + nbytes].view(host.dtype).reshape(shape)
+    for k, (sx, sy) in enumerate(DICE_SLOTS):
+        dice[sy * w : (sy + 1) * w, sx * w : (sx + 1) * w] = host[k]
+    return jax.device_put(dice, next(iter(faces.devices())))
 
 
 @partial(jax.jit, static_argnames=("cube_format",))

@@ -48,8 +48,9 @@ def test_cube_formats_round_trip(fmt):
     faces = np.random.default_rng(0).integers(0, 255, (6, 8, 8, 3)).astype(np.uint8)
     cube = pg.faces_to_format(faces, cube_format=fmt)
     np.testing.assert_array_equal(pg.faces_from_format(cube, cube_format=fmt), faces)
-    if fmt in ("dice", "horizon"):  # jax faces (one jitted copy) give numpy's layout; the dice's empty slots are zero
+    if fmt in ("dice", "horizon"):  # jax faces, eager (a dice built on the host) and traced (one jitted copy), give numpy's layout; the dice's empty slots are zero
         np.testing.assert_array_equal(np.asarray(pg.faces_to_format(jnp.asarray(faces), cube_format=fmt)), cube)
+        np.testing.assert_array_equal(np.asarray(jax.jit(lambda f: pg.faces_to_format(f, cube_format=fmt))(jnp.asarray(faces))), cube)
         for k, (sx, sy) in enumerate(pg.cubemap.DICE_SLOTS if fmt == "dice" else ()):
             np.testing.assert_array_equal(cube[sy * 8:(sy + 1) * 8, sx * 8:(sx + 1) * 8], faces[k])
         if fmt == "dice":
