@@ -107,14 +107,18 @@ def _dice_on_host(faces: Array) -> Array:
     """
     host = np.asarray(faces)
     w = host.shape[1]
-    shape = (3 * w, 4 * w) + host.shape[3:]
-    nbytes = int(np.prod(shape)) * host.dtype.itemsize
-    raw = np.zeros(nbytes + 64, np.uint8)
-    start = -raw.ctypes.data % 64
-    dice = raw[start : start + nbytes].view(host.dtype).reshape(shape)
+    dice = _aligned_zeros((3 * w, 4 * w) + host.shape[3:], host.dtype)
     for k, (sx, sy) in enumerate(DICE_SLOTS):
         dice[sy * w : (sy + 1) * w, sx * w : (sx + 1) * w] = host[k]
     return jax.device_put(dice, next(iter(faces.devices())))
+
+
+def _aligned_zeros(shape: tuple[int, ...], dtype) -> np.ndarray:
+    """``np.zeros(shape, dtype)`` starting on a 64-byte boundary: what jax's CPU client takes without copying (tested)."""
+    nbytes = int(np.prod(shape)) * np.dtype(dtype).itemsize
+    raw = np.zeros(nbytes + 64, np.uint8)
+    start = -raw.ctypes.data % 64
+    return raw[start : start + nbytes].view(dtype).reshape(shape)
 
 
 @partial(jax.jit, static_argnames=("cube_format",))

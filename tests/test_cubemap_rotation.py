@@ -69,6 +69,14 @@ def test_cube_formats_round_trip(fmt):
         assert [p.unsafe_buffer_pointer() - stacked.unsafe_buffer_pointer() for p in parts] == [k * faces[0].nbytes for k in range(6)]
 
 
+@pytest.mark.skipif(jax.default_backend() != "cpu", reason="jax's CPU client")
+def test_a_dice_built_on_the_host_reaches_jax_without_a_copy():
+    """What `cubemap._dice_on_host` relies on: jax takes a 64-byte-aligned host buffer as it is (no page of it copied)."""
+    host = pg.cubemap._aligned_zeros((96, 128, 3), np.float32)
+    assert host.ctypes.data % 64 == 0 and not host.any()
+    assert jax.device_put(host).unsafe_buffer_pointer() == host.ctypes.data
+
+
 @pytest.mark.parametrize("convention", ["centers", "edges"])
 def test_e2c_c2e_round_trip_smooth(convention):
     lon, lat = pg.erp_grid_lonlat((128, 256))
