@@ -309,7 +309,7 @@ def _c2e(cubemap: Array, erp_hw, mode: str, convention: str, layout: str = "face
     go through `panogeo._loops.map_then_sample`: each block's face coordinates are materialised, not
     fused into (and recomputed by) the gathers that read them.
     """
-    lead = 3 if layout == "faces" else 2  # pixel axes before the channels
+    lead = _pixel_axes(layout)
     fw = cubemap.shape[1] if layout == "faces" else _layout_face_w(cubemap, layout)
     n = fw + 2
     h, w = erp_hw
@@ -385,11 +385,7 @@ def c2e(cubemap, erp_hw: tuple[int, int], *, mode: str = "bilinear", cube_format
     """
     hw = V.check_erp_hw("erp_hw", erp_hw)
     V.check_mode(mode)
-    if cube_format in ("dice", "horizon"):  # read in place by the kernel (stacking the faces first was a copy)
-        _layout_face_w(cubemap, cube_format)
-        src, layout = jnp.asarray(cubemap), cube_format
-    else:
-        src, layout = faces_from_format(cubemap, cube_format=cube_format), "faces"
+    src, layout, _ = _kernel_source(cubemap, cube_format)
     V.check_dtype_for_mode("cubemap", src.dtype, mode)
     return _c2e(src, hw, mode, convention, layout)
 
@@ -434,16 +430,29 @@ class CubemapSampler:
 
     def __call__(self, cubemap) -> Array:
         """The panorama ``(H, W[, C])`` (``jax.Array``) of ``cubemap`` in `cube_format`."""
-        if self.cube_format in ("dice", "horizon"):
-            if _layout_face_w(cubemap, self.cube_format) != self.face_w:
-                raise ValueError(f"cubemap has faces of {_layout_face_w(cubemap, self.cube_format)} px, this sampler reads {self.face_w}")
-            src, lead = jnp.asarray(cubemap), 2
-        else:
-            src, lead = faces_from_format(cubemap, cube_format=self.cube_format), 3
-            if src.shape[1] != self.face_w:
-                raise ValueError(f"cubemap has faces of {src.shape[1]} px, this sampler reads {self.face_w}")
+        src, layout, face_w = _kernel_source(cubemap, self.cube_format)
+        if face_w != self.face_w:
+            raise ValueError(f"cubemap has faces of {face_w} px, this sampler reads {self.face_w}")
         V.check_dtype_for_mode("cubemap", src.dtype, self.mode)
-        return _blend_layout(src, *self._map, lead=lead)
+        return _blend_layout(src, *self._map, lead=_pixel_axes(layout))
+
+
+def _kernel_source(cubemap, cube_format: str) -> tuple[Array, str, int]:
+    """What the c2e kernels read of a cubemap in ``cube_format``, its layout (`_layout_index`) and its face size.
+
+    A dice or horizon is read in place (its shape checked; stacking its faces first was a copy), a list
+    or dict is stacked (`faces_from_format`).
+    """
+    if cube_format in ("dice", "horizon"):
+        face_w = _layout_face_w(cubemap, cube_format)
+        return jnp.asarray(cubemap), cube_format, face_w
+    faces = faces_from_format(cubemap, cube_format=cube_format)
+    return faces, "faces", faces.shape[1]
+
+
+def _pixel_axes(layout: str) -> int:
+    """Axes before the channels of a cubemap laid out as ``layout``: 3 for stacked faces ``(6, w, w)``, 2 for a dice or horizon."""
+    return 3 if layout == "faces" else 2
 
 
 def _layout_face_w(cubemap, cube_format: str) -> int:

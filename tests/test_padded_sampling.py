@@ -211,3 +211,11 @@ def test_remap_of_a_map_larger_than_a_step_reads_every_pixel_as_the_unpadded_sam
     got = pg.remap(erp, u, v)
     assert got.shape == shape + (3,)
     np.testing.assert_array_equal(np.asarray(got), np.asarray(SAMPLE_ERP_UV(jnp.asarray(erp), jnp.asarray(u), jnp.asarray(v))))
+
+
+@pytest.mark.parametrize("cube_format", ["dice", "list"])
+def test_cubemap_sampler_refuses_a_cubemap_of_another_face_size(cube_format):
+    sampler = pg.CubemapSampler(8, (H, W), cube_format=cube_format)
+    other = cubemap.faces_to_format(np.zeros((6, 12, 12, 3), np.float32), cube_format=cube_format)
+    with pytest.raises(ValueError, match="cubemap has faces of 12 px, this sampler reads 8"):
+        sampler(other)
