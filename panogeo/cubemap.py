@@ -45,7 +45,7 @@ from .conventions import (
 from ._loops import map_then_sample
 from ._math import small_int
 from .sampling import blend_padded, blend_taps, takes_words, to_words
-from .tiles import _on_cpu, largest_divisor
+from .tiles import host_view, largest_divisor, to_device_of
 from .views import gaze
 
 FACE_KEYS = "FRBLUD"
@@ -77,8 +77,8 @@ def faces_to_format(faces, *, cube_format: str = "dice"):
         return each if cube_format == "list" else dict(zip(FACE_KEYS, each, strict=True))
     if xp is np:
         return _layout_of_faces(faces, cube_format)
-    if cube_format == "dice" and not isinstance(faces, jax.core.Tracer) and _on_cpu(faces):
-        return _dice_on_host(faces)
+    if cube_format == "dice" and (host := host_view(faces)) is not None:
+        return to_device_of(_dice_on_host(host), faces)
     return _layout_of_faces_jit(faces, cube_format)  # one copy (eagerly, the slices and concatenations were 7 dispatches)
 
 
@@ -97,20 +97,19 @@ def _layout_of_faces(faces, cube_format: str):
 _layout_of_faces_jit = jax.jit(_layout_of_faces, static_argnames=("cube_format",))
 
 
-def _dice_on_host(faces: Array) -> Array:
-    """The dice of concrete CPU faces, laid out in host memory and handed to jax (``jax.Array``, equal to `_layout_of_faces`).
+def _dice_on_host(faces: np.ndarray) -> np.ndarray:
+    """The dice of faces in host memory (`_layout_of_faces`), for concrete CPU faces (`panogeo.tiles.host_view`).
 
     Half a dice is empty. XLA writes its zeros, so every page of the result is touched (a float32 dice of
     512: 37.7 MB, 17-18 ms of page faults); here the buffer comes from ``np.zeros`` (pages mapped on first
     write), only the faces are written, and it is 64-byte aligned, which jax on a CPU takes without a copy:
     e2c to a float32 dice of 512 took 29.8 against 49.7 ms, uint8 15.0 against 16.7 (one interleaved run).
     """
-    host = np.asarray(faces)
-    w = host.shape[1]
-    dice = _aligned_zeros((3 * w, 4 * w) + host.shape[3:], host.dtype)
+    w = faces.shape[1]
+    dice = _aligned_zeros((3 * w, 4 * w) + faces.shape[3:], faces.dtype)
     for k, (sx, sy) in enumerate(DICE_SLOTS):
-        dice[sy * w : (sy + 1) * w, sx * w : (sx + 1) * w] = host[k]
-    return jax.device_put(dice, next(iter(faces.devices())))
+        dice[sy * w : (sy + 1) * w, sx * w : (sx + 1) * w] = faces[k]
+    return dice
 
 
 def _aligned_zeros(shape: tuple[int, ...], dtype) -> np.ndarray:
@@ -131,13 +130,13 @@ def _faces_of_layout(cubemap: Array, cube_format: str) -> Array:
 
 
 def _split_faces(faces: Array) -> list[Array]:
-    """The six faces of jax ``(6, w, w[, C])`` as six ``jax.Array``: on a CPU, views of its own memory (zero-copy, as `panogeo.tiles.exact_result`); traced or elsewhere, one jitted split.
+    """The six faces of jax ``(6, w, w[, C])`` as six ``jax.Array``: on a CPU, views of its own memory (`panogeo.tiles.host_view`, as `panogeo.tiles.exact_result`); traced or elsewhere, one jitted split.
 
     Six eager slices were six dispatches and copies: 8 ms for float32 faces of 512 (the split 2.0 ms, the views 0.8 ms).
     """
-    if not isinstance(faces, jax.core.Tracer) and _on_cpu(faces):
-        host, device = np.asarray(faces), next(iter(faces.devices()))
-        return [jax.device_put(host[i], device) for i in range(6)]
+    host = host_view(faces)
+    if host is not None:
+        return [to_device_of(host[i], faces) for i in range(6)]
     return list(_split_faces_jit(faces))
 
 

@@ -180,7 +180,6 @@ def exact_result(out, plan: RunPlan, shape: tuple[int, ...]):
     least a run's pixels): the result is that memory (a zero-copy numpy view given back to jax), not
     a copy and not a compiled slice. Smaller views are copied out of their runs.
     """
-    import jax
     import jax.numpy as jnp
 
     tail = tuple(out.shape[3:])
@@ -193,9 +192,30 @@ def exact_result(out, plan: RunPlan, shape: tuple[int, ...]):
             flat = flat.reshape((items, plan.stride) + tail)[:, : plan.pixels // items]
         return flat.reshape(tuple(shape) + tail)
 
-    if isinstance(out, jax.core.Tracer) or not _on_cpu(out):
+    host = host_view(out)
+    if host is None:
         return job(jnp.reshape(out, (-1,) + tail))
-    return jax.device_put(job(np.asarray(out).reshape((-1,) + tail)), next(iter(out.devices())))
+    return to_device_of(job(host.reshape((-1,) + tail)), out)
+
+
+def host_view(a):
+    """``a``'s own memory as a numpy array (no copy) when ``a`` is a concrete jax array on a CPU, else ``None``.
+
+    Arrays made of it go back to jax with `to_device_of`, which on a CPU takes a view of a jax
+    buffer (or a 64-byte-aligned numpy buffer) as it is.
+    """
+    import jax
+
+    if isinstance(a, jax.core.Tracer) or not _on_cpu(a):
+        return None
+    return np.asarray(a)
+
+
+def to_device_of(host: np.ndarray, a):
+    """``host`` as a ``jax.Array`` on ``a``'s device (see `host_view`)."""
+    import jax
+
+    return jax.device_put(host, next(iter(a.devices())))
 
 
 def _on_cpu(a) -> bool:
