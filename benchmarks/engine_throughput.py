@@ -176,8 +176,10 @@ def _key(r: dict) -> tuple:
 
 def _workers(r: dict) -> str:
     """The workers cell: ``8``, or ``8 (2 actors x 4)`` with several tasks per Ray actor."""
+    from pap_agent.executors import ExecutorSpec
+
     k = r.get("tasks_per_actor", 1)
-    return str(r["workers"]) if k == 1 else f"{r['workers']} ({-(-r['workers'] // k)} actors x {k})"
+    return str(r["workers"]) if k == 1 else f"{r['workers']} ({ExecutorSpec('ray', r['workers'], tasks_per_actor=k).actors} actors x {k})"
 
 
 def table() -> None:
